@@ -1,0 +1,5 @@
+"""Error types raised by eager validation (before any tracing or heavy work)."""
+
+
+class ConfigError(ValueError):
+    """A setting has an invalid value; the message names the setting and the value."""
