@@ -1,0 +1,525 @@
+"""Batched 1-step tabular Q-learning (Eq. 1) on one grid level, vmapped over seeds.
+
+One learner = one Q table [S, A] trained by `num_envs` episodes running side by side.
+Every batched step each active environment picks an epsilon-greedy action (argmax ties
+broken uniformly at random), steps, and the batch's TD errors update the one table.
+
+Rules (documented here because they define what "an episode" and "an update" mean):
+
+- Duplicate (s, a) pairs in one batched step: every TD error is computed from the
+  pre-update table, and duplicates are averaged, Q[s,a] += lr * mean(deltas of that pair)
+  (implemented as a scatter-add of lr * delta / count). With `num_envs = 1` this is exactly
+  the sequential algorithm of the paper.
+- Episode counting is exact: `episodes` means completed episodes summed over the parallel
+  environments. Training runs in chunks of `record_every` episodes; inside a chunk an
+  environment starts a new episode only while fewer than `record_every` episodes have been
+  started in the chunk (ties between environments that finish on the same step go to the
+  lower environment index), idle environments do nothing, and the chunk ends (a
+  `lax.while_loop`) when all of its episodes completed. So every chunk holds exactly
+  `record_every` whole episodes and a snapshot of Q is taken after each chunk. With
+  `num_envs > record_every` only `record_every` environments are allocated (`cfg.envs`).
+- Epsilon (and the learning rate) follow optax schedules of the learner's completed-episode
+  count at the start of each batched step: epsilon linear from `eps_start` to `eps_end`
+  over the level's `episodes`.
+- Terminated transitions (pseudo-goal, boundary) do not bootstrap; truncated ones
+  (step cap) do.
+
+Randomness: each learner carries one key; every batched step splits it once
+(`key, step_key = split(key)`) and `_step_draws(step_key, ...)` turns `step_key` into all
+of the step's random numbers for all environments (one `random.bits` call of 4 words per
+environment: explore uniform, random action, tie-break, reset rank).
+`reference.py` replays the same keys through the same function, which is how the tests
+check `num_envs = 1` against a plain NumPy loop step for step.
+
+Seeds: `train_chunks` takes a `LearnerState` with a leading seed axis. The per-agent step
+is written for one learner and vmapped; the chunk's `while_loop` is written outside that
+vmap with an `any` over seeds, and a learner whose chunk is finished is an exact no-op
+(its key is not advanced). This keeps seed i of a batch bit-identical to a batch of one,
+and avoids what `vmap(while_loop)` would do with a per-seed predicate: select the whole
+carry, Q table included, on every iteration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from multires_q.env import (
+    EnvParams,
+    EnvState,
+    LevelTables,
+    rank_from_bits,
+    start_indices,
+    step_to,
+)
+from multires_q.errors import ConfigError
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnerConfig:
+    """Static learner settings (they fix shapes or loop bounds; a change recompiles)."""
+
+    num_envs: int = 1  # parallel episodes updating one table (capped at record_every)
+    episodes: int = 5000  # completed episodes per level (summed over envs)
+    record_every: int = 200  # episodes per chunk = snapshot interval
+    q_dtype: str = "float32"
+
+    def __post_init__(self):
+        """Validate eagerly."""
+        for name in ("num_envs", "episodes", "record_every"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or value < 1:
+                raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+        if self.episodes % self.record_every:
+            raise ConfigError(
+                f"episodes ({self.episodes}) must be a multiple of record_every "
+                f"({self.record_every})"
+            )
+        if jnp.dtype(self.q_dtype).kind != "f":
+            raise ConfigError(f"q_dtype must be a float dtype, got {self.q_dtype!r}")
+
+    @property
+    def envs(self) -> int:
+        """Environments actually allocated: min(num_envs, record_every).
+
+        A chunk holds exactly `record_every` whole episodes, so no more than that many
+        environments can ever be busy at once; larger `num_envs` would only add idle work.
+        """
+        return min(self.num_envs, self.record_every)
+
+    @property
+    def num_chunks(self) -> int:
+        """Snapshots per level, R = episodes / record_every."""
+        return self.episodes // self.record_every
+
+
+class AgentParams(NamedTuple):
+    """Traced learning parameters (vmappable); schedules are over completed episodes."""
+
+    learning_rate: float | jax.Array = 0.5  # alpha in Eq. 1
+    gamma: float | jax.Array = 0.9
+    eps_start: float | jax.Array = 1.0
+    eps_end: float | jax.Array = 0.05
+    learning_rate_end: float | jax.Array | None = None  # None: constant learning rate
+
+
+class StepDraws(NamedTuple):
+    """All random numbers of one step (leading axes = the `shape` given to `_step_draws`)."""
+
+    explore_u: jax.Array  # float32 in [0, 1): explore if < epsilon
+    random_action: jax.Array  # int32 in [0, A): the action taken when exploring
+    tie_bits: jax.Array  # uint32: picks uniformly among tied greedy actions
+    reset_rank: jax.Array  # int32 in [0, n_start): which start vertex an auto-reset picks
+
+
+class LearnerState(NamedTuple):
+    """One learner between chunks (all its environments idle, states already reset)."""
+
+    key: jax.Array
+    q: jax.Array  # [S, A]
+    env_state: EnvState  # leaves [num_envs]
+    episodes: jax.Array  # int32[] completed episodes so far
+    env_steps: jax.Array  # int32[] environment transitions so far
+
+
+class ChunkStats(NamedTuple):
+    """Per-chunk statistics of one learner."""
+
+    episodes: jax.Array  # int32 completed episodes at the snapshot (= (k+1) * record_every)
+    steps: jax.Array  # int32 environment transitions in the chunk
+    iterations: jax.Array  # int32 batched steps in the chunk
+    mean_return: jax.Array  # float32 mean undiscounted return of the chunk's episodes
+    success_fraction: jax.Array  # float32 fraction of the chunk's episodes ending at a goal
+    finite: jax.Array  # bool Q is finite at the end of the chunk
+
+
+class ChunkOutput(NamedTuple):
+    """What `train_chunks` records: leaves [seeds, n_chunks, ...]."""
+
+    q: jax.Array  # [seeds, n_chunks, S, A] snapshot after each chunk
+    stats: ChunkStats
+
+
+class _ChunkCarry(NamedTuple):
+    """The `while_loop` carry of one learner inside a chunk."""
+
+    learner: LearnerState
+    active: jax.Array  # bool[num_envs] environment is inside an episode of this chunk
+    episode_return: jax.Array  # float32[num_envs]
+    started: jax.Array  # int32 episodes started in this chunk
+    completed: jax.Array  # int32 episodes completed in this chunk
+    steps: jax.Array  # int32
+    iterations: jax.Array  # int32
+    return_sum: jax.Array  # float32
+    successes: jax.Array  # int32
+
+
+# ----------------------------------------------------------------------------- randomness
+
+
+def seed_keys(seeds: Sequence[int]) -> jax.Array:
+    """Typed keys [len(seeds)], key i = `jax.random.key(seeds[i])` (a batch is a stack of runs)."""
+    return jnp.stack([jax.random.key(int(s)) for s in seeds])
+
+
+def _unit(bits: jax.Array) -> jax.Array:
+    """uint32 bits -> float32 uniform on [0, 1) with 24 random bits (exact in float32)."""
+    return (bits >> 8).astype(jnp.float32) * jnp.float32(2.0**-24)
+
+
+def _step_draws(key: jax.Array, shape: tuple[int, ...], num_actions: int, n_start) -> StepDraws:
+    """Every random number of one step for `shape` environments, from one key.
+
+    One `jax.random.bits` call of 4 words per environment, whatever A is (a trailing axis
+    of 4 is also many times faster than an odd one with partitionable threefry on CPU);
+    `reference.py` replays the learner's keys through this same function.
+    """
+    bits = jax.random.bits(key, (*shape, 4), jnp.uint32)
+    return StepDraws(
+        explore_u=_unit(bits[..., 0]),
+        random_action=rank_from_bits(bits[..., 1], num_actions),
+        tie_bits=bits[..., 2],
+        reset_rank=rank_from_bits(bits[..., 3], n_start),
+    )
+
+
+def _first_ranks(key: jax.Array, num_envs: int, n_start) -> jax.Array:
+    """Start ranks of the first episodes of `num_envs` environments (int32[num_envs])."""
+    return rank_from_bits(jax.random.bits(key, (num_envs,), jnp.uint32), n_start)
+
+
+# ----------------------------------------------------------------------------- policy
+
+
+def greedy_action(q_s: jax.Array, tie_bits: jax.Array) -> jax.Array:
+    """argmax_a Q(s, a) (Eq. 15); among k tied actions the (tie_bits % k)-th, uniformly."""
+    best = q_s == jnp.max(q_s)
+    k = jnp.maximum(jnp.sum(best, dtype=jnp.int32), 1)  # 0 only if the row holds NaN
+    j = rank_from_bits(tie_bits, k)
+    nth = best & (jnp.cumsum(best, dtype=jnp.int32) - 1 == j)
+    return jnp.argmax(nth).astype(jnp.int32)
+
+
+def select_action(q_s, explore_u, random_action, tie_bits, epsilon) -> jax.Array:
+    """Epsilon-greedy action from one row Q(s, .) [A] and one environment's draws."""
+    greedy = greedy_action(q_s, tie_bits)
+    return jnp.where(explore_u < epsilon, random_action, greedy).astype(jnp.int32)
+
+
+def epsilon_at(params: AgentParams, episodes_done, episodes: int) -> jax.Array:
+    """Epsilon (float32) after `episodes_done` episodes: optax linear schedule over `episodes`."""
+    schedule = optax.linear_schedule(params.eps_start, params.eps_end, episodes)
+    return jnp.asarray(schedule(episodes_done), jnp.float32)
+
+
+def learning_rate_at(params: AgentParams, episodes_done, episodes: int, dtype=jnp.float32):
+    """Learning rate after `episodes_done` episodes (constant unless `learning_rate_end`)."""
+    if params.learning_rate_end is None:
+        schedule = optax.constant_schedule(params.learning_rate)
+    else:
+        schedule = optax.linear_schedule(params.learning_rate, params.learning_rate_end, episodes)
+    return jnp.asarray(schedule(episodes_done), dtype)
+
+
+def _pair_counts(flat: jax.Array) -> jax.Array:
+    """For each entry of int32[K], how many entries of the batch equal it (>= 1)."""
+    k = flat.shape[0]
+    if k <= 64:  # all-pairs compare: K^2 booleans, cheaper than a sort for small batches
+        return jnp.sum(flat[:, None] == flat[None, :], axis=1, dtype=jnp.int32)
+    ordered = jnp.sort(flat)
+    right = jnp.searchsorted(ordered, flat, side="right")
+    left = jnp.searchsorted(ordered, flat, side="left")
+    return (right - left).astype(jnp.int32)
+
+
+def td_update(q, s, a, reward, next_s, terminated, valid, lr, gamma):
+    """Batched Eq. 1 update of one table from K transitions, duplicates averaged.
+
+    All TD errors use the pre-update table; the valid transitions that share an (s, a)
+    pair move Q[s, a] by lr * mean of their TD errors (a scatter-add of lr * delta / count).
+    Invalid entries change nothing. With K = 1 this is the sequential Eq. 1 update.
+
+    Args:
+      q: [S, A] table.
+      s, a, next_s: int32[K]; reward: float[K]; terminated, valid: bool[K].
+      lr, gamma: scalars.
+
+    Returns:
+      The new table [S, A].
+    """
+    num_states, num_actions = q.shape
+    gamma = jnp.asarray(gamma, q.dtype)
+    lr = jnp.asarray(lr, q.dtype)
+    next_value = jnp.max(q[next_s], axis=-1)
+    target = reward.astype(q.dtype) + gamma * jnp.where(terminated, 0, next_value)  # Eq. 1
+    delta = target - q[s, a]
+    rows = jnp.where(valid, s, num_states)  # out of range: dropped by the scatter
+    if s.shape[0] == 1:
+        step = lr * delta
+    else:
+        # Invalid entries get distinct negative keys so they never count as duplicates.
+        flat = jnp.where(valid, s * num_actions + a, -1 - jnp.arange(s.shape[0], dtype=jnp.int32))
+        step = lr * delta / _pair_counts(flat).astype(q.dtype)
+    return q.at[rows, a].add(step, mode="drop")
+
+
+# ----------------------------------------------------------------------------- one learner
+
+
+def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerConfig, q_init):
+    """Initial `LearnerState` of one learner: every environment reset, Q = q_init or 0."""
+    del env_params
+    index, n_start = start_indices(tables)
+    key, reset_key = jax.random.split(key)
+    vertex = index[_first_ranks(reset_key, cfg.envs, n_start)]
+    env_state = EnvState(vertex=vertex, t=jnp.zeros((cfg.envs,), jnp.int32))
+    q = jnp.zeros(tables.neighbors.shape, cfg.q_dtype) if q_init is None else q_init
+    return LearnerState(
+        key=key,
+        q=jnp.asarray(q, cfg.q_dtype),
+        env_state=env_state,
+        episodes=jnp.zeros((), jnp.int32),
+        env_steps=jnp.zeros((), jnp.int32),
+    )
+
+
+def _begin_chunk(learner: LearnerState, cfg: LearnerConfig) -> _ChunkCarry:
+    """Activate the first min(num_envs, record_every) environments for a new chunk."""
+    n, quota = cfg.envs, cfg.record_every
+    zero_i = jnp.zeros((), jnp.int32)
+    return _ChunkCarry(
+        learner=learner,
+        active=jnp.arange(n, dtype=jnp.int32) < quota,
+        episode_return=jnp.zeros((n,), jnp.float32),
+        started=jnp.asarray(min(n, quota), jnp.int32),
+        completed=zero_i,
+        steps=zero_i,
+        iterations=zero_i,
+        return_sum=jnp.zeros((), jnp.float32),
+        successes=zero_i,
+    )
+
+
+def _agent_step(
+    carry: _ChunkCarry,
+    starts: tuple[jax.Array, jax.Array],
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: AgentParams,
+    cfg: LearnerConfig,
+) -> _ChunkCarry:
+    """One batched step of one learner; an exact no-op once its chunk is complete."""
+    learner = carry.learner
+    n, quota = cfg.envs, cfg.record_every
+    num_actions = tables.neighbors.shape[1]
+    running = carry.completed < quota
+
+    start_index, n_start = starts
+    key, step_key = jax.random.split(learner.key)
+    draws = _step_draws(step_key, (n,), num_actions, n_start)
+    eps = epsilon_at(agent_params, learner.episodes, cfg.episodes)
+    lr = learning_rate_at(agent_params, learner.episodes, cfg.episodes, learner.q.dtype)
+
+    s = learner.env_state.vertex
+    q_s = learner.q[s]  # [n, A]
+    a = jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
+        q_s, draws.explore_u, draws.random_action, draws.tie_bits, eps
+    )
+    fresh = EnvState(vertex=start_index[draws.reset_rank], t=jnp.zeros((n,), jnp.int32))
+    stepped, tr = jax.vmap(step_to, in_axes=(None, 0, 0, None, 0))(
+        tables, learner.env_state, a, env_params, fresh
+    )
+    valid = carry.active
+    q = td_update(
+        learner.q, s, a, tr.reward, tr.next_obs, tr.terminated, valid, lr, agent_params.gamma
+    )
+
+    done = valid & (tr.terminated | tr.truncated)
+    keep_old = lambda new, old: jnp.where(valid, new, old)  # noqa: E731  idle envs do nothing
+    env_state = jax.tree.map(keep_old, stepped, learner.env_state)
+    episode_return = carry.episode_return + jnp.where(valid, tr.reward.astype(jnp.float32), 0.0)
+    return_sum = carry.return_sum + jnp.sum(jnp.where(done, episode_return, 0.0))
+    episode_return = jnp.where(done, 0.0, episode_return)
+    n_done = jnp.sum(done, dtype=jnp.int32)
+    # Only start new episodes while the chunk's quota is not yet started; lowest index first.
+    rank = jnp.cumsum(done, dtype=jnp.int32) - 1
+    restart = done & (rank < quota - carry.started)
+    n_valid = jnp.sum(valid, dtype=jnp.int32)
+
+    learner = LearnerState(
+        key=jnp.where(running, key, learner.key),
+        q=q,
+        env_state=env_state,
+        episodes=learner.episodes + n_done,
+        env_steps=learner.env_steps + n_valid,
+    )
+    return _ChunkCarry(
+        learner=learner,
+        active=(valid & ~done) | restart,
+        episode_return=episode_return,
+        started=carry.started + jnp.sum(restart, dtype=jnp.int32),
+        completed=carry.completed + n_done,
+        steps=carry.steps + n_valid,
+        iterations=carry.iterations + running.astype(jnp.int32),
+        return_sum=return_sum,
+        successes=carry.successes + jnp.sum(done & tr.success, dtype=jnp.int32),
+    )
+
+
+def _end_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> tuple[LearnerState, ChunkOutput]:
+    """Snapshot Q and the chunk's statistics."""
+    quota = jnp.float32(cfg.record_every)
+    q = carry.learner.q
+    stats = ChunkStats(
+        episodes=carry.learner.episodes,
+        steps=carry.steps,
+        iterations=carry.iterations,
+        mean_return=carry.return_sum / quota,
+        success_fraction=carry.successes.astype(jnp.float32) / quota,
+        finite=jnp.all(jnp.isfinite(q)),
+    )
+    return carry.learner, ChunkOutput(q=q, stats=stats)
+
+
+# ----------------------------------------------------------------------------- seeds batch
+
+
+@partial(jax.jit, static_argnames=("cfg",))
+def _init_learners(keys, tables, env_params, cfg, q_init):
+    """vmap of `_init_agent` over keys (and over q_init when it has a seed axis)."""
+    q_axis = None if q_init is None or q_init.ndim == 2 else 0
+    return jax.vmap(_init_agent, in_axes=(0, None, None, None, q_axis))(
+        keys, tables, env_params, cfg, q_init
+    )
+
+
+def init_learner(
+    keys: jax.Array,
+    tables: LevelTables,
+    env_params: EnvParams,
+    cfg: LearnerConfig,
+    q_init: jax.Array | None = None,
+) -> LearnerState:
+    """Initial state of `len(keys)` independent learners.
+
+    Args:
+      keys: typed PRNG keys [seeds] (`seed_keys([0, 1, ...])`) or a sequence of int seeds.
+      tables: the level (`env.make_tables`).
+      env_params: `EnvParams` shared by all seeds.
+      cfg: static `LearnerConfig`.
+      q_init: optional initial Q, [S, A] (shared) or [seeds, S, A] (e.g. `init_from_coarser`).
+
+    Returns:
+      LearnerState with a leading seed axis on every leaf.
+    """
+    if not (isinstance(keys, jax.Array) and jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)):
+        keys = seed_keys(list(keys))
+    if keys.ndim != 1:
+        raise ConfigError(f"keys must be a 1-D array of typed keys [seeds], got shape {keys.shape}")
+    shape = tuple(tables.neighbors.shape)
+    if q_init is not None:
+        q_init = jnp.asarray(q_init, cfg.q_dtype)
+        if q_init.shape not in (shape, (keys.shape[0], *shape)):
+            raise ConfigError(
+                f"q_init must have shape {shape} or {(keys.shape[0], *shape)}, got {q_init.shape}"
+            )
+    if int(jnp.sum(tables.start)) < 1:
+        raise ConfigError("tables.start holds no vertex")
+    return _init_learners(keys, tables, env_params, cfg, q_init)
+
+
+@partial(jax.jit, static_argnames=("cfg", "n_chunks"))
+def train_chunks(
+    state: LearnerState,
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: AgentParams,
+    cfg: LearnerConfig,
+    n_chunks: int,
+) -> tuple[LearnerState, ChunkOutput]:
+    """Train every learner of the batch for `n_chunks` chunks of `record_every` episodes.
+
+    One compiled call per (level shape, cfg, n_chunks); call it repeatedly with a small
+    `n_chunks` to update a progress bar between calls.
+
+    Args:
+      state: `LearnerState` with a leading seed axis (from `init_learner` or a previous call).
+      tables, env_params, agent_params: the level and the traced parameters (shared by seeds).
+      cfg: static `LearnerConfig`.
+      n_chunks: number of chunks to run in this call.
+
+    Returns:
+      (new state, ChunkOutput with q [seeds, n_chunks, S, A] and stats [seeds, n_chunks]).
+    """
+    agent_step = jax.vmap(
+        partial(_agent_step, starts=start_indices(tables), tables=tables, env_params=env_params,
+                agent_params=agent_params, cfg=cfg)
+    )
+
+    def chunk(learners: LearnerState, _):
+        carry = jax.vmap(partial(_begin_chunk, cfg=cfg))(learners)
+        carry = jax.lax.while_loop(
+            lambda c: jnp.any(c.completed < cfg.record_every), agent_step, carry
+        )
+        return jax.vmap(partial(_end_chunk, cfg=cfg))(carry)
+
+    state, out = jax.lax.scan(chunk, state, None, length=n_chunks)
+    return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
+
+
+def train_level(
+    keys: jax.Array,
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: AgentParams,
+    cfg: LearnerConfig,
+    q_init: jax.Array | None = None,
+    chunks_per_call: int | None = None,
+    callback: Callable[[int, ChunkOutput], None] | None = None,
+) -> tuple[LearnerState, ChunkOutput]:
+    """Train a level for all `cfg.num_chunks` chunks, `chunks_per_call` chunks per jitted call.
+
+    `callback(chunks_done, out)` runs on the host after every call (e.g. to advance a tqdm
+    bar); `chunks_per_call=None` runs the whole level in one call. A remainder call with
+    fewer chunks compiles once more. Raises FloatingPointError if Q becomes non-finite.
+
+    Returns:
+      (final state, ChunkOutput with q [seeds, R, S, A] and stats [seeds, R]).
+    """
+    total = cfg.num_chunks
+    per_call = total if chunks_per_call is None else int(chunks_per_call)
+    if per_call < 1:
+        raise ConfigError(f"chunks_per_call must be >= 1, got {chunks_per_call!r}")
+    state = init_learner(keys, tables, env_params, cfg, q_init)
+    outs, done = [], 0
+    while done < total:
+        k = min(per_call, total - done)
+        state, out = train_chunks(state, tables, env_params, agent_params, cfg, k)
+        done += k
+        if not bool(jnp.all(out.stats.finite)):
+            raise FloatingPointError(f"Q became non-finite by chunk {done} of {total}")
+        outs.append(out)
+        if callback is not None:
+            callback(done, out)
+    out = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *outs)
+    return state, out
+
+
+def init_from_coarser(q_coarse: jax.Array, fine_to_coarse_index: jax.Array) -> jax.Array:
+    """Initial fine-level Q: the coarse Q rows at each fine vertex's nearest coarse vertex.
+
+    Args:
+      q_coarse: [..., S_coarse, A] (leading axes, e.g. seeds, are kept).
+      fine_to_coarse_index: int32[S_fine] nearest (or coinciding) coarse vertex.
+
+    Returns:
+      [..., S_fine, A].
+    """
+    return jnp.take(q_coarse, jnp.asarray(fine_to_coarse_index, jnp.int32), axis=-2)

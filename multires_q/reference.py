@@ -1,0 +1,197 @@
+"""Plain NumPy loop of the learner in `qlearning.py` with `num_envs = 1` (the paper's algorithm).
+
+Two uses:
+- speed baseline for the benchmark, with its own NumPy random generator (`seed=`);
+- correctness reference: given a JAX `key=` it replays the JAX learner's random stream
+  (same key splits, same `qlearning._step_draws`, same schedules, evaluated eagerly), so the
+  Q tables after N episodes must match the JAX learner with `num_envs = 1` exactly.
+
+Same rules as the JAX learner: epsilon-greedy with random argmax ties, Eq. 1 update in the
+Q dtype, Eq. 13 reward in the c_l dtype, a boundary step terminal with reward
+0 + boundary_penalty and the state kept, the step cap truncating (bootstrapped), epsilon and
+the learning rate scheduled on the completed-episode count, a snapshot every
+`record_every` completed episodes.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from multires_q.env import EnvParams, LevelTables
+from multires_q.errors import ConfigError
+from multires_q.qlearning import (
+    AgentParams,
+    _first_ranks,
+    _step_draws,
+    epsilon_at,
+    learning_rate_at,
+)
+
+
+class ReferenceResult(NamedTuple):
+    """Output of `train_reference` (R = episodes / record_every)."""
+
+    q: np.ndarray  # [R, S, A] snapshot after every record_every episodes
+    steps: np.ndarray  # int64[R] environment steps per chunk
+    mean_return: np.ndarray  # float64[R] mean undiscounted return per chunk
+    success_fraction: np.ndarray  # float64[R]
+    env_steps: int
+
+
+@partial(jax.jit, static_argnames=("num_actions",))
+def _jax_step_draws(key, num_actions, n_start):
+    """Jitted `_step_draws` for one environment (replay mode)."""
+    key, step_key = jax.random.split(key)
+    d = _step_draws(step_key, (1,), num_actions, n_start)
+    return key, d.explore_u[0], d.random_action[0], d.tie_bits[0], d.reset_rank[0]
+
+
+@partial(jax.jit, static_argnames=("episodes",))
+def _jax_schedules(params, count, episodes):
+    """Jitted epsilon and learning rate at a completed-episode count (replay mode)."""
+    return epsilon_at(params, count, episodes), learning_rate_at(params, count, episodes)
+
+
+@jax.jit
+def _jax_first_rank(key, n_start):
+    """The first reset of a one-environment learner (mirrors `qlearning._init_agent`)."""
+    key, reset_key = jax.random.split(key)
+    return key, _first_ranks(reset_key, 1, n_start)[0]
+
+
+def train_reference(
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: AgentParams,
+    *,
+    episodes: int,
+    record_every: int,
+    seed: int = 0,
+    key: jax.Array | None = None,
+    q_init: np.ndarray | None = None,
+    q_dtype=np.float32,
+) -> ReferenceResult:
+    """Train one Q table for `episodes` episodes with a plain Python/NumPy loop.
+
+    Args:
+      tables: the level (NumPy or JAX arrays).
+      env_params, agent_params: as for the JAX learner.
+      episodes, record_every: episode budget and snapshot interval.
+      seed: NumPy generator seed (used when `key` is None).
+      key: a JAX key to replay the JAX learner's random stream (num_envs = 1) instead.
+      q_init: optional initial table [S, A].
+      q_dtype: the table's dtype (float32 like the JAX default).
+
+    Returns:
+      ReferenceResult.
+    """
+    if episodes < 1 or record_every < 1 or episodes % record_every:
+        raise ConfigError(
+            f"episodes ({episodes}) must be a positive multiple of record_every ({record_every})"
+        )
+    cl = np.asarray(tables.cl)
+    goal = np.asarray(tables.goal, bool)
+    neighbors = np.asarray(tables.neighbors, np.int64)
+    start_index = np.flatnonzero(np.asarray(tables.start))
+    n_start = len(start_index)
+    num_states, num_actions = neighbors.shape
+    if q_init is None:
+        q = np.zeros((num_states, num_actions), q_dtype)
+    else:
+        q = np.array(q_init, q_dtype)
+    f = np.dtype(q_dtype).type
+    c = cl.dtype.type
+    g = c(env_params.goal)
+    penalty = c(env_params.boundary_penalty)
+    gamma = f(agent_params.gamma)
+    max_steps = int(env_params.max_steps)
+    replay = key is not None
+    rng = None if replay else np.random.default_rng(seed)
+
+    def schedules(count):
+        """(epsilon, learning rate) after `count` completed episodes."""
+        if replay:
+            eps, lr = _jax_schedules(agent_params, jnp.int32(count), episodes)
+            return np.float32(eps), f(lr)
+        frac = 1.0 - min(count, episodes) / episodes
+        eps = agent_params.eps_end + (agent_params.eps_start - agent_params.eps_end) * frac
+        if agent_params.learning_rate_end is None:
+            lr = agent_params.learning_rate
+        else:
+            lr = agent_params.learning_rate_end + (
+                agent_params.learning_rate - agent_params.learning_rate_end) * frac
+        return np.float32(eps), f(lr)
+
+    if replay:
+        key, rank = _jax_first_rank(key, jnp.int32(n_start))
+        vertex = int(start_index[int(rank)])
+    else:
+        vertex = int(start_index[rng.integers(n_start)])
+
+    snapshots, chunk_steps, chunk_return, chunk_success = [], [], [], []
+    done_episodes, total_steps = 0, 0
+    while done_episodes < episodes:
+        steps = successes = 0
+        return_sum = 0.0
+        for _ in range(record_every):
+            eps, lr = schedules(done_episodes)
+            t, ep_return = 0, 0.0
+            while True:
+                if replay:
+                    key, explore_u, random_action, tie_bits, reset_rank = _jax_step_draws(
+                        key, num_actions, jnp.int32(n_start))
+                    explore_u, random_action = np.float32(explore_u), int(random_action)
+                    tie_bits, reset_rank = int(tie_bits), int(reset_rank)
+                else:
+                    explore_u = np.float32(rng.random())
+                    random_action = int(rng.integers(num_actions))
+                    tie_bits = int(rng.integers(2**32))
+                    reset_rank = None
+                q_s = q[vertex]
+                if explore_u < eps:
+                    action = random_action
+                else:
+                    tied = np.flatnonzero(q_s == q_s.max())
+                    action = int(tied[tie_bits % len(tied)]) if len(tied) else 0
+                target_vertex = neighbors[vertex, action]
+                blocked = target_vertex < 0
+                nxt = vertex if blocked else int(target_vertex)
+                if blocked:
+                    reward = c(0) + penalty
+                else:
+                    reward = np.abs(g - cl[vertex]) - np.abs(g - cl[nxt])  # Eq. 13
+                reached = (not blocked) and bool(goal[nxt])
+                terminated = blocked or reached
+                t += 1
+                truncated = (not terminated) and t >= max_steps
+                bootstrap = f(0) if terminated else q[nxt].max()
+                delta = (f(reward) + gamma * bootstrap) - q[vertex, action]  # Eq. 1
+                q[vertex, action] = q[vertex, action] + lr * delta
+                ep_return += float(np.float32(reward))
+                steps += 1
+                if terminated or truncated:
+                    if reset_rank is None:
+                        reset_rank = int(rng.integers(n_start))
+                    vertex = int(start_index[reset_rank])
+                    break
+                vertex = nxt
+            done_episodes += 1
+            successes += int(reached)
+            return_sum += ep_return
+        snapshots.append(q.copy())
+        chunk_steps.append(steps)
+        chunk_return.append(return_sum / record_every)
+        chunk_success.append(successes / record_every)
+        total_steps += steps
+    return ReferenceResult(
+        q=np.stack(snapshots),
+        steps=np.asarray(chunk_steps, np.int64),
+        mean_return=np.asarray(chunk_return),
+        success_fraction=np.asarray(chunk_success),
+        env_steps=total_steps,
+    )

@@ -1,0 +1,274 @@
+"""Tests of the batched Q-learner: exact TD maths, known Q*, episode counting, seeds, reference."""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # as the package does; dtypes below stay explicit
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from multires_q import env as E  # noqa: E402
+from multires_q import qlearning as QL  # noqa: E402
+from multires_q.errors import ConfigError  # noqa: E402
+from multires_q.reference import train_reference  # noqa: E402
+
+
+def box_level(nx, ny, goal_row, goal_value=0.5):
+    """A 2-D box grid, c_l rising linearly with the second axis, pseudo-goals on one row."""
+    ij = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), -1).reshape(-1, 2)
+    neighbors = np.empty((nx * ny, 4), np.int32)
+    for axis in range(2):
+        for k, sign in enumerate((1, -1)):
+            t = ij.copy()
+            t[:, axis] += sign
+            inside = (t[:, 0] >= 0) & (t[:, 0] < nx) & (t[:, 1] >= 0) & (t[:, 1] < ny)
+            neighbors[:, 2 * axis + k] = np.where(inside, t[:, 0] * ny + t[:, 1], E.LEAVES_DOMAIN)
+    cl = goal_value * ij[:, 1] / goal_row
+    tables = E.make_tables(cl, ij[:, 1] == goal_row, np.ones(nx * ny, bool), neighbors)
+    return tables, ij
+
+
+def chain_level(length):
+    """1-D chain 0..L-1 (action 0 = +1, action 1 = -1), goal at the right end, c_l = i / (L-1)."""
+    idx = np.arange(length)
+    right = np.where(idx + 1 < length, idx + 1, -2)
+    neighbors = np.stack([right, np.where(idx > 0, idx - 1, -2)], 1)
+    goal = idx == length - 1
+    return E.make_tables(idx / (length - 1), goal, np.ones(length, bool), neighbors)
+
+
+def q_star(tables, params, gamma, iters=500):
+    """Q* by value iteration on the deterministic level (terminal: goal or blocked step)."""
+    cl = np.asarray(tables.cl, np.float64)
+    nb = np.asarray(tables.neighbors)
+    goal = np.asarray(tables.goal)
+    g = params.goal
+    q = np.zeros(nb.shape)
+    for _ in range(iters):
+        v = q.max(1)
+        blocked = nb < 0
+        nxt = np.where(blocked, np.arange(len(cl))[:, None], nb)
+        eq13 = np.abs(g - cl)[:, None] - np.abs(g - cl[nxt])
+        r = np.where(blocked, params.boundary_penalty, eq13)
+        terminal = blocked | goal[nxt]
+        q = r + gamma * np.where(terminal, 0.0, v[nxt])
+    return q
+
+
+def test_hand_computed_td_update():
+    q = jnp.array([[1.0, 2.0], [3.0, 5.0]], jnp.float32)
+    one = lambda x, dt=jnp.int32: jnp.array([x], dt)  # noqa: E731
+    new = QL.td_update(q, one(0), one(1), one(0.5, jnp.float32), one(1), one(False, bool),
+                       one(True, bool), 0.5, 0.9)
+    # delta = 0.5 + 0.9 * max(3, 5) - 2 = 3.0; Q[0, 1] = 2 + 0.5 * 3 = 3.5
+    np.testing.assert_array_equal(np.asarray(new), [[1.0, 3.5], [3.0, 5.0]])
+
+
+def test_terminated_does_not_bootstrap_but_truncated_does():
+    q = jnp.array([[0.0, 0.0], [4.0, 2.0]], jnp.float32)
+    s, a, nxt = (jnp.zeros(1, jnp.int32),) * 2 + (jnp.ones(1, jnp.int32),)
+    r = jnp.ones(1, jnp.float32)
+    valid = jnp.ones(1, bool)
+    terminal = QL.td_update(q, s, a, r, nxt, jnp.ones(1, bool), valid, 1.0, 0.5)
+    truncated = QL.td_update(q, s, a, r, nxt, jnp.zeros(1, bool), valid, 1.0, 0.5)
+    assert float(terminal[0, 0]) == 1.0  # r only
+    assert float(truncated[0, 0]) == 1.0 + 0.5 * 4.0  # r + gamma max Q(s')
+
+
+def test_duplicate_pairs_in_a_batch_move_q_by_the_mean_td_error():
+    q = jnp.zeros((3, 2), jnp.float32)
+    s = jnp.array([0, 0, 0, 2, 1], jnp.int32)
+    a = jnp.array([1, 1, 1, 0, 0], jnp.int32)
+    r = jnp.array([1.0, 2.0, 6.0, 4.0, 100.0], jnp.float32)
+    term = jnp.ones(5, bool)
+    valid = jnp.array([True, True, True, True, False])
+    new = np.asarray(QL.td_update(q, s, a, r, s, term, valid, 0.5, 0.9))
+    expected = np.zeros((3, 2), np.float32)
+    expected[0, 1] = 0.5 * (1 + 2 + 6) / 3  # mean of the three deltas from the pre-update table
+    expected[2, 0] = 0.5 * 4.0
+    np.testing.assert_allclose(new, expected, rtol=1e-6)  # the invalid entry changed nothing
+
+
+def test_argmax_ties_are_broken_at_random_not_by_action_order():
+    q_s = jnp.array([1.0, 3.0, 3.0, 0.0], jnp.float32)
+    tie_bits = jax.random.bits(jax.random.key(0), (4000,), jnp.uint32)
+    actions = np.asarray(jax.vmap(QL.greedy_action, in_axes=(None, 0))(q_s, tie_bits))
+    counts = np.bincount(actions, minlength=4)
+    assert counts[0] == counts[3] == 0
+    assert 1800 < counts[1] < 2200 and 1800 < counts[2] < 2200
+
+
+def test_learner_converges_to_value_iteration_q_star_on_a_chain():
+    tables = chain_level(6)
+    env_params = E.EnvParams(goal=0.6, max_steps=30)
+    agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
+    cfg = QL.LearnerConfig(num_envs=8, episodes=1200, record_every=400)
+    _, out = QL.train_level([0], tables, env_params, agent, cfg)
+    learned = np.asarray(out.q[0, -1])
+    expected = q_star(tables, env_params, 0.9)
+    non_goal = ~np.asarray(tables.goal)
+    np.testing.assert_allclose(learned[non_goal], expected[non_goal], atol=1e-5)
+    assert np.asarray(out.stats.finite).all()
+
+
+@pytest.mark.parametrize("num_envs", [1, 7, 64])
+def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs):
+    # One-step episodes: every action from a start reaches a goal or leaves the domain,
+    # so the steps of a chunk count its episodes independently of the learner's counters.
+    neighbors = np.array([[1, -2], [1, 1], [-2, 1]], np.int32)
+    tables = E.make_tables([0.0, 1.0, 0.5], [False, True, False], [True] * 3, neighbors)
+    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=300, record_every=100)
+    env_params = E.EnvParams(goal=1.0, max_steps=5)
+    _, out = QL.train_level([0, 1], tables, env_params, QL.AgentParams(), cfg)
+    np.testing.assert_array_equal(out.stats.steps, 100)
+    np.testing.assert_array_equal(out.stats.episodes, [[100, 200, 300]] * 2)
+    np.testing.assert_array_equal(out.stats.iterations, -(-100 // min(num_envs, 100)))
+
+
+@pytest.mark.parametrize("num_envs", [1, 7, 64])
+def test_episode_count_is_exact_with_episodes_of_random_length(num_envs):
+    tables, _ = box_level(6, 7, goal_row=4)
+    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=150, record_every=50)
+    state, out = QL.train_level([3], tables, E.EnvParams(goal=0.5, max_steps=40),
+                                QL.AgentParams(), cfg, chunks_per_call=2)
+    np.testing.assert_array_equal(out.stats.episodes[0], [50, 100, 150])
+    assert int(state.episodes[0]) == 150
+    assert int(state.env_steps[0]) == int(out.stats.steps.sum())
+    assert out.q.shape == (1, 3, 42, 4)
+
+
+def _small_run(seeds, num_envs=5):
+    tables, _ = box_level(5, 6, goal_row=3)
+    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=60, record_every=20)
+    return QL.train_level(seeds, tables, E.EnvParams(goal=0.5, max_steps=25), QL.AgentParams(), cfg)
+
+
+def test_same_seed_gives_identical_tables_and_curves():
+    _, a = _small_run([4])
+    _, b = _small_run([4])
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+def test_seed_inside_a_vmapped_batch_equals_a_single_run_bitwise():
+    _, batch = _small_run([3, 4, 9])
+    _, single = _small_run([4])
+    for x, y in zip(jax.tree.leaves(batch), jax.tree.leaves(single), strict=True):
+        np.testing.assert_array_equal(np.asarray(x)[1], np.asarray(y)[0])
+
+
+def test_different_seeds_give_different_tables():
+    _, out = _small_run([0, 1])
+    assert not np.array_equal(out.q[0], out.q[1])
+
+
+def test_one_env_matches_the_numpy_reference_step_for_step():
+    tables, _ = box_level(5, 6, goal_row=3)
+    env_params = E.EnvParams(goal=0.5, boundary_penalty=-0.25, max_steps=12)
+    agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
+    cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10)
+    _, out = QL.train_level([11], tables, env_params, agent, cfg)
+    ref = train_reference(tables, env_params, agent, episodes=40, record_every=10,
+                          key=jax.random.key(11))
+    # Same trajectories (step counts, successes) and the same tables up to float32 rounding:
+    # XLA may fuse a multiply-add (one rounding) where NumPy rounds twice.
+    np.testing.assert_array_equal(np.asarray(out.stats.steps[0]), ref.steps)
+    np.testing.assert_allclose(np.asarray(out.q[0]), ref.q, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(out.stats.success_fraction[0]), ref.success_fraction)
+    assert np.abs(ref.q).max() > 0  # it learned something, so the comparison is not vacuous
+
+
+def test_numpy_reference_with_its_own_generator_learns_the_chain():
+    tables = chain_level(5)
+    env_params = E.EnvParams(goal=0.5, max_steps=20)
+    agent = QL.AgentParams(eps_start=1.0, eps_end=1.0)
+    ref = train_reference(tables, env_params, agent, episodes=600, record_every=300, seed=0)
+    non_goal = ~np.asarray(tables.goal)
+    np.testing.assert_allclose(ref.q[-1][non_goal], q_star(tables, env_params, 0.9)[non_goal],
+                               atol=1e-5)
+
+
+def test_non_finite_q_is_flagged_and_train_level_raises():
+    tables = chain_level(4)
+    q_init = np.zeros((4, 2), np.float32)
+    q_init[0, 0] = np.nan
+    cfg = QL.LearnerConfig(num_envs=2, episodes=10, record_every=10)
+    state = QL.init_learner([0], tables, E.EnvParams(max_steps=10), cfg, q_init)
+    _, out = QL.train_chunks(state, tables, E.EnvParams(max_steps=10), QL.AgentParams(), cfg, 1)
+    assert not bool(out.stats.finite[0, 0])
+    with pytest.raises(FloatingPointError):
+        QL.train_level([0], tables, E.EnvParams(max_steps=10), QL.AgentParams(), cfg, q_init)
+
+
+def test_train_chunks_compiles_once_per_level_shape():
+    tables, _ = box_level(4, 5, goal_row=2)
+    cfg = QL.LearnerConfig(num_envs=3, episodes=20, record_every=10)
+    env_params = E.EnvParams(goal=0.5, max_steps=10)
+    state = QL.init_learner([0, 1], tables, env_params, cfg)
+    state, _ = QL.train_chunks(state, tables, env_params, QL.AgentParams(), cfg, 1)
+    before = QL.train_chunks._cache_size()
+    other, _ = box_level(4, 5, goal_row=3)  # same shapes, other contents and parameters
+    QL.train_chunks(state, other, env_params._replace(goal=0.7), QL.AgentParams(gamma=0.8), cfg, 1)
+    assert QL.train_chunks._cache_size() == before
+
+
+def test_epsilon_anneals_linearly_over_the_level_episodes():
+    params = QL.AgentParams()
+    eps = [float(QL.epsilon_at(params, jnp.int32(e), 5000)) for e in (0, 2500, 5000, 9000)]
+    np.testing.assert_allclose(eps, [1.0, 0.525, 0.05, 0.05], rtol=1e-6)
+    assert float(QL.learning_rate_at(params, jnp.int32(4000), 5000)) == 0.5
+
+
+def test_init_from_coarser_gathers_nearest_coarse_rows():
+    q_coarse = jnp.arange(2 * 3 * 2, dtype=jnp.float32).reshape(2, 3, 2)  # [seeds, S_c, A]
+    fine = QL.init_from_coarser(q_coarse, np.array([2, 2, 0, 1]))
+    assert fine.shape == (2, 4, 2)
+    np.testing.assert_array_equal(fine[1, 0], q_coarse[1, 2])
+    np.testing.assert_array_equal(fine[0, 2], q_coarse[0, 0])
+
+
+def test_bad_settings_are_rejected_eagerly():
+    with pytest.raises(ConfigError, match="record_every"):
+        QL.LearnerConfig(episodes=5000, record_every=300)
+    with pytest.raises(ConfigError, match="num_envs"):
+        QL.LearnerConfig(num_envs=0)
+    tables = chain_level(4)
+    with pytest.raises(ConfigError, match="q_init"):
+        QL.init_learner([0], tables, E.EnvParams(), QL.LearnerConfig(episodes=200),
+                        np.zeros((3, 2)))
+
+
+def test_padding_a_level_changes_no_learning_result():
+    tables, _ = box_level(5, 6, goal_row=3)
+    cfg = QL.LearnerConfig(num_envs=4, episodes=40, record_every=20)
+    env_params = E.EnvParams(goal=0.5, max_steps=20)
+    _, plain = QL.train_level([2], tables, env_params, QL.AgentParams(), cfg)
+    _, padded = QL.train_level([2], E.pad_tables(tables, 50), env_params, QL.AgentParams(), cfg)
+    np.testing.assert_array_equal(padded.q[..., :30, :], plain.q)
+    np.testing.assert_array_equal(padded.q[..., 30:, :], 0.0)
+    np.testing.assert_array_equal(padded.stats.steps, plain.stats.steps)
+
+
+def test_all_tied_actions_are_chosen_uniformly():
+    tie_bits = jax.random.bits(jax.random.key(1), (4000,), jnp.uint32)
+    actions = np.asarray(jax.vmap(QL.greedy_action, in_axes=(None, 0))(jnp.zeros(4), tie_bits))
+    assert np.all(np.abs(np.bincount(actions, minlength=4) - 1000) < 120)
+
+
+@pytest.mark.parametrize("batch", [9, 300])  # all-pairs and sort-based duplicate counting
+def test_duplicate_averaging_matches_a_numpy_group_mean(batch):
+    rng = np.random.default_rng(batch)
+    s = rng.integers(0, 4, batch).astype(np.int32)
+    a = rng.integers(0, 2, batch).astype(np.int32)
+    r = rng.normal(size=batch).astype(np.float32)
+    valid = rng.random(batch) < 0.8
+    new = QL.td_update(jnp.zeros((4, 2), jnp.float32), jnp.asarray(s), jnp.asarray(a),
+                       jnp.asarray(r), jnp.asarray(s), jnp.ones(batch, bool), jnp.asarray(valid),
+                       0.5, 0.9)
+    expected = np.zeros((4, 2))
+    for i in range(4):
+        for j in range(2):
+            pick = valid & (s == i) & (a == j)
+            expected[i, j] = 0.5 * r[pick].mean() if pick.any() else 0.0
+    np.testing.assert_allclose(np.asarray(new), expected, rtol=1e-5, atol=1e-6)
