@@ -1,0 +1,121 @@
+"""On-disk cache of lift tables, keyed by everything that changes the answer, validated on load."""
+
+import hashlib
+import json
+import os
+import tempfile
+import warnings
+from typing import NamedTuple
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+from multires_q import panel  # noqa: E402
+from multires_q.errors import ConfigError  # noqa: E402
+
+CACHE_FORMAT = "multires_q-lift-table/v1"
+
+
+class CachedTable(NamedTuple):
+    """A lift table and where it came from."""
+
+    cl: np.ndarray  # [K] float64
+    hit: bool  # True when read from a valid cache file
+    path: str  # the cache file
+
+
+_ANSWER_SETTINGS = ("n_panels", "order", "closed_te")
+_OTHER_SETTINGS = ("chunk", "workers")
+
+
+def _answer_settings(settings):
+    """The settings that change the numbers (chunk and workers do not); rejects unknown ones."""
+    unknown = set(settings) - set(_ANSWER_SETTINGS) - set(_OTHER_SETTINGS)
+    if unknown:
+        raise ConfigError(f"unknown lift_table setting(s) {sorted(unknown)}")
+    return {k: v for k, v in settings.items() if k in _ANSWER_SETTINGS}
+
+
+def cache_key(points, **settings):
+    """Hex digest of the points' exact bytes and every setting that changes the numbers."""
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    meta = panel.method_description(**_answer_settings(settings))
+    h = hashlib.sha256()
+    h.update(CACHE_FORMAT.encode())
+    h.update(json.dumps(meta, sort_keys=True).encode())
+    h.update(str(pts.shape).encode())
+    h.update(pts.tobytes())
+    return h.hexdigest()
+
+
+def _load_valid(path, key, k):
+    """The cached c_l if the file is readable, matches key and shape, and is finite; else None."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            stored_key = str(data["key"])
+            cl = np.array(data["cl"], dtype=np.float64)
+    except Exception as exc:  # corrupt, truncated, missing fields
+        warnings.warn(f"lift-table cache {path} is unreadable ({exc!r}); recomputing", stacklevel=3)
+        return None
+    if stored_key != key:
+        warnings.warn(f"lift-table cache {path} has a mismatched key; recomputing", stacklevel=3)
+        return None
+    if cl.shape != (k,) or not np.all(np.isfinite(cl)):
+        warnings.warn(
+            f"lift-table cache {path} has shape {cl.shape} (want ({k},)) or non-finite values; "
+            "recomputing",
+            stacklevel=3,
+        )
+        return None
+    return cl
+
+
+def _save_atomic(path, **arrays):
+    """Write an .npz via a temporary file in the same directory and os.replace."""
+    directory = os.path.dirname(path)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=directory)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def cached_lift_table_info(points, *, cache_dir, **settings):
+    """Like `cached_lift_table`, returning CachedTable(cl, hit, path)."""
+    if cache_dir is None or not str(cache_dir):
+        raise ConfigError(f"cache_dir must be a directory path, got {cache_dir!r}")
+    pts = panel._validate_points(points)
+    key = cache_key(pts, **settings)
+    os.makedirs(cache_dir, exist_ok=True)
+    path = os.path.join(os.fspath(cache_dir), f"lift-{key[:32]}.npz")
+    if os.path.exists(path):
+        cl = _load_valid(path, key, len(pts))
+        if cl is not None:
+            return CachedTable(cl, True, path)
+    cl = panel.lift_table(pts, **settings)
+    meta = json.dumps(panel.method_description(**_answer_settings(settings)), sort_keys=True)
+    _save_atomic(path, key=np.array(key), meta=np.array(meta), points=pts, cl=cl)
+    return CachedTable(cl, False, path)
+
+
+def cached_lift_table(points, *, cache_dir, **settings):
+    """`panel.lift_table(points, **settings)`, solved once and reused across runs.
+
+    Args:
+      points: [K, 4] array of (t %, m %, p, alpha_deg).
+      cache_dir: directory for the .npz files (created if missing).
+      **settings: n_panels, order, closed_te (part of the key); chunk, workers (not).
+
+    Returns:
+      np.ndarray [K] float64 of c_l.
+    """
+    return cached_lift_table_info(points, cache_dir=cache_dir, **settings).cl

@@ -1,0 +1,244 @@
+"""Doublet panel solver against exact answers and an independent (Hess-Smith) reference."""
+
+import itertools
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import chex  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from multires_q import panel  # noqa: E402
+from multires_q.airfoil import naca4_nodes  # noqa: E402
+from multires_q.errors import ConfigError  # noqa: E402
+
+GOAL_BAND = 0.002  # the paper's final goal band: the accuracy the default method must meet
+
+
+def hess_smith_cl(nodes, alpha_deg, chord=1.0):
+    """Independent reference: constant sources + uniform vorticity (Hess-Smith), plain NumPy."""
+    nodes = np.asarray(nodes, dtype=np.float64)
+    a, b = nodes[:-1], nodes[1:]
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    cs, sn = d[:, 0] / length, d[:, 1] / length
+    mid = 0.5 * (a + b)
+    n = len(mid)
+    ra, rb = a[None] - mid[:, None], b[None] - mid[:, None]
+    cross = ra[..., 0] * rb[..., 1] - ra[..., 1] * rb[..., 0]
+    angle = np.arctan2(cross, np.sum(ra * rb, axis=-1))
+    np.fill_diagonal(angle, np.pi)  # own panel, limit from outside
+    logr = np.log(np.hypot(ra[..., 0], ra[..., 1]) / np.hypot(rb[..., 0], rb[..., 1]))
+    np.fill_diagonal(logr, 0.0)
+    u, v = logr / (2 * np.pi), angle / (2 * np.pi)  # unit source panel, panel-local frame
+
+    def project(ul, vl):  # local -> global -> (tangent_i, outward normal_i)
+        gx, gy = ul * cs[None] - vl * sn[None], ul * sn[None] + vl * cs[None]
+        return gx * cs[:, None] + gy * sn[:, None], -gx * sn[:, None] + gy * cs[:, None]
+
+    src_t, src_n = project(u, v)
+    vor_t, vor_n = project(v, -u)  # clockwise unit vortex sheet
+    ua, va = np.cos(np.deg2rad(alpha_deg)), np.sin(np.deg2rad(alpha_deg))
+    m, rhs = np.zeros((n + 1, n + 1)), np.zeros(n + 1)
+    m[:n, :n], m[:n, n], rhs[:n] = src_n, vor_n.sum(1), ua * sn - va * cs
+    # Kutta: equal and opposite tangential velocity on the two TE panels.
+    m[n, :n], m[n, n] = src_t[0] + src_t[-1], vor_t[0].sum() + vor_t[-1].sum()
+    rhs[n] = -((ua * cs[0] + va * sn[0]) + (ua * cs[-1] + va * sn[-1]))
+    gamma = np.linalg.solve(m, rhs)[n]
+    return 2.0 * gamma * length.sum() / chord
+
+
+def hess_smith_reference(t, m, p, alpha, n=800):
+    """Hess-Smith at n and 2n panels, extrapolated with its measured first-order convergence."""
+    c1 = hess_smith_cl(naca4_nodes(t, m, p, n), alpha)
+    c2 = hess_smith_cl(naca4_nodes(t, m, p, 2 * n), alpha)
+    return 2 * c2 - c1
+
+
+_solve = jax.jit(panel.solve_airfoil, static_argnames=("n_panels", "closed_te"))
+
+
+def doublet_reference(t, m, p, alpha):
+    """The doublet solver at 640 and 1280 panels, Richardson with its asymptotic order 1.8."""
+    c1 = float(_solve(t, m, p, alpha, n_panels=640).cl)
+    c2 = float(_solve(t, m, p, alpha, n_panels=1280).cl)
+    return panel.richardson(c1, c2, 2.0, 1.8)
+
+
+def karman_trefftz(zeta_c, n, n_panels, b=1.0):
+    """Nodes (clockwise from lower TE), circle radius R, beta and circle angles of a K-T section."""
+    radius = abs(b - zeta_c)
+    beta = np.arctan2(zeta_c.imag, b - zeta_c.real)
+    theta = -beta - np.linspace(0.0, 2 * np.pi, n_panels + 1)  # clockwise from the TE
+    zeta = zeta_c + radius * np.exp(1j * theta)
+    zeta[0] = zeta[-1] = b
+    w = (zeta - b) / (zeta + b)
+    z = n * b * (1 + w**n) / (1 - w**n)
+    return np.stack([z.real, z.imag], axis=-1), radius, beta, theta
+
+
+def karman_trefftz_cp(zeta_c, n, theta, alpha, b=1.0):
+    """Exact surface Cp at circle angles theta (complex velocity on the circle / dz/dzeta)."""
+    radius = abs(b - zeta_c)
+    beta = np.arctan2(zeta_c.imag, b - zeta_c.real)
+    gamma = 4 * np.pi * radius * np.sin(alpha + beta)
+    zp = radius * np.exp(1j * theta)
+    dw = (
+        np.exp(-1j * alpha) - radius**2 * np.exp(1j * alpha) / zp**2 + 1j * gamma / (2 * np.pi * zp)
+    )
+    zeta = zeta_c + zp
+    w = (zeta - b) / (zeta + b)
+    dz = 2 * n**2 * b * w ** (n - 1) / (1 - w**n) ** 2 * 2 * b / (zeta + b) ** 2
+    return 1.0 - np.abs(dw / dz) ** 2
+
+
+@pytest.mark.parametrize(
+    "zeta_c, chord, cl_exact",
+    [(-0.1 + 0j, 3.840339, 0.502166), (-0.08 + 0.08j, 3.827398, 1.018746)],
+)
+def test_karman_trefftz_lift_and_pressure_match_closed_form(zeta_c, chord, cl_exact):
+    alpha = np.deg2rad(4.0)
+    fine = karman_trefftz(zeta_c, 1.9, 200_000)[0][:, 0]
+    c = fine.max() - fine.min()  # chord of the exact section (x extent)
+    assert c == pytest.approx(chord, abs=2e-6)  # the section we meant to build
+    errors = []
+    for n_panels in (200, 400):
+        nodes, radius, beta, theta = karman_trefftz(zeta_c, 1.9, n_panels)
+        exact = 8 * np.pi * radius * np.sin(alpha + beta) / c
+        assert exact == pytest.approx(cl_exact, abs=1e-6)
+        sol = jax.jit(panel.solve_nodes)(jnp.asarray(nodes), 4.0, c)
+        errors.append(abs(float(sol.cl) - exact))
+    # Constant doublets converge at order ~1.8: 0.1 % at 400 panels; halving N quarters it roughly.
+    assert errors[1] < 1e-3 * cl_exact
+    assert errors[0] / errors[1] > 2.5
+    # Cp away from the TE (x within the front 90 % of the chord), at the panel-midpoint angles.
+    theta_mid = 0.5 * (theta[:-1] + theta[1:])
+    cp_exact = karman_trefftz_cp(zeta_c, 1.9, theta_mid, alpha)
+    x_mid = np.asarray(sol.x_mid)
+    keep = x_mid < fine.min() + 0.9 * c
+    np.testing.assert_allclose(np.asarray(sol.cp)[keep], cp_exact[keep], atol=0.02)
+    assert float(sol.cl_pressure) == pytest.approx(float(sol.cl), rel=2e-3)
+
+
+def test_symmetric_airfoil_has_no_lift_at_zero_alpha():
+    for t in (10.0, 18.0):
+        assert abs(float(panel.lift_coefficient(t, 0.0, 0.4, 0.0))) < 1e-12
+        assert abs(float(_solve(t, 0.0, 0.4, 0.0, n_panels=100).cl)) < 1e-12
+
+
+def test_lift_is_linear_in_alpha_with_thin_section_slope():
+    alphas = np.array([-2.0, 0.0, 2.0])
+    cl = panel.lift_coefficient(6.0, 0.0, 0.4, alphas)
+    slope = (cl[2] - cl[0]) / np.deg2rad(4.0)
+    assert slope == pytest.approx(2 * np.pi * (1 + 0.77 * 0.06), rel=0.01)
+    assert cl[2] == pytest.approx(-cl[0], abs=1e-10)  # odd in alpha for a symmetric section
+    # Positive camber gives positive lift at zero alpha; c_m about c/4 is nose-down.
+    sol = _solve(12.0, 2.0, 0.4, 0.0, n_panels=200)
+    assert float(sol.cl) > 0.2
+    assert -0.07 < float(sol.cm_c4) < -0.04  # thin-airfoil theory: -0.053 for NACA 2412
+    assert float(sol.cl_pressure) == pytest.approx(float(sol.cl), rel=1e-2)
+
+
+def test_measured_convergence_order_is_about_1_8():
+    t, m, p, a = 14.0, 3.0, 0.4, 2.0
+    ref = doublet_reference(t, m, p, a)
+    ns = np.array([80, 160, 320])
+    err = np.array([abs(float(_solve(t, m, p, a, n_panels=int(n)).cl) - ref) for n in ns])
+    order = -np.polyfit(np.log(ns), np.log(err), 1)[0]
+    assert 1.5 < order < 2.1
+
+
+def test_doublet_reference_agrees_with_independent_hess_smith_solver():
+    for point in [(18.0, 5.0, 0.6, -3.0), (12.0, 0.0, 0.4, 4.0)]:
+        assert doublet_reference(*point) == pytest.approx(hess_smith_reference(*point), abs=1e-4)
+
+
+@pytest.mark.parametrize("point", [(10.0, 5.0, 0.6, 5.0), (18.0, 5.0, 0.2, -3.0)])
+def test_default_method_is_within_goal_band_of_hess_smith_at_corners(point):
+    cl = float(panel.lift_coefficient(*point))
+    assert abs(cl - hess_smith_reference(*point)) < GOAL_BAND / 2
+
+
+def test_default_method_is_within_goal_band_over_the_whole_box():
+    corners = list(itertools.product([10.0, 18.0], [0.0, 5.0], [0.2, 0.6], [-3.0, 5.0]))
+    rng = np.random.default_rng(0)
+    inner = [tuple(rng.uniform([10, 0, 0.2, -3], [18, 5, 0.6, 5])) for _ in range(8)]
+    pts = np.array(corners + inner)
+    cl = panel.lift_table(pts)
+    ref = np.array([doublet_reference(*row) for row in pts])
+    assert np.max(np.abs(cl - ref)) < GOAL_BAND / 2
+
+
+def test_vmap_equals_a_loop():
+    t, m, p, a = (
+        jnp.array(v)
+        for v in ([10.0, 14.0, 18.0], [0.0, 2.5, 5.0], [0.2, 0.4, 0.6], [-3.0, 1.0, 5.0])
+    )
+    batch = panel.solve_airfoils(t, m, p, a, n_panels=64)
+    for i in range(3):
+        one = _solve(t[i], m[i], p[i], a[i], n_panels=64)
+        np.testing.assert_allclose(batch.cl[i], one.cl, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(batch.cp[i], one.cp, rtol=1e-10, atol=1e-12)
+
+
+def test_jitted_solver_traces_once():
+    @jax.jit
+    @chex.assert_max_traces(n=1)
+    def cl(t, m, p, a):
+        return panel.solve_airfoil(t, m, p, a, n_panels=32).cl
+
+    cl(12.0, 2.0, 0.4, 1.0)
+    cl(15.0, 1.0, 0.3, -2.0)  # new values, same shapes: no retrace
+
+
+def test_lift_coefficient_broadcasts_and_returns_numpy():
+    scalar = panel.lift_coefficient(12.0, 2.0)
+    assert isinstance(scalar, np.ndarray) and scalar.shape == ()
+    grid = panel.lift_coefficient(np.array([10.0, 12.0])[:, None], np.array([0.0, 1.0, 2.0]))
+    assert grid.shape == (2, 3)
+    assert grid[1, 2] == pytest.approx(float(scalar), abs=1e-12)
+    table = panel.lift_table(np.array([[12.0, 2.0, 0.4, 0.0], [10.0, 0.0, 0.4, 0.0]]))
+    assert table[0] == pytest.approx(float(scalar), abs=1e-12) and abs(table[1]) < 1e-12
+
+
+@pytest.mark.parametrize(
+    "kwargs, word",
+    [
+        ({"n_panels": 63}, "n_panels"),
+        ({"n_panels": (128, 64)}, "n_panels"),
+        ({"order": -1.0}, "order"),
+        ({"chunk": 0}, "chunk"),
+        ({"workers": 0}, "workers"),
+    ],
+)
+def test_bad_solver_settings_raise_config_error(kwargs, word):
+    with pytest.raises(ConfigError, match=word):
+        panel.lift_table(np.array([[12.0, 2.0, 0.4, 0.0]]), **kwargs)
+
+
+def test_bad_points_raise_config_error_before_solving():
+    with pytest.raises(ConfigError, match="shape"):
+        panel.lift_table(np.zeros((3, 3)))
+    with pytest.raises(ConfigError, match="thickness"):
+        panel.lift_table(np.array([[-1.0, 2.0, 0.4, 0.0]]))
+    with pytest.raises(ConfigError, match="alpha"):
+        panel.lift_table(np.array([[12.0, 2.0, 0.4, np.nan]]))
+
+
+def test_unusable_results_are_reported_with_their_shape_parameters():
+    pts = np.array([[12.0, 2.0, 0.4, 0.0], [13.0, 3.0, 0.5, 1.0]])
+    cl = np.array([0.25, np.nan])
+    with pytest.raises(ConfigError, match=r"t=13, m=3, p=0.5, alpha=1"):
+        panel._check_results(pts, cl, np.array([10.0, 10.0]), np.array([1e-16, 1e-16]))
+    with pytest.raises(ConfigError, match=r"t=12"):
+        panel._check_results(pts, np.array([0.2, 0.3]), np.array([1e12, 10.0]), np.zeros(2))
+    panel._check_results(pts, np.array([0.2, 0.3]), np.array([1e3, 1e3]), np.zeros(2))
+
+
+def test_diagnostics_of_a_normal_solve_are_healthy():
+    sol = _solve(18.0, 5.0, 0.2, 5.0, n_panels=128)
+    assert float(sol.pivot_ratio) < 1e6
+    assert float(sol.backward_error) < 1e-13
