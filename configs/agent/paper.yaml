@@ -1,0 +1,9 @@
+# Section VI: 5,000 episodes per level, Q recorded every 200 episodes.
+episodes_per_level: 5000
+record_every: 200
+learning_rate: 0.5
+gamma: 0.9
+eps_start: 1.0
+eps_end: 0.05
+init_from_coarser: false
+q_dtype: float32

@@ -1,0 +1,48 @@
+"""multires_q: multiresolution state-space discretization for tabular Q-learning, in JAX.
+
+Reproduces "Multiresolution State-Space Discretization Method for Q-Learning" (morphing
+NACA airfoil; thickness and camber learned on progressively finer grids). Public API only.
+"""
+
+import jax
+
+# The panel solver needs float64 (float32 assembly costs 0.2-11 % in c_l); learning arrays
+# carry explicit dtypes (Q float32, indices int32), so this does not slow them down.
+jax.config.update("jax_enable_x64", True)
+
+from multires_q.config import Config  # noqa: E402
+from multires_q.env import EnvParams, LevelTables, make_env, make_tables  # noqa: E402
+from multires_q.errors import ConfigError  # noqa: E402
+from multires_q.evaluate import (  # noqa: E402
+    composite_success,
+    success_rate,
+    summarize_over_seeds,
+    value_and_policy,
+)
+from multires_q.grid import GridLevel, single_resolution_counts  # noqa: E402
+from multires_q.multires import (  # noqa: E402
+    Level,
+    build_hierarchy,
+    hierarchy_counts,
+    level_maps,
+    locate,
+    pseudo_goals,
+    refine,
+)
+from multires_q.panel import lift_coefficient, lift_table, solve_airfoil, solve_airfoils  # noqa: E402
+from multires_q.qlearning import (  # noqa: E402
+    AgentParams,
+    LearnerConfig,
+    init_learner,
+    train_chunks,
+    train_level,
+)
+
+__all__ = [
+    "AgentParams", "Config", "ConfigError", "EnvParams", "GridLevel", "LearnerConfig", "Level",
+    "LevelTables", "build_hierarchy", "composite_success", "hierarchy_counts", "init_learner",
+    "level_maps", "lift_coefficient", "lift_table", "locate", "make_env", "make_tables",
+    "pseudo_goals", "refine", "single_resolution_counts", "solve_airfoil", "solve_airfoils",
+    "success_rate", "summarize_over_seeds", "train_chunks", "train_level", "value_and_policy",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,52 @@
+"""Entry-point glue between Hydra and the pipeline: typed config, resume, clear one-line errors."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+
+from multires_q.errors import ConfigError
+
+log = logging.getLogger("multires_q")
+
+
+def run_from_dictconfig(cfg, run_dir: Path) -> dict | None:
+    """Validate `cfg`, pick the run directory (resume= wins) and run the experiment there.
+
+    Bad input ends the process with a one-line `multires_q: error: ...` message and exit
+    status 2, before any heavy work; nothing already in the run directory is touched.
+    """
+    from multires_q import config as config_mod
+
+    try:
+        typed = config_mod.from_dictconfig(cfg)
+        if typed.resume:
+            run_dir = Path(typed.resume)
+            if not run_dir.is_dir():
+                raise ConfigError(f"resume: directory {str(run_dir)!r} does not exist")
+        summary_path = run_dir / "summary.json"
+        if _is_complete(summary_path, typed):
+            log.info("job already complete, skipping: %s", summary_path)
+            print(f"multires_q: {summary_path} is complete; skipping this job")
+            return json.loads(summary_path.read_text())
+        from multires_q.pipeline import run_experiment
+
+        return run_experiment(typed, run_dir)
+    except ConfigError as err:
+        print(f"multires_q: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _is_complete(summary_path: Path, cfg) -> bool:
+    """True if the summary exists, parses, is marked complete and was made by the same config."""
+    from multires_q.pipeline import config_fingerprint
+
+    if not summary_path.is_file():
+        return False
+    try:
+        data = json.loads(summary_path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return bool(data.get("complete")) and data.get("config_fingerprint") == config_fingerprint(cfg)

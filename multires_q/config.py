@@ -1,0 +1,256 @@
+"""Typed experiment configuration: the Hydra schema, its eager validation, and derived values.
+
+The dataclasses below are registered with Hydra's ConfigStore as the schema of
+`configs/config.yaml`, so a misspelt key or a value of the wrong type fails at
+start-up with Hydra's own message. The entry point converts the composed
+DictConfig once (`from_dictconfig`) into these objects; nothing writes back into
+them afterwards. Values that only a computation can check (spacing that divides
+the range, a goal band that holds a vertex) are checked by `grid`/`multires`
+before any learning starts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from multires_q.errors import ConfigError
+
+AXIS_NAMES = ("thickness", "camber", "camber_position", "alpha_deg")
+
+
+@dataclass
+class AirfoilConfig:
+    """Which airfoil parameters are state variables, their box, and the fixed values of the rest."""
+
+    axes: list[str] = field(default_factory=lambda: ["thickness", "camber"])
+    lower: list[float] = field(default_factory=lambda: [10.0, 0.0])  # Table III
+    upper: list[float] = field(default_factory=lambda: [18.0, 5.0])
+    thickness: float = 12.0  # % chord, used when thickness is not an axis
+    camber: float = 2.0  # % chord
+    camber_position: float = 0.4  # fraction of chord
+    alpha_deg: float = 0.0
+
+
+@dataclass
+class PanelConfig:
+    """Panel-method settings (None = the solver's accurate default) and the table cache."""
+
+    n_panels: int | None = None
+    cache_dir: str = ".cache/panel"
+    use_cache: bool = True
+
+
+@dataclass
+class DiscretizationConfig:
+    """The paper's Table I: coarsest spacing per axis, refinement factor g_f, number of levels M."""
+
+    h: list[float] = field(default_factory=lambda: [0.5, 0.5])
+    g_f: float = 0.2
+    M: int = 3
+    rule: str = "box"  # refinement region rule: "box" or "band"
+    bands: list[float] | None = None  # explicit +-band per level (length M); None = goal.band*g_f^(j-1)
+
+
+@dataclass
+class GoalConfig:
+    """Target lift coefficient g (Eq. 13) and the initial +-band of the pseudo-goals."""
+
+    value: float = 0.2
+    band: float = 0.05
+
+
+@dataclass
+class EnvConfig:
+    """Episode rules shared by learning and evaluation."""
+
+    boundary_penalty: float = 0.0  # added to the (zero) Eq. 13 reward of a step out of the region
+    step_cap_factor: float = 3.0  # step cap = factor x grid diameter in steps (truncation)
+
+
+@dataclass
+class AgentConfig:
+    """Tabular Q-learning (Eq. 1) with epsilon-greedy behaviour."""
+
+    episodes_per_level: int = 5000
+    record_every: int = 200
+    learning_rate: float = 0.5
+    gamma: float = 0.9
+    eps_start: float = 1.0
+    eps_end: float = 0.05
+    init_from_coarser: bool = False
+    q_dtype: str = "float32"
+
+
+@dataclass
+class EvaluationConfig:
+    """Monte Carlo evaluation of recorded Q tables (the paper's Fig. 6)."""
+
+    runs: int = 500
+    random_action_prob: float = 0.05
+
+
+@dataclass
+class BaselineConfig:
+    """Single-resolution baseline: the finest spacing over the whole domain."""
+
+    enabled: bool = True
+    episodes: int | None = None  # None = M x agent.episodes_per_level (same total budget)
+    save_snapshots: bool = False  # its snapshots are large (R x 100,651 x 4)
+    max_states: int = 250_000  # larger single-resolution grids are counted, not trained
+    # Parallel episodes of the baseline learner (None = num_envs). Its 15,000 episodes on
+    # 100,651 states are ~20M transitions: sequentially that alone would take ~70 s here.
+    num_envs: int | None = 64
+
+
+@dataclass
+class Config:
+    """Root of the experiment configuration (`configs/config.yaml`)."""
+
+    airfoil: AirfoilConfig = field(default_factory=AirfoilConfig)
+    panel: PanelConfig = field(default_factory=PanelConfig)
+    discretization: DiscretizationConfig = field(default_factory=DiscretizationConfig)
+    goal: GoalConfig = field(default_factory=GoalConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    name: str = "paper"
+    multiresolution: bool = True  # False: train only the single-resolution baseline
+    seed: int = 0
+    num_seeds: int = 5
+    num_envs: int = 1  # 1 = the paper's sequential algorithm, exactly
+    progress: bool = True
+    resume: str | None = None
+    compile_cache_dir: str | None = ".cache/jax"  # persistent XLA cache; null disables
+
+
+def register_configs() -> None:
+    """Register the schema with Hydra's ConfigStore as `base_config`."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="base_config", node=Config)
+
+
+def from_dictconfig(cfg) -> Config:
+    """Convert a composed DictConfig into typed `Config` objects and validate them."""
+    from omegaconf import OmegaConf
+
+    obj = OmegaConf.to_object(cfg)
+    if not isinstance(obj, Config):  # composed without the schema (e.g. a bare yaml)
+        obj = Config(**{k: v for k, v in obj.items()})
+    validate(obj)
+    return obj
+
+
+def to_dict(cfg: Config) -> dict:
+    """Plain-dict view of the config (for summaries and checkpoints)."""
+    return asdict(cfg)
+
+
+def _positive_int(name: str, value) -> None:
+    if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+        raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+
+
+def _in_open_unit(name: str, value: float) -> None:
+    if not (0.0 < value < 1.0):
+        raise ConfigError(f"{name} must lie in (0, 1), got {value!r}")
+
+
+def validate(cfg: Config) -> None:
+    """Eager checks of everything that does not need a grid or a panel table."""
+    a, d = cfg.airfoil, cfg.discretization
+    n = len(a.axes)
+    if n == 0:
+        raise ConfigError("airfoil.axes must name at least one state variable, got []")
+    for axis in a.axes:
+        if axis not in AXIS_NAMES:
+            raise ConfigError(f"airfoil.axes: unknown axis {axis!r}; choose from {AXIS_NAMES}")
+    if len(set(a.axes)) != n:
+        raise ConfigError(f"airfoil.axes must not repeat an axis, got {a.axes}")
+    for key, seq in (("airfoil.lower", a.lower), ("airfoil.upper", a.upper),
+                     ("discretization.h", d.h)):
+        if len(seq) != n:
+            raise ConfigError(f"{key} needs one value per axis {a.axes}, got {list(seq)}")
+    for axis, lo, hi in zip(a.axes, a.lower, a.upper, strict=True):
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
+            raise ConfigError(
+                f"airfoil.lower/upper for {axis}: need lower < upper, got [{lo}, {hi}]"
+            )
+    for axis, h in zip(a.axes, d.h, strict=True):
+        if not (h > 0 and math.isfinite(h)):
+            raise ConfigError(f"discretization.h for {axis} must be > 0, got {h}")
+    _in_open_unit("discretization.g_f", d.g_f)
+    _positive_int("discretization.M", d.M)
+    if d.rule not in ("box", "band"):
+        raise ConfigError(f"discretization.rule must be 'box' or 'band', got {d.rule!r}")
+    if d.bands is not None:
+        if len(d.bands) != d.M:
+            raise ConfigError(
+                f"discretization.bands needs M = {d.M} values, got {len(d.bands)}: {list(d.bands)}"
+            )
+        for j, b in enumerate(d.bands, start=1):
+            if not b > 0:
+                raise ConfigError(f"discretization.bands[{j}] must be > 0, got {b}")
+    if not (cfg.goal.band > 0 and math.isfinite(cfg.goal.band)):
+        raise ConfigError(f"goal.band must be > 0, got {cfg.goal.band}")
+    if not math.isfinite(cfg.goal.value):
+        raise ConfigError(f"goal.value must be finite, got {cfg.goal.value}")
+    ag = cfg.agent
+    _positive_int("agent.episodes_per_level", ag.episodes_per_level)
+    _positive_int("agent.record_every", ag.record_every)
+    if ag.episodes_per_level % ag.record_every:
+        raise ConfigError(
+            f"agent.episodes_per_level = {ag.episodes_per_level} must be a multiple of "
+            f"agent.record_every = {ag.record_every}"
+        )
+    if not (0 < ag.learning_rate <= 1):
+        raise ConfigError(f"agent.learning_rate must lie in (0, 1], got {ag.learning_rate}")
+    if not (0 <= ag.gamma < 1):
+        raise ConfigError(f"agent.gamma must lie in [0, 1), got {ag.gamma}")
+    for key, eps in (("agent.eps_start", ag.eps_start), ("agent.eps_end", ag.eps_end)):
+        if not (0 <= eps <= 1):
+            raise ConfigError(f"{key} must lie in [0, 1], got {eps}")
+    if ag.q_dtype not in ("float32", "float64"):
+        raise ConfigError(f"agent.q_dtype must be 'float32' or 'float64', got {ag.q_dtype!r}")
+    if not isinstance(cfg.seed, int) or cfg.seed < 0:
+        raise ConfigError(f"seed must be an integer >= 0, got {cfg.seed!r}")
+    _positive_int("num_seeds", cfg.num_seeds)
+    _positive_int("num_envs", cfg.num_envs)
+    _positive_int("evaluation.runs", cfg.evaluation.runs)
+    if not (0 <= cfg.evaluation.random_action_prob <= 1):
+        raise ConfigError(
+            f"evaluation.random_action_prob must lie in [0, 1], got "
+            f"{cfg.evaluation.random_action_prob}"
+        )
+    if not cfg.env.step_cap_factor > 0:
+        raise ConfigError(f"env.step_cap_factor must be > 0, got {cfg.env.step_cap_factor}")
+    if cfg.baseline.episodes is not None:
+        _positive_int("baseline.episodes", cfg.baseline.episodes)
+        if cfg.baseline.episodes % ag.record_every:
+            raise ConfigError(
+                f"baseline.episodes = {cfg.baseline.episodes} must be a multiple of "
+                f"agent.record_every = {ag.record_every}"
+            )
+    if cfg.baseline.num_envs is not None:
+        _positive_int("baseline.num_envs", cfg.baseline.num_envs)
+    if cfg.panel.n_panels is not None:
+        _positive_int("panel.n_panels", cfg.panel.n_panels)
+    if not cfg.multiresolution and not cfg.baseline.enabled:
+        raise ConfigError("multiresolution=false needs baseline.enabled=true: nothing to train")
+
+
+def level_bands(cfg: Config) -> list[float]:
+    """Goal band per level: explicit list, or delta^j = delta^1 g_f^(j-1) (0.05, 0.01, 0.002)."""
+    d = cfg.discretization
+    if d.bands is not None:
+        return [float(b) for b in d.bands]
+    return [cfg.goal.band * d.g_f**j for j in range(d.M)]
+
+
+def baseline_episodes(cfg: Config) -> int:
+    """Total episode budget of the single-resolution baseline (default: same as all levels)."""
+    if cfg.baseline.episodes is not None:
+        return cfg.baseline.episodes
+    return cfg.discretization.M * cfg.agent.episodes_per_level

@@ -1,0 +1,635 @@
+"""The paper's numerical example end to end: panel tables, levels, learning, evaluation, outputs.
+
+`run_experiment(cfg, run_dir)` is what `experiments/run.py` calls. Each level's result is
+checkpointed (atomically) as soon as it is finished, so a rerun in the same directory (or
+with `resume=<dir>`) continues from the last finished level; since every random key is
+derived from (seed, level), the resumed run is bit-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import platform
+import subprocess
+import sys
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from multires_q import config as config_mod
+from multires_q import env as env_mod
+from multires_q import evaluate, multires, qlearning
+from multires_q.errors import ConfigError
+from multires_q.grid import GridLevel, single_resolution_counts
+from multires_q.io import save_npz, write_json, write_text
+
+log = logging.getLogger("multires_q")
+
+PAPER_TABLE_IV = {"multiresolution": {"states": 8881, "state_action_pairs": 35524},
+                  "single_resolution": {"states": 100651, "state_action_pairs": 402604}}
+ACTION_NAMES_2D = ("+thickness", "-thickness", "+camber", "-camber")
+SUCCESS_TARGET = 0.98
+# Keys of the config that never change a result (excluded from the fingerprint).
+_NON_RESULT_KEYS = ("progress", "resume", "compile_cache_dir")
+# fold_in tags: every key is a pure function of (seed, purpose, level).
+_TRAIN, _EVAL, _BASELINE_TRAIN, _BASELINE_EVAL, _COMPOSITE = 1, 2, 3, 4, 5
+
+
+# ----------------------------------------------------------------------------- config helpers
+def result_config(cfg: config_mod.Config) -> dict:
+    """The part of the config that determines the results."""
+    d = config_mod.to_dict(cfg)
+    for key in _NON_RESULT_KEYS:
+        d.pop(key, None)
+    return d
+
+
+def config_fingerprint(cfg: config_mod.Config) -> str:
+    """sha256 of the result-determining config (used for resume and skip decisions)."""
+    text = json.dumps(result_config(cfg), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k, "<missing>"), b.get(k, "<missing>")
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _diff(va, vb, f"{prefix}{k}.")
+        elif va != vb:
+            out.append(f"{prefix}{k}: {va!r} (in directory) vs {vb!r} (requested)")
+    return out
+
+
+def _check_run_dir(cfg, run_dir: Path) -> None:
+    """Refuse to continue a run directory that was made by a different config."""
+    path = run_dir / "run_config.json"
+    if not path.is_file():
+        return
+    try:
+        previous = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        warnings.warn(f"unreadable {path}; treating {run_dir} as a fresh run", stacklevel=2)
+        return
+    if previous.get("fingerprint") != config_fingerprint(cfg):
+        diffs = _diff(previous.get("config", {}), result_config(cfg))
+        shown = "; ".join(diffs[:4]) + (" ..." if len(diffs) > 4 else "")
+        raise ConfigError(
+            f"resume directory {str(run_dir)!r} was made with a different config: {shown}"
+        )
+
+
+# ----------------------------------------------------------------------------- provenance
+def provenance() -> dict:
+    """Git commit, package versions, host and JAX backend: what a reader needs to trust a run."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
+                                text=True, timeout=5).stdout.strip() or None
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                                    cwd=root, capture_output=True, text=True,
+                                    timeout=5).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = None, None
+    from importlib.metadata import PackageNotFoundError, version
+
+    versions = {}
+    for pkg in ("jax", "jaxlib", "numpy", "optax", "chex", "hydra-core", "matplotlib"):
+        try:
+            versions[pkg] = version(pkg)
+        except PackageNotFoundError:
+            versions[pkg] = None
+    return {"git_commit": commit, "git_dirty": dirty, "python": sys.version.split()[0],
+            "versions": versions, "host": platform.node(), "platform": platform.platform(),
+            "jax_backend": jax.default_backend(), "devices": [str(d) for d in jax.devices()]}
+
+
+def enable_compilation_cache(path: str | None) -> None:
+    """Persist XLA executables across runs (a warm rerun then skips most compile time)."""
+    if not path:
+        return
+    import os
+
+    path = str(Path(path).resolve())
+    Path(path).mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", path)  # inherited by panel workers
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+
+
+# ----------------------------------------------------------------------------- aerodynamics
+def make_cl_fn(cfg: config_mod.Config, timings: dict):
+    """`cl_fn(points[K, N]) -> cl[K]` over the configured axes, from the (cached) panel table."""
+    from multires_q import panel
+
+    a = cfg.airfoil
+    fixed = {"thickness": a.thickness, "camber": a.camber,
+             "camber_position": a.camber_position, "alpha_deg": a.alpha_deg}
+    columns = [a.axes.index(name) if name in a.axes else None for name in config_mod.AXIS_NAMES]
+    n_panels = (int(cfg.panel.n_panels) if cfg.panel.n_panels is not None
+                else tuple(panel.DEFAULT_PANELS))
+
+    def cl_fn(points: np.ndarray) -> np.ndarray:
+        points = np.asarray(points, dtype=np.float64)
+        full = np.empty((len(points), 4))
+        for k, (name, col) in enumerate(zip(config_mod.AXIS_NAMES, columns, strict=True)):
+            full[:, k] = points[:, col] if col is not None else fixed[name]
+        t0 = time.perf_counter()
+        if cfg.panel.use_cache:
+            from multires_q import cache
+
+            cl = cache.cached_lift_table(full, cache_dir=cfg.panel.cache_dir, n_panels=n_panels)
+        else:
+            cl = panel.lift_table(full, n_panels=n_panels)
+        timings["panel"] = timings.get("panel", 0.0) + time.perf_counter() - t0
+        return np.asarray(cl, dtype=np.float64)
+
+    return cl_fn
+
+
+# ----------------------------------------------------------------------------- learning
+@dataclass
+class LevelResult:
+    """Host-side result of training + evaluating one grid (all seeds)."""
+
+    q_final: np.ndarray  # [seeds, S, A]
+    snapshots: np.ndarray | None  # [seeds, R, S, A]
+    episodes: np.ndarray  # [R] completed episodes at each snapshot
+    success: np.ndarray  # [seeds, R] Monte Carlo success of each snapshot
+    env_steps: int  # environment transitions, all seeds
+    learn_s: float
+    eval_s: float
+    chunk_steps: np.ndarray  # [seeds, R] environment transitions of each learner per chunk
+
+    def arrays(self) -> dict:
+        out = {"q_final": self.q_final, "episodes": self.episodes, "success": self.success,
+               "chunk_steps": self.chunk_steps,
+               "env_steps": np.int64(self.env_steps), "learn_s": np.float64(self.learn_s),
+               "eval_s": np.float64(self.eval_s)}
+        if self.snapshots is not None:
+            out["snapshots"] = self.snapshots
+        return out
+
+    @classmethod
+    def from_arrays(cls, d) -> LevelResult:
+        return cls(q_final=d["q_final"], snapshots=d["snapshots"] if "snapshots" in d else None,
+                   episodes=d["episodes"], success=d["success"], env_steps=int(d["env_steps"]),
+                   learn_s=float(d["learn_s"]), eval_s=float(d["eval_s"]),
+                   chunk_steps=d["chunk_steps"])
+
+
+def seed_list(cfg) -> list[int]:
+    """The seeds of this job: seed, seed+1, ..., seed+num_seeds-1."""
+    return [cfg.seed + i for i in range(cfg.num_seeds)]
+
+
+def purpose_keys(seeds, purpose: int, level: int) -> jax.Array:
+    """Typed keys [seeds]: key(seed) folded with (purpose, level); identical in any batch."""
+    return jnp.stack([jax.random.fold_in(jax.random.fold_in(jax.random.key(s), purpose), level)
+                      for s in seeds])
+
+
+def seed_sharding(num_seeds: int):
+    """NamedSharding of a leading seed axis over all local devices (None on one device).
+
+    The seed axis of every learner array is split across devices, so a multi-GPU node (or
+    `XLA_FLAGS=--xla_force_host_platform_device_count=2` on a CPU) is used without code
+    changes; a seed count that the device count does not divide uses the largest divisor.
+    """
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    devices = jax.local_devices()
+    n = max(d for d in range(1, len(devices) + 1) if num_seeds % d == 0)
+    if n == 1:
+        return None
+    mesh = Mesh(np.asarray(devices[:n]), ("seeds",))
+    return NamedSharding(mesh, PartitionSpec("seeds"))
+
+
+def shard_seeds(tree):
+    """Place every leaf of `tree` (leading axis = seeds) sharded over the local devices."""
+    leaves = jax.tree.leaves(tree)
+    sharding = seed_sharding(leaves[0].shape[0]) if leaves else None
+    if sharding is None:
+        return tree
+    return jax.tree.map(lambda x: jax.device_put(x, sharding), tree)
+
+
+def _chunks_per_call(n_chunks: int, target: int = 5) -> int:
+    """Largest divisor of n_chunks <= target: fixed per level, so results never depend on it."""
+    return max(d for d in range(1, min(target, n_chunks) + 1) if n_chunks % d == 0)
+
+
+def step_cap(grid: GridLevel, cfg) -> int:
+    """Step cap (truncation) = step_cap_factor x the grid's diameter in steps."""
+    return max(1, int(round(cfg.env.step_cap_factor * sum(n - 1 for n in grid.shape))))
+
+
+def train_and_evaluate(tables, env_params, cfg, seeds, *, episodes: int, train_tag: int,
+                       eval_tag: int, level: int, keep_snapshots: bool, desc: str,
+                       num_envs: int, q_init=None) -> LevelResult:
+    """Train `num_seeds` learners on one grid and Monte Carlo evaluate every snapshot."""
+    from tqdm.auto import tqdm
+
+    ag = cfg.agent
+    lcfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=episodes,
+                                   record_every=ag.record_every, q_dtype=ag.q_dtype)
+    aparams = qlearning.AgentParams(learning_rate=ag.learning_rate, gamma=ag.gamma,
+                                    eps_start=ag.eps_start, eps_end=ag.eps_end)
+    train_keys = purpose_keys(seeds, train_tag, level)
+    eval_keys = purpose_keys(seeds, eval_tag, level)
+    per_call = _chunks_per_call(lcfg.num_chunks)
+    state = shard_seeds(qlearning.init_learner(train_keys, tables, env_params, lcfg, q_init))
+    eval_keys = shard_seeds(eval_keys)
+    snaps, success, ep, chunk_steps = [], [], [], []
+    learn_s = eval_s = 0.0
+    bar = tqdm(total=episodes, desc=desc, disable=not cfg.progress, leave=False,
+               unit="ep", dynamic_ncols=True)
+    for call in range(lcfg.num_chunks // per_call):
+        t0 = time.perf_counter()
+        state, out = qlearning.train_chunks(state, tables, env_params, aparams, lcfg, per_call)
+        jax.block_until_ready(out.q)
+        learn_s += time.perf_counter() - t0
+        if not bool(jnp.all(out.stats.finite)):
+            raise FloatingPointError(
+                f"{desc}: Q became non-finite by episode {(call + 1) * per_call * ag.record_every}"
+            )
+        t0 = time.perf_counter()
+        keys_k = jax.vmap(lambda k, c=call: jax.random.fold_in(k, c))(eval_keys)
+        rate = evaluate.success_rate_batched(
+            keys_k, tables, out.q, env_params, runs=cfg.evaluation.runs,
+            random_action_prob=cfg.evaluation.random_action_prob)
+        rate = np.asarray(rate)
+        eval_s += time.perf_counter() - t0
+        success.append(rate)
+        ep.append(np.asarray(out.stats.episodes[0]))
+        chunk_steps.append(np.asarray(out.stats.steps, dtype=np.int64))
+        if keep_snapshots:
+            snaps.append(np.asarray(out.q))
+        bar.update(per_call * ag.record_every)
+        bar.set_postfix(success=f"{rate[:, -1].mean():.3f}")
+    bar.close()
+    return LevelResult(
+        q_final=np.asarray(state.q), snapshots=np.concatenate(snaps, axis=1) if snaps else None,
+        episodes=np.concatenate(ep), success=np.concatenate(success, axis=1),
+        env_steps=int(np.concatenate(chunk_steps, axis=1).sum()), learn_s=learn_s, eval_s=eval_s,
+        chunk_steps=np.concatenate(chunk_steps, axis=1))
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def _checkpoint_path(run_dir: Path, name: str) -> Path:
+    return run_dir / "checkpoints" / f"{name}.npz"
+
+
+def _load_checkpoint(path: Path, fingerprint: str) -> LevelResult | None:
+    """A finished level's result, or None if absent; a corrupt file is reported and ignored."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            if str(d["fingerprint"]) != fingerprint:
+                raise ConfigError(f"checkpoint {path} was made with a different config")
+            return LevelResult.from_arrays({k: d[k] for k in d.files})
+    except ConfigError:
+        raise
+    except Exception as err:  # truncated/corrupt: recompute, never use
+        warnings.warn(f"ignoring unreadable checkpoint {path}: {err}", stacklevel=2)
+        return None
+
+
+def _save_checkpoint(path: Path, result: LevelResult, fingerprint: str, cfg, keys) -> None:
+    save_npz(path, fingerprint=np.str_(fingerprint),
+             config_json=np.str_(json.dumps(result_config(cfg), sort_keys=True)),
+             key_data=np.asarray(jax.random.key_data(keys)), **result.arrays())
+
+
+# ----------------------------------------------------------------------------- summaries
+def success_curve(episodes, success) -> list[list[float]]:
+    """[[episodes, mean, lower, upper], ...] over seeds (see evaluate.summarize_over_seeds)."""
+    mean, lower, upper = evaluate.summarize_over_seeds(np.asarray(success))
+    return [[int(e), float(m), float(lo), float(hi)]
+            for e, m, lo, hi in zip(episodes, mean, lower, upper, strict=True)]
+
+
+def episodes_to_target(curve, target: float = SUCCESS_TARGET):
+    """First recorded episode count whose mean success reaches `target`, or None."""
+    for e, m, _, _ in curve:
+        if m >= target:
+            return int(e)
+    return None
+
+
+def steps_curve(result: LevelResult) -> list[float]:
+    """Mean (over seeds) cumulative environment transitions of one learner at each snapshot."""
+    return [float(v) for v in np.cumsum(result.chunk_steps, axis=1).mean(axis=0)]
+
+
+def steps_to_target(curve, steps, target: float = SUCCESS_TARGET):
+    """Mean environment transitions per learner when the mean success first reaches target."""
+    for (_, m, _, _), n in zip(curve, steps, strict=True):
+        if m >= target:
+            return n
+    return None
+
+
+def baseline_num_envs(cfg) -> int:
+    """Parallel environments of the single-resolution learner (default: num_envs)."""
+    return cfg.baseline.num_envs if cfg.baseline.num_envs is not None else cfg.num_envs
+
+
+def _counts_dict(c) -> dict:
+    return {"states": int(c.states), "state_action_pairs": int(c.state_actions)}
+
+
+def table_iv(summary: dict) -> tuple[str, str]:
+    """Table IV (states and state-action pairs) as Markdown and CSV, ours next to the paper's."""
+    rows = [("Multiresolution (this run)", summary["multiresolution"]),
+            ("Multiresolution (paper)", PAPER_TABLE_IV["multiresolution"]),
+            ("Single-resolution (this run)", summary["single_resolution"]),
+            ("Single-resolution (paper)", PAPER_TABLE_IV["single_resolution"])]
+    rows += [(f"  level {lv['level']} (h = {', '.join(f'{h:g}' for h in lv['spacing'])})",
+              lv) for lv in summary["levels"]]
+    md = ["| | States | State-Action Pairs |", "|---|---:|---:|"]
+    md += [f"| {name} | {r['states']:,} | {r['state_action_pairs']:,} |" for name, r in rows]
+    csv = ["row,states,state_action_pairs"]
+    csv += [f"\"{name.strip()}\",{r['states']},{r['state_action_pairs']}" for name, r in rows]
+    return "\n".join(md) + "\n", "\n".join(csv) + "\n"
+
+
+# ----------------------------------------------------------------------------- main
+def _level_tables(level: multires.Level) -> env_mod.LevelTables:
+    cl = np.where(level.region, level.cl, 0.0)  # NaN outside the region is never read
+    return env_mod.make_tables(cl, level.pseudo_goals, level.region, level.neighbors())
+
+
+def _baseline_grid(cfg, levels) -> GridLevel | None:
+    """The finest spacing over the whole domain, if it divides the domain (else count only)."""
+    a = cfg.airfoil
+    try:
+        return GridLevel(tuple(a.lower), tuple(a.upper), levels[-1].grid.h)
+    except ConfigError as err:
+        log.warning("single-resolution grid not trainable (%s); reporting its count only", err)
+        return None
+
+
+def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
+    """Run (or continue) one experiment in `run_dir`; return the summary (also summary.json)."""
+    from multires_q import plots
+
+    t_start = time.perf_counter()
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    config_mod.validate(cfg)
+    _check_run_dir(cfg, run_dir)
+    enable_compilation_cache(cfg.compile_cache_dir)
+    fingerprint = config_fingerprint(cfg)
+    write_json(run_dir / "run_config.json", {"fingerprint": fingerprint,
+                                             "config": result_config(cfg)})
+    seeds = seed_list(cfg)
+    timings = {"panel": 0.0, "learning": 0.0, "evaluation": 0.0}
+    a, d = cfg.airfoil, cfg.discretization
+    bands = config_mod.level_bands(cfg)
+
+    # 1. Discretization: every level's panel table, pseudo-goals and region (Sections III-IV).
+    cl_fn = make_cl_fn(cfg, timings)
+    levels = multires.build_hierarchy(
+        tuple(a.lower), tuple(a.upper), tuple(d.h), d.g_f, d.M, cfg.goal.value,
+        bands=bands, cl_fn=cl_fn, rule=d.rule)
+    maps = multires.level_maps(levels)
+    counts = multires.hierarchy_counts(levels)
+    single_counts = single_resolution_counts(tuple(a.lower), tuple(a.upper), levels[-1].grid.h)
+    base_grid = _baseline_grid(cfg, levels) if cfg.baseline.enabled else None
+    if base_grid is not None and base_grid.n_vertices > cfg.baseline.max_states:
+        log.warning("single-resolution grid has %d states > baseline.max_states = %d: "
+                    "reporting its count only", base_grid.n_vertices, cfg.baseline.max_states)
+        base_grid = None
+    for lv in levels:
+        log.info("level %d: h = %s, box [%s, %s], %d states, %d pseudo-goals (band ±%g)",
+                 lv.level, lv.grid.h, lv.grid.lower, lv.grid.upper, lv.n_states,
+                 int(lv.pseudo_goals.sum()), lv.goal_band)
+
+    # 2. Learning, level by level, each level checkpointed when finished.
+    results: list[LevelResult] = []
+    prev_q = None
+    if cfg.multiresolution:
+        for j, lv in enumerate(levels):
+            path = _checkpoint_path(run_dir, f"level_{lv.level}")
+            res = _load_checkpoint(path, fingerprint)
+            if res is not None:
+                log.info("level %d: loaded from checkpoint %s", lv.level, path)
+            else:
+                tables = _level_tables(lv)
+                env_params = env_mod.EnvParams(goal=cfg.goal.value,
+                                               boundary_penalty=cfg.env.boundary_penalty,
+                                               max_steps=step_cap(lv.grid, cfg))
+                q_init = None
+                if cfg.agent.init_from_coarser and prev_q is not None:
+                    q_init = qlearning.init_from_coarser(jnp.asarray(prev_q),
+                                                         jnp.asarray(maps.down[j]))
+                res = train_and_evaluate(
+                    tables, env_params, cfg, seeds, episodes=cfg.agent.episodes_per_level,
+                    train_tag=_TRAIN, eval_tag=_EVAL, level=lv.level, keep_snapshots=True,
+                    desc=f"level {lv.level}/{len(levels)}", num_envs=cfg.num_envs,
+                    q_init=q_init)
+                _save_checkpoint(path, res, fingerprint, cfg,
+                                 purpose_keys(seeds, _TRAIN, lv.level))
+            curve = success_curve(res.episodes, res.success)
+            log.info("level %d: final success %.3f, 98%% reached at %s episodes, "
+                     "learn %.1f s, eval %.1f s", lv.level, curve[-1][1],
+                     episodes_to_target(curve), res.learn_s, res.eval_s)
+            results.append(res)
+            prev_q = res.q_final
+
+    # 3. The single-resolution baseline with the same total episode budget.
+    base_res = None
+    if base_grid is not None:
+        path = _checkpoint_path(run_dir, "single_resolution")
+        base_res = _load_checkpoint(path, fingerprint)
+        if base_res is None:
+            region = np.ones(base_grid.n_vertices, dtype=bool)
+            base_cl = cl_fn(base_grid.vertices())
+            base_goal = multires.pseudo_goals(base_cl, cfg.goal.value, bands[-1], region)
+            if not base_goal.any():
+                raise ConfigError(f"single-resolution grid: goal band ±{bands[-1]:g} holds no "
+                                  f"vertex at h = {base_grid.h}")
+            nb = base_grid.neighbors(region, tuple(a.lower), tuple(a.upper))
+            tables = env_mod.make_tables(base_cl, base_goal, region, nb)
+            env_params = env_mod.EnvParams(goal=cfg.goal.value,
+                                           boundary_penalty=cfg.env.boundary_penalty,
+                                           max_steps=step_cap(base_grid, cfg))
+            base_res = train_and_evaluate(
+                tables, env_params, cfg, seeds, episodes=config_mod.baseline_episodes(cfg),
+                train_tag=_BASELINE_TRAIN, eval_tag=_BASELINE_EVAL, level=0,
+                keep_snapshots=cfg.baseline.save_snapshots, desc="single resolution",
+                num_envs=baseline_num_envs(cfg))
+            _save_checkpoint(path, base_res, fingerprint, cfg,
+                             purpose_keys(seeds, _BASELINE_TRAIN, 0))
+        log.info("single resolution: final success %.3f after %d episodes",
+                 float(base_res.success[:, -1].mean()), int(base_res.episodes[-1]))
+
+    # 4. Composite multiresolution agent, value function and policy.
+    t0 = time.perf_counter()
+    composite = None
+    if results:
+        all_tables = [_level_tables(lv) for lv in levels]
+        params = [env_mod.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
+                                    max_steps=step_cap(lv.grid, cfg)) for lv in levels]
+        comp = evaluate.composite_success_batched(
+            shard_seeds(purpose_keys(seeds, _COMPOSITE, 0)), all_tables,
+            shard_seeds([jnp.asarray(r.q_final) for r in results]),
+            list(maps.up[:-1]), list(maps.down[1:]),
+            params, runs=cfg.evaluation.runs,
+            random_action_prob=cfg.evaluation.random_action_prob)
+        mean, lower, upper = evaluate.summarize_over_seeds(np.asarray(comp)[:, None])
+        composite = {"mean": float(mean[0]), "lower": float(lower[0]), "upper": float(upper[0]),
+                     "per_seed": [float(c) for c in np.asarray(comp)]}
+    timings["evaluation"] += time.perf_counter() - t0
+
+    # 5. Outputs.
+    timings["learning"] += sum(r.learn_s for r in results) + (base_res.learn_s if base_res else 0)
+    timings["evaluation"] += sum(r.eval_s for r in results) + (base_res.eval_s if base_res else 0)
+    env_steps = sum(r.env_steps for r in results) + (base_res.env_steps if base_res else 0)
+    level_rows = []
+    for j, lv in enumerate(levels):
+        row = {"level": lv.level, "spacing": list(lv.grid.h), "lower": list(lv.grid.lower),
+               "upper": list(lv.grid.upper), "goal_band": lv.goal_band,
+               "states": lv.n_states, "state_action_pairs": lv.n_states * lv.grid.n_actions,
+               "pseudo_goals": int(lv.pseudo_goals.sum()), "step_cap": step_cap(lv.grid, cfg),
+               "episodes": cfg.agent.episodes_per_level if results else 0,
+               "success_curve": [], "episodes_to_98": None}
+        if results:
+            row["success_curve"] = success_curve(results[j].episodes, results[j].success)
+            row["episodes_to_98"] = episodes_to_target(row["success_curve"])
+            row["env_steps"] = results[j].env_steps
+            row["env_steps_curve"] = steps_curve(results[j])
+            row["env_steps_to_98"] = steps_to_target(row["success_curve"], row["env_steps_curve"])
+        level_rows.append(row)
+    multi = _counts_dict(counts)
+    if all(lv.region.all() for lv in levels):
+        multi["states_eq8"] = int(multires.hierarchy_counts_formula(levels).states)
+    multi["paper"] = PAPER_TABLE_IV["multiresolution"]
+    multi["fraction_of_single"] = counts.states / single_counts.states
+    single = _counts_dict(single_counts)
+    single["paper"] = PAPER_TABLE_IV["single_resolution"]
+    single["trained"] = base_res is not None
+    if base_res is not None:
+        single["episodes"] = int(base_res.episodes[-1])
+        single["success_curve"] = success_curve(base_res.episodes, base_res.success)
+        single["episodes_to_98"] = episodes_to_target(single["success_curve"])
+        single["env_steps"] = base_res.env_steps
+        single["env_steps_curve"] = steps_curve(base_res)
+        single["env_steps_to_98"] = steps_to_target(single["success_curve"],
+                                                    single["env_steps_curve"])
+        single["num_envs"] = baseline_num_envs(cfg)
+    timings["levels_learning"] = [r.learn_s for r in results]
+    timings["levels_evaluation"] = [r.eval_s for r in results]
+    if base_res is not None:
+        timings["single_resolution_learning"] = base_res.learn_s
+    timings["total"] = time.perf_counter() - t_start
+    summary = {
+        "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
+        "goal": cfg.goal.value, "final_goal_band": bands[-1], "levels": level_rows,
+        "composite_success": composite, "multiresolution": multi, "single_resolution": single,
+        "timings_s": timings, "throughput": {
+            "env_steps": env_steps,
+            "env_steps_per_s": env_steps / timings["learning"] if timings["learning"] else None},
+        "seeds": seeds, "config": config_mod.to_dict(cfg), "provenance": provenance(),
+    }
+    _write_outputs(run_dir, summary, cfg, levels, results, base_res, base_grid, maps, plots)
+    summary["timings_s"]["total"] = time.perf_counter() - t_start
+    summary["complete"] = True
+    write_json(run_dir / "summary.json", summary)  # last: its presence means "complete"
+    log.info("done in %.1f s: composite success %s; states %d (single resolution %d); %s",
+             summary["timings_s"]["total"], None if composite is None else
+             f"{composite['mean']:.3f}", counts.states, single_counts.states, run_dir)
+    return summary
+
+
+def _write_outputs(run_dir, summary, cfg, levels, results, base_res, base_grid, maps, plots):
+    """Figures, Table IV, c_l table and Q tables (each file written atomically)."""
+    md, csv = table_iv(summary)
+    write_text(run_dir / "table4.md", md)
+    write_text(run_dir / "table4.csv", csv)
+    lv1 = levels[0]
+    pts = lv1.grid.vertices()
+    header = ",".join(cfg.airfoil.axes) + ",cl"
+    rows = [",".join(f"{v:.6g}" for v in p) + f",{c:.8f}" for p, c in zip(pts, lv1.cl, strict=True)]
+    write_text(run_dir / "cl_level1.csv", header + "\n" + "\n".join(rows) + "\n")
+    plots.plot_success(summary, run_dir / "fig6_success.png")
+    arrays = {}
+    for lv, res in zip(levels, results, strict=False):
+        arrays[f"level{lv.level}_q"] = res.q_final
+        if res.snapshots is not None:
+            arrays[f"level{lv.level}_snapshots"] = res.snapshots
+        arrays[f"level{lv.level}_episodes"] = res.episodes
+        arrays[f"level{lv.level}_success"] = res.success
+        arrays[f"level{lv.level}_region"] = lv.region
+        arrays[f"level{lv.level}_pseudo_goals"] = lv.pseudo_goals
+        arrays[f"level{lv.level}_up"] = maps.up[lv.level - 1]
+        arrays[f"level{lv.level}_down"] = maps.down[lv.level - 1]
+    if base_res is not None:
+        arrays["single_q"] = base_res.q_final
+        arrays["single_success"] = base_res.success
+        arrays["single_episodes"] = base_res.episodes
+        if base_res.snapshots is not None:
+            arrays["single_snapshots"] = base_res.snapshots
+    if arrays:
+        save_npz(run_dir / "q_tables.npz", config_json=np.str_(json.dumps(summary["config"])),
+                 seeds=np.asarray(summary["seeds"]), **arrays)
+    if levels[0].grid.ndim == 2:
+        plots.plot_levels(levels, run_dir / "levels.png", labels=_labels(cfg))
+        x, y, cl = _display_grid(cfg, levels, base_grid, base_res)
+        plots.plot_cl_map(x, y, cl, cfg.goal.value, run_dir / "cl_map.png", labels=_labels(cfg))
+        if results:
+            value, policy = _value_policy_grid(levels, results, x, y)
+            plots.plot_value_policy(x, y, value, policy, cl, cfg.goal.value,
+                                    run_dir / "fig7_value_policy.png", labels=_labels(cfg),
+                                    action_names=list(ACTION_NAMES_2D))
+
+
+def _labels(cfg):
+    units = {"thickness": "thickness (% chord)", "camber": "camber (% chord)",
+             "camber_position": "max-camber position (x/c)", "alpha_deg": "alpha (deg)"}
+    return tuple(units[name] for name in cfg.airfoil.axes)
+
+
+def _display_grid(cfg, levels, base_grid, base_res):
+    """A plotting grid over the whole domain at the finest spacing (capped at ~400 x 400)."""
+    a = cfg.airfoil
+    axes = []
+    for i in range(2):
+        n = int(round((a.upper[i] - a.lower[i]) / levels[-1].grid.h[i])) + 1
+        axes.append(np.linspace(a.lower[i], a.upper[i], min(n, 401)))
+    x, y = axes
+    pts = np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1).reshape(-1, 2)
+    level_idx, vertex_idx = multires.locate(levels, pts)
+    cl = np.empty(len(pts))
+    for j, lv in enumerate(levels):
+        sel = level_idx == j
+        cl[sel] = lv.cl[vertex_idx[sel]]
+    return x, y, cl.reshape(len(x), len(y))
+
+
+def _value_policy_grid(levels, results, x, y):
+    """V (Eq. 14) and greedy policy (Eq. 15) of seed 0, each point from its finest level."""
+    pts = np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1).reshape(-1, 2)
+    level_idx, vertex_idx = multires.locate(levels, pts)
+    value = np.full(len(pts), np.nan)
+    policy = np.full(len(pts), np.nan)
+    for j, res in enumerate(results):
+        sel = level_idx == j
+        q = res.q_final[0][vertex_idx[sel]]
+        value[sel] = q.max(axis=-1)
+        pol = q.argmax(axis=-1).astype(float)
+        pol[np.all(q == 0, axis=-1)] = np.nan  # never updated: no policy to show
+        policy[sel] = pol
+    shape = (len(x), len(y))
+    return value.reshape(shape), policy.reshape(shape)

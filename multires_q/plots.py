@@ -1,0 +1,129 @@
+"""Figures: the paper's Fig. 6 (success vs episodes) and Fig. 7 (value function, policy), c_l map."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: figures are files
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import ListedColormap  # noqa: E402
+
+from multires_q.io import save_figure  # noqa: E402
+
+_LEVEL_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+
+
+def _band(ax, curve, offset, colour, label):
+    """Plot one success curve [[episodes, mean, lower, upper], ...] with its seed band."""
+    curve = np.asarray(curve, dtype=float)
+    if curve.size == 0:
+        return
+    x = curve[:, 0] + offset
+    ax.plot(x, curve[:, 1], "-o", ms=2.5, color=colour, label=label)
+    ax.fill_between(x, curve[:, 2], curve[:, 3], color=colour, alpha=0.2, lw=0)
+
+
+def plot_success(summary: dict, path) -> None:
+    """Fig. 6 analogue: success per recorded Q vs episodes (levels end to end, baseline
+    overlaid, composite star) and, beside it, vs environment transitions per learner."""
+    fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [3, 2]})
+    offset, step_offset = 0, 0.0
+    for lvl in summary.get("levels", []):
+        colour = _LEVEL_COLOURS[(lvl["level"] - 1) % len(_LEVEL_COLOURS)]
+        label = f"level {lvl['level']} (±{lvl['goal_band']:g}, {lvl['states']:,} states)"
+        _band(ax, lvl["success_curve"], offset, colour, label)
+        offset += lvl["episodes"]
+        ax.axvline(offset, color="0.85", lw=0.8, zorder=0)
+        if lvl.get("env_steps_curve"):
+            x = np.asarray(lvl["env_steps_curve"]) + step_offset
+            ax_s.plot(x, np.asarray(lvl["success_curve"])[:, 1], "-o", ms=2.5, color=colour)
+            step_offset = float(x[-1])
+    single = summary.get("single_resolution", {})
+    if single.get("success_curve"):
+        label = f"single resolution ({single['states']:,} states)"
+        _band(ax, single["success_curve"], 0, "0.35", label)
+        ax_s.plot(single["env_steps_curve"], np.asarray(single["success_curve"])[:, 1], "-o",
+                  ms=2.5, color="0.35")
+    comp = summary.get("composite_success")
+    if comp:
+        err = [[comp["mean"] - comp["lower"]], [comp["upper"] - comp["mean"]]]
+        ax.errorbar([offset], [comp["mean"]], yerr=err, fmt="*", ms=14, color="gold",
+                    mec="k", label=f"multiresolution composite ({comp['mean']:.1%})")
+        if step_offset:
+            ax_s.plot([step_offset], [comp["mean"]], "*", ms=14, color="gold", mec="k")
+    for a in (ax, ax_s):
+        a.axhline(0.98, color="k", ls=":", lw=0.8, label="98 %" if a is ax else None)
+        a.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("episodes")
+    ax.set_ylabel("Monte Carlo success rate")
+    n_seeds = len(summary.get("seeds", [])) or 1
+    ax.set_title(f"Success vs episodes (mean and 95 % band over {n_seeds} seeds)")
+    ax.legend(loc="lower right", fontsize=8)
+    ax_s.set_xscale("log")
+    ax_s.set_xlabel("environment transitions per learner (cumulative)")
+    ax_s.set_title("Same curves vs experience")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def plot_value_policy(x, y, value, policy, cl, goal, path, *, labels=("thickness (%)",
+                      "camber (%)"), action_names=None) -> None:
+    """Fig. 7 analogue: V(s) = max_a Q (Eq. 14) and the greedy policy (Eq. 15) with c_l = g."""
+    n_actions = int(np.nanmax(policy)) + 1 if np.isfinite(policy).any() else 4
+    action_names = action_names or [f"a{i}" for i in range(n_actions)]
+    fig, (ax_v, ax_p) = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+    extent = (x[0], x[-1], y[0], y[-1])
+    im = ax_v.imshow(value.T, origin="lower", extent=extent, aspect="auto", cmap="viridis")
+    fig.colorbar(im, ax=ax_v, label="V(s) = max_a Q(s, a)")
+    cmap = ListedColormap(plt.get_cmap("tab10").colors[: len(action_names)])
+    ax_p.imshow(policy.T, origin="lower", extent=extent, aspect="auto", cmap=cmap,
+                vmin=-0.5, vmax=len(action_names) - 0.5, interpolation="nearest")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(len(action_names))]
+    ax_p.legend(handles, action_names, loc="upper right", fontsize=8, framealpha=0.9)
+    for ax, title in ((ax_v, "(a) value function"), (ax_p, "(b) greedy policy")):
+        cs = ax.contour(x, y, cl.T, levels=[goal], colors="w" if ax is ax_v else "k",
+                        linewidths=1.2)
+        ax.clabel(cs, fmt=lambda v: f"c_l = {v:g}", fontsize=8)
+        ax.set_xlabel(labels[0])
+        ax.set_title(title)
+    ax_v.set_ylabel(labels[1])
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def plot_cl_map(x, y, cl, goal, path, *, labels=("thickness (%)", "camber (%)"),
+                title="Lift coefficient (doublet panel method)") -> None:
+    """Contour map of c_l over two state variables with the c_l = g contour marked."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    cf = ax.contourf(x, y, cl.T, levels=20, cmap="RdBu_r")
+    fig.colorbar(cf, ax=ax, label="c_l")
+    cs = ax.contour(x, y, cl.T, levels=[goal], colors="k", linewidths=2)
+    ax.clabel(cs, fmt=lambda v: f"c_l = {v:g}", fontsize=9)
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_title(title)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def plot_levels(levels, path, *, labels=("thickness (%)", "camber (%)")) -> None:
+    """Vertices of every level (region only) with their pseudo-goals, for 2-D hierarchies."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for lvl in levels:
+        colour = _LEVEL_COLOURS[(lvl.level - 1) % len(_LEVEL_COLOURS)]
+        pts = lvl.grid.vertices()[np.asarray(lvl.region)]
+        goal = lvl.grid.vertices()[np.asarray(lvl.pseudo_goals)]
+        ax.scatter(pts[:, 0], pts[:, 1], s=1.5, color=colour, alpha=0.35, lw=0)
+        ax.scatter(goal[:, 0], goal[:, 1], s=4, color=colour, marker="s",
+                   label=f"level {lvl.level}: pseudo-goals (±{lvl.goal_band:g})")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.legend(fontsize=8)
+    ax.set_title("Grid levels (dots) and pseudo-goals (squares)")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)

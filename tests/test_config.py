@@ -1,0 +1,111 @@
+"""Every Hydra config composes against the typed schema; bad values fail eagerly and clearly."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationError
+
+from multires_q import config as config_mod
+from multires_q.errors import ConfigError
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+config_mod.register_configs()
+
+
+def _compose(overrides=(), hydra=False):
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides), return_hydra_config=hydra)
+
+
+def _group_options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONFIGS / group).glob("*.yaml"))
+
+
+def test_default_config_is_the_papers_numerical_example():
+    cfg = config_mod.from_dictconfig(_compose())
+    assert cfg.discretization.h == [0.5, 0.5] and cfg.discretization.g_f == 0.2
+    assert cfg.discretization.M == 3 and cfg.goal.value == 0.2 and cfg.goal.band == 0.05
+    assert cfg.agent.episodes_per_level == 5000 and cfg.agent.record_every == 200
+    assert cfg.airfoil.lower == [10.0, 0.0] and cfg.airfoil.upper == [18.0, 5.0]
+    assert config_mod.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
+    assert config_mod.baseline_episodes(cfg) == 15000
+
+
+@pytest.mark.parametrize("group", ["airfoil", "panel", "discretization", "agent", "evaluation",
+                                   "experiment", "launcher"])
+def test_every_group_option_composes(group):
+    for option in _group_options(group):
+        cfg = _compose([f"{group}={option}"])
+        config_mod.from_dictconfig(cfg)
+
+
+def test_sweep_file_composes_into_a_multirun_over_g_f_and_M():
+    cfg = _compose(["+sweep=gf_M"], hydra=True)
+    assert cfg.hydra.mode.name == "MULTIRUN"
+    params = cfg.hydra.sweeper.params
+    assert params["discretization.g_f"] == "0.1,0.2,0.25,0.5"
+    assert params["discretization.M"] == "2,3,4"
+
+
+@pytest.mark.parametrize("override", ["discretization.g_f=0.25", "discretization.M=4",
+                                      "goal.value=0.3", "goal.band=0.1",
+                                      "agent.episodes_per_level=1000", "seed=3", "num_seeds=2",
+                                      "num_envs=64", "discretization.h=[1.0,0.5]",
+                                      "experiment=smoke"])
+def test_documented_override_names_exist(override):
+    config_mod.from_dictconfig(_compose([override]))
+
+
+@pytest.mark.parametrize("override", ["agent.episodes=10", "discretization.gf=0.2", "nmu_seeds=3"])
+def test_a_misspelt_key_fails_at_composition(override):
+    with pytest.raises((ConfigCompositionException, ConfigAttributeError, ConfigKeyError)):
+        _compose([override])
+
+
+@pytest.mark.parametrize("override", ["num_seeds=abc", "discretization.M=two",
+                                      "agent.learning_rate=fast"])
+def test_a_wrong_type_fails_at_composition(override):
+    with pytest.raises((ConfigCompositionException, ValidationError)):
+        _compose([override])
+
+
+BAD_VALUES = [
+    ("discretization.g_f=0.0", "discretization.g_f"),
+    ("discretization.g_f=1.0", "discretization.g_f"),
+    ("discretization.g_f=-0.5", "discretization.g_f"),
+    ("discretization.M=0", "discretization.M"),
+    ("discretization.h=[0.5,-0.5]", "discretization.h"),
+    ("discretization.h=[0.5]", "discretization.h"),
+    ("discretization.bands=[0.05,0.01]", "discretization.bands"),
+    ("discretization.rule=blob", "discretization.rule"),
+    ("airfoil.lower=[18.0,0.0]", "airfoil.lower/upper"),
+    ("airfoil.upper=[9.0,5.0]", "airfoil.lower/upper"),
+    ("airfoil.axes=[thickness,span]", "airfoil.axes"),
+    ("agent.episodes_per_level=0", "agent.episodes_per_level"),
+    ("agent.episodes_per_level=-5", "agent.episodes_per_level"),
+    ("agent.episodes_per_level=300", "agent.episodes_per_level"),
+    ("agent.learning_rate=0", "agent.learning_rate"),
+    ("agent.gamma=1.5", "agent.gamma"),
+    ("num_seeds=0", "num_seeds"),
+    ("num_envs=0", "num_envs"),
+    ("num_envs=-1", "num_envs"),
+    ("seed=-1", "seed"),
+    ("evaluation.runs=0", "evaluation.runs"),
+    ("goal.band=0", "goal.band"),
+    ("panel.n_panels=0", "panel.n_panels"),
+]
+
+
+@pytest.mark.parametrize(("override", "setting"), BAD_VALUES)
+def test_bad_values_raise_a_config_error_naming_the_setting(override, setting):
+    value = override.split("=", 1)[1]
+    with pytest.raises(ConfigError) as info:
+        config_mod.from_dictconfig(_compose([override]))
+    message = str(info.value)
+    assert setting in message
+    assert "\n" not in message
+    assert value.strip("[]").split(",")[0] in message or "needs" in message
