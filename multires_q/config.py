@@ -236,9 +236,36 @@ def validate(cfg: Config) -> None:
     if cfg.baseline.num_envs is not None:
         _positive_int("baseline.num_envs", cfg.baseline.num_envs)
     if cfg.panel.n_panels is not None:
-        _positive_int("panel.n_panels", cfg.panel.n_panels)
+        from multires_q.airfoil import validate_panel_count
+
+        validate_panel_count(cfg.panel.n_panels, name="panel.n_panels")
+    _validate_airfoil_box(cfg.airfoil)
     if not cfg.multiresolution and not cfg.baseline.enabled:
         raise ConfigError("multiresolution=false needs baseline.enabled=true: nothing to train")
+
+
+def _validate_airfoil_box(a: AirfoilConfig) -> None:
+    """Every corner of the state box (and the fixed parameters) is a valid NACA 4-digit section."""
+    import itertools
+
+    import numpy as np
+
+    from multires_q.airfoil import validate_naca4
+
+    fixed = {"thickness": a.thickness, "camber": a.camber,
+             "camber_position": a.camber_position, "alpha_deg": a.alpha_deg}
+    ranges = {name: ((a.lower[a.axes.index(name)], a.upper[a.axes.index(name)])
+                     if name in a.axes else (fixed[name],)) for name in AXIS_NAMES}
+    corners = np.array(list(itertools.product(*ranges.values())), dtype=np.float64)
+    where = "airfoil.lower/upper" if a.axes else "airfoil"
+    try:
+        validate_naca4(corners[:, 0], corners[:, 1], corners[:, 2])
+    except ConfigError as err:
+        raise ConfigError(f"{where} (axes {a.axes}): {err}") from None
+    alpha = corners[:, 3]
+    if np.any(np.abs(alpha) > 30.0) or not np.all(np.isfinite(alpha)):
+        raise ConfigError(f"{where}: alpha_deg must lie in [-30, 30], got range "
+                          f"[{alpha.min()}, {alpha.max()}]")
 
 
 def level_bands(cfg: Config) -> list[float]:

@@ -391,8 +391,6 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     _check_run_dir(cfg, run_dir)
     enable_compilation_cache(cfg.compile_cache_dir)
     fingerprint = config_fingerprint(cfg)
-    write_json(run_dir / "run_config.json", {"fingerprint": fingerprint,
-                                             "config": result_config(cfg)})
     seeds = seed_list(cfg)
     timings = {"panel": 0.0, "learning": 0.0, "evaluation": 0.0}
     a, d = cfg.airfoil, cfg.discretization
@@ -400,10 +398,19 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
 
     # 1. Discretization: every level's panel table, pseudo-goals and region (Sections III-IV).
     cl_fn = make_cl_fn(cfg, timings)
-    levels = multires.build_hierarchy(
-        tuple(a.lower), tuple(a.upper), tuple(d.h), d.g_f, d.M, cfg.goal.value,
-        bands=bands, cl_fn=cl_fn, rule=d.rule)
+    try:
+        levels = multires.build_hierarchy(
+            tuple(a.lower), tuple(a.upper), tuple(d.h), d.g_f, d.M, cfg.goal.value,
+            bands=bands, cl_fn=cl_fn, rule=d.rule)
+    except ConfigError as err:  # name the config settings behind the function's arguments
+        raise ConfigError(
+            f"{err} [settings: discretization.h={list(d.h)}, discretization.g_f={d.g_f}, "
+            f"discretization.M={d.M}, goal.value={cfg.goal.value}, goal.band/discretization."
+            f"bands -> bands={[float(f'{b:.6g}') for b in bands]}]") from None
     maps = multires.level_maps(levels)
+    # The directory now belongs to this config (written only once every check has passed).
+    write_json(run_dir / "run_config.json", {"fingerprint": fingerprint,
+                                             "config": result_config(cfg)})
     counts = multires.hierarchy_counts(levels)
     single_counts = single_resolution_counts(tuple(a.lower), tuple(a.upper), levels[-1].grid.h)
     base_grid = _baseline_grid(cfg, levels) if cfg.baseline.enabled else None

@@ -1,0 +1,185 @@
+"""Benchmarks (speed and memory targets are checked here, not by timed tests).
+
+    python experiments/benchmark.py panel      # airfoils/s, full 100,651-vertex grid, peak memory
+    python experiments/benchmark.py learning   # env steps/s for num_envs in {1, 64, 4096} + NumPy loop
+    python experiments/benchmark.py run        # the default run cold (no caches) and warm
+    python experiments/benchmark.py sweep      # the full paper sweep: 12 jobs x 5 seeds, wall + memory
+    python experiments/benchmark.py all        # panel, learning, run
+
+Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-readable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "experiments"))
+
+from multires_q.io import write_json  # noqa: E402
+
+OUT = ROOT / "benchmarks"
+
+
+def _machine() -> dict:
+    return {"host": platform.node(), "cpus": os.cpu_count(), "platform": platform.platform(),
+            "python": platform.python_version()}
+
+
+def bench_panel(quick: bool = False) -> dict:
+    """Panel solver: airfoils/s on a batch of grid vertices and the full finest grid."""
+    import bench_panel
+
+    return bench_panel.run(quick=quick)
+
+
+def _synthetic_level(shape, lower, upper, band):
+    """A box level with the panel method's c_l landscape replaced by a cheap linear fit."""
+    import numpy as np
+
+    from multires_q import env
+    from multires_q.grid import GridLevel
+
+    h = tuple((u - lo) / (n - 1) for lo, u, n in zip(lower, upper, shape, strict=True))
+    grid = GridLevel(lower, upper, h)
+    pts = grid.vertices()
+    cl = 0.115 * pts[:, 1] + 0.002 * (pts[:, 0] - 14.0)  # close to the panel table near g=0.2
+    goal = np.abs(cl - 0.2) <= band
+    region = np.ones(grid.n_vertices, bool)
+    nb = grid.neighbors(region, (10.0, 0.0), (18.0, 5.0))
+    return grid, env.make_tables(cl, goal, region, nb)
+
+
+def bench_learning(num_seeds: int = 5) -> dict:
+    """Environment steps per second of the JAX learner and of the plain NumPy loop."""
+    import jax
+    import numpy as np
+
+    from multires_q import env, qlearning
+    from multires_q.reference import train_reference
+
+    levels = {"level 3 size (401 x 21)": ((401, 21), (10.0, 1.3), (18.0, 1.7), 0.002),
+              "single resolution (401 x 251)": ((401, 251), (10.0, 0.0), (18.0, 5.0), 0.002)}
+    rows = []
+    for name, spec in levels.items():
+        grid, tables = _synthetic_level(*spec)
+        params = env.EnvParams(goal=0.2, max_steps=3 * sum(n - 1 for n in grid.shape))
+        for n_envs in (1, 64, 4096):
+            cfg = qlearning.LearnerConfig(num_envs=n_envs, episodes=1000 if n_envs == 1 else 2000,
+                                          record_every=200)
+            keys = qlearning.seed_keys(range(num_seeds))
+            for attempt in ("compile", "timed"):
+                state = qlearning.init_learner(keys, tables, params, cfg)
+                t0 = time.perf_counter()
+                state, out = qlearning.train_chunks(state, tables, params, qlearning.AgentParams(),
+                                                    cfg, cfg.num_chunks)
+                jax.block_until_ready(out.q)
+                dt = time.perf_counter() - t0
+            steps = int(np.asarray(out.stats.steps, np.int64).sum())
+            rows.append({"grid": name, "impl": "jax", "num_envs": n_envs,
+                         "effective_num_envs": min(n_envs, cfg.record_every), "seeds": num_seeds,
+                         "episodes": cfg.episodes, "env_steps": steps, "seconds": dt,
+                         "env_steps_per_s": steps / dt})
+        t0 = time.perf_counter()
+        ref = train_reference(tables, params, qlearning.AgentParams(), episodes=200,
+                              record_every=200, seed=0)
+        dt = time.perf_counter() - t0
+        rows.append({"grid": name, "impl": "numpy loop", "num_envs": 1, "seeds": 1,
+                     "episodes": 200, "env_steps": int(ref.env_steps), "seconds": dt,
+                     "env_steps_per_s": ref.env_steps / dt})
+    for r in rows:
+        print(f"{r['grid']:32s} {r['impl']:10s} num_envs={r['num_envs']:5d} seeds={r['seeds']} "
+              f"{r['env_steps']:>10,d} steps {r['seconds']:7.2f} s "
+              f"{r['env_steps_per_s']:>12,.0f} env steps/s")
+    return {"rows": rows}
+
+
+def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str) -> dict:
+    cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "progress=false",
+           f"hydra.run.dir={run_dir}", f"panel.cache_dir={cache}",
+           f"compile_cache_dir={jax_cache}", *overrides]
+    t0 = time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    summary = json.loads((run_dir / "summary.json").read_text())
+    return {"wall_s": wall, "peak_rss_mib": max(peak, before) / 1024,
+            "timings_s": summary["timings_s"], "throughput": summary["throughput"],
+            "composite_success": summary["composite_success"],
+            "episodes_to_98": [lv["episodes_to_98"] for lv in summary["levels"]],
+            "single_episodes_to_98": summary["single_resolution"].get("episodes_to_98")}
+
+
+def bench_run() -> dict:
+    """The default run (paper reproduction + baseline) cold, then warm (caches present)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        cold = _run_main(tmp / "cold", tmp / "panel", tmp / "jax")
+        warm = _run_main(tmp / "warm", tmp / "panel", tmp / "jax")
+    for name, r in (("cold", cold), ("warm", warm)):
+        print(f"default run {name}: {r['wall_s']:.1f} s wall (inside: {r['timings_s']['total']:.1f} s;"
+              f" panel {r['timings_s']['panel']:.1f}, learning {r['timings_s']['learning']:.1f}, "
+              f"evaluation {r['timings_s']['evaluation']:.1f}), peak RSS {r['peak_rss_mib']:.0f} MiB")
+    return {"cold": cold, "warm": warm}
+
+
+def bench_sweep(num_seeds: int = 5) -> dict:
+    """The full paper sweep (g_f x M = 12 jobs, num_seeds each): wall time and peak memory."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "+sweep=gf_M",
+               "progress=false", f"num_seeds={num_seeds}", f"hydra.sweep.dir={tmp / 'sweep'}",
+               f"panel.cache_dir={tmp / 'panel'}", f"compile_cache_dir={tmp / 'jax'}"]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+        table = (tmp / "sweep" / "results.md").read_text() if proc.returncode == 0 else None
+    print(f"paper sweep: exit {proc.returncode}, {wall:.0f} s wall, peak RSS {peak:.0f} MiB")
+    if table:
+        print(table)
+    else:
+        print(proc.stderr[-3000:])
+    return {"returncode": proc.returncode, "wall_s": wall, "peak_rss_mib": peak,
+            "num_seeds": num_seeds, "results_md": table}
+
+
+def main(argv=None) -> int:
+    """Run the chosen benchmarks and write their JSON next to the repo."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "all"])
+    parser.add_argument("--quick", action="store_true", help="panel: one repeat, no full grid")
+    parser.add_argument("--seeds", type=int, default=5)
+    args = parser.parse_args(argv)
+    todo = ["panel", "learning", "run"] if args.what == "all" else [args.what]
+    for name in todo:
+        t0 = time.perf_counter()
+        if name == "panel":
+            result = bench_panel(quick=args.quick)
+            print(json.dumps(result, indent=2))
+        elif name == "learning":
+            result = bench_learning(num_seeds=args.seeds)
+        elif name == "run":
+            result = bench_run()
+        else:
+            result = bench_sweep(num_seeds=args.seeds)
+        result["machine"] = _machine()
+        result["benchmark_s"] = time.perf_counter() - t0
+        write_json(OUT / f"{name}.json", result)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,161 @@
+"""Nothing lost on interruption, bit-for-bit reproducibility, and one-line errors from the CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = [sys.executable, str(ROOT / "experiments" / "run.py")]
+# Small but long enough that level 2 and the baseline are still running when level 1 is done.
+SIZE = ["experiment=smoke", "progress=false", "num_seeds=2", "evaluation.runs=100",
+        "agent.episodes_per_level=1000", "agent.record_every=100", "num_envs=1",
+        "baseline.episodes=1000"]
+RESULT_KEYS = ("levels", "composite_success", "multiresolution", "single_resolution", "seeds",
+               "config", "goal", "config_fingerprint")
+
+
+def _cmd(run_dir, cache_dir, *extra):
+    return [*RUN, *SIZE, f"hydra.run.dir={run_dir}", f"panel.cache_dir={cache_dir}", *extra]
+
+
+def _run(run_dir, cache_dir, *extra):
+    proc = subprocess.run(_cmd(run_dir, cache_dir, *extra), cwd=ROOT, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads((run_dir / "summary.json").read_text())
+
+
+def _results(summary: dict) -> dict:
+    return {k: summary[k] for k in RESULT_KEYS}
+
+
+def _arrays(run_dir: Path) -> dict:
+    with np.load(run_dir / "q_tables.npz") as d:
+        return {k: d[k] for k in d.files}
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, cache_dir):
+    run_dir = tmp_path_factory.mktemp("reference") / "run"
+    return run_dir, _run(run_dir, cache_dir)
+
+
+def test_same_config_and_seed_give_bit_identical_numbers_and_q_tables(reference, cache_dir,
+                                                                      tmp_path):
+    ref_dir, ref = reference
+    again = _run(tmp_path / "again", cache_dir)
+    assert _results(again) == _results(ref)
+    a, b = _arrays(ref_dir), _arrays(tmp_path / "again")
+    assert a.keys() == b.keys()
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_another_seed_gives_other_numbers(reference, cache_dir, tmp_path):
+    _, ref = reference
+    other = _run(tmp_path / "other", cache_dir, "seed=7")
+    assert other["levels"][0]["success_curve"] != ref["levels"][0]["success_curve"] or \
+        other["composite_success"] != ref["composite_success"]
+
+
+@pytest.mark.slow
+def test_a_run_killed_after_level_1_resumes_bit_identically(reference, cache_dir, tmp_path):
+    ref_dir, ref = reference
+    run_dir = tmp_path / "killed"
+    proc = subprocess.Popen(_cmd(run_dir, cache_dir), cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    level1 = run_dir / "checkpoints" / "level_1.npz"
+    deadline = time.monotonic() + 600
+    while not level1.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert level1.exists(), "level 1 never finished"
+    assert not (run_dir / "summary.json").exists(), "the run finished before it could be killed"
+    level1_bytes = level1.read_bytes()
+    # No half-written file is visible: only complete checkpoints and atomic temporaries' absence.
+    assert not [p for p in run_dir.rglob("*") if p.name.startswith(".") and p.is_file()
+                and p.suffix in (".json", ".npz", ".png")]
+
+    resumed = _run(run_dir, cache_dir)  # the same command in the same directory
+    log = (run_dir / "run.log").read_text()
+    assert "level 1: loaded from checkpoint" in log
+    assert level1.read_bytes() == level1_bytes  # level 1 was not recomputed
+    assert _results(resumed) == _results(ref)
+    a, b = _arrays(ref_dir), _arrays(run_dir)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_resume_option_continues_a_directory_and_refuses_a_different_config(reference,
+                                                                            cache_dir):
+    ref_dir, ref = reference
+    proc = subprocess.run([*RUN, *SIZE, f"resume={ref_dir}", f"panel.cache_dir={cache_dir}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0 and "skipping" in proc.stdout
+    before = (ref_dir / "summary.json").read_bytes()
+    proc = subprocess.run([*RUN, *SIZE, "seed=3", f"resume={ref_dir}",
+                           f"panel.cache_dir={cache_dir}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q: error:")]
+    assert len(lines) == 1 and "different config" in lines[0] and "seed" in lines[0]
+    assert (ref_dir / "summary.json").read_bytes() == before
+
+
+BAD_INPUT = [
+    ("discretization.g_f=0", "discretization.g_f"),
+    ("discretization.g_f=1", "discretization.g_f"),
+    ("discretization.M=0", "discretization.M"),
+    ("discretization.h=[0.3,0.5]", "does not divide"),
+    ("airfoil.lower=[18,0]", "airfoil.lower/upper"),
+    ("airfoil.upper=[10,5]", "airfoil.lower/upper"),
+    ("agent.episodes_per_level=0", "agent.episodes_per_level"),
+    ("num_seeds=0", "num_seeds"),
+    ("num_envs=-2", "num_envs"),
+    ("goal.band=0.000001", "holds no vertex"),
+    ("goal.value=5.0", "outside the c_l range"),
+    ("panel.n_panels=8", "panel.n_panels"),
+    ("panel.n_panels=33", "panel.n_panels"),
+    ("airfoil.upper=[45,5]", "thickness"),
+    ("airfoil.camber_position=1.5", "camber_position"),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("override", "needle"), BAD_INPUT)
+def test_bad_input_gives_one_specific_line_before_any_work(override, needle, tmp_path,
+                                                           cache_dir):
+    proc = subprocess.run([*RUN, "experiment=smoke", override, f"hydra.run.dir={tmp_path}",
+                           f"panel.cache_dir={cache_dir}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q: error:")]
+    assert len(lines) == 1, proc.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "checkpoints").exists() and not (tmp_path / "summary.json").exists()
+
+
+@pytest.mark.parametrize(("override", "needle"), [("agent.episodes=5", "episodes"),
+                                                   ("num_seeds=abc", "num_seeds")])
+def test_unknown_keys_and_wrong_types_fail_with_hydras_message(override, needle, tmp_path):
+    proc = subprocess.run([*RUN, override, f"hydra.run.dir={tmp_path}"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert needle in proc.stderr.splitlines()[0] or needle in proc.stderr.splitlines()[1]
+    assert "Traceback" not in proc.stderr
