@@ -24,4 +24,6 @@ hydra:
     chdir: false
     config:
       override_dirname:
-        exclude_keys: [progress, hydra.verbose]
+        # Keys that never change a result (or are paths) stay out of job directory names.
+        exclude_keys: [progress, hydra.verbose, panel.cache_dir, compile_cache_dir, resume,
+                       +sweep, sweep, launcher]

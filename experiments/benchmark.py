@@ -1,9 +1,9 @@
 """Benchmarks (speed and memory targets are checked here, not by timed tests).
 
-    python experiments/benchmark.py panel      # airfoils/s, full 100,651-vertex grid, peak memory
-    python experiments/benchmark.py learning   # env steps/s for num_envs in {1, 64, 4096} + NumPy loop
+    python experiments/benchmark.py panel      # airfoils/s, 100,651-vertex grid, peak memory
+    python experiments/benchmark.py learning   # env steps/s, num_envs in {1, 64, 4096}, NumPy
     python experiments/benchmark.py run        # the default run cold (no caches) and warm
-    python experiments/benchmark.py sweep      # the full paper sweep: 12 jobs x 5 seeds, wall + memory
+    python experiments/benchmark.py sweep      # the paper sweep: 12 jobs x 5 seeds, wall, memory
     python experiments/benchmark.py all        # panel, learning, run
 
 Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-readable).
@@ -78,7 +78,7 @@ def bench_learning(num_seeds: int = 5) -> dict:
             cfg = qlearning.LearnerConfig(num_envs=n_envs, episodes=1000 if n_envs == 1 else 2000,
                                           record_every=200)
             keys = qlearning.seed_keys(range(num_seeds))
-            for attempt in ("compile", "timed"):
+            for _attempt in ("compile", "timed"):
                 state = qlearning.init_learner(keys, tables, params, cfg)
                 t0 = time.perf_counter()
                 state, out = qlearning.train_chunks(state, tables, params, qlearning.AgentParams(),
@@ -128,9 +128,10 @@ def bench_run() -> dict:
         cold = _run_main(tmp / "cold", tmp / "panel", tmp / "jax")
         warm = _run_main(tmp / "warm", tmp / "panel", tmp / "jax")
     for name, r in (("cold", cold), ("warm", warm)):
-        print(f"default run {name}: {r['wall_s']:.1f} s wall (inside: {r['timings_s']['total']:.1f} s;"
-              f" panel {r['timings_s']['panel']:.1f}, learning {r['timings_s']['learning']:.1f}, "
-              f"evaluation {r['timings_s']['evaluation']:.1f}), peak RSS {r['peak_rss_mib']:.0f} MiB")
+        t = r["timings_s"]
+        print(f"default run {name}: {r['wall_s']:.1f} s wall (inside: {t['total']:.1f} s; "
+              f"panel {t['panel']:.1f}, learning {t['learning']:.1f}, "
+              f"evaluation {t['evaluation']:.1f}), peak RSS {r['peak_rss_mib']:.0f} MiB")
     return {"cold": cold, "warm": warm}
 
 

@@ -49,7 +49,7 @@ class DiscretizationConfig:
     g_f: float = 0.2
     M: int = 3
     rule: str = "box"  # refinement region rule: "box" or "band"
-    bands: list[float] | None = None  # explicit +-band per level (length M); None = goal.band*g_f^(j-1)
+    bands: list[float] | None = None  # +-band per level (length M); None: goal.band*g_f^(j-1)
 
 
 @dataclass

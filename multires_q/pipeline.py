@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import math
 import platform
 import subprocess
 import sys
@@ -345,6 +344,11 @@ def baseline_num_envs(cfg) -> int:
     return cfg.baseline.num_envs if cfg.baseline.num_envs is not None else cfg.num_envs
 
 
+def _clean(values) -> list[float]:
+    """Floats rounded to 12 significant digits (0.5 * 0.2**2 prints as 0.02, not 0.0200...04)."""
+    return [float(f"{v:.12g}") for v in values]
+
+
 def _counts_dict(c) -> dict:
     return {"states": int(c.states), "state_action_pairs": int(c.state_actions)}
 
@@ -506,8 +510,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     env_steps = sum(r.env_steps for r in results) + (base_res.env_steps if base_res else 0)
     level_rows = []
     for j, lv in enumerate(levels):
-        row = {"level": lv.level, "spacing": list(lv.grid.h), "lower": list(lv.grid.lower),
-               "upper": list(lv.grid.upper), "goal_band": lv.goal_band,
+        row = {"level": lv.level, "spacing": _clean(lv.grid.h), "lower": _clean(lv.grid.lower),
+               "upper": _clean(lv.grid.upper), "goal_band": _clean([lv.goal_band])[0],
                "states": lv.n_states, "state_action_pairs": lv.n_states * lv.grid.n_actions,
                "pseudo_goals": int(lv.pseudo_goals.sum()), "step_cap": step_cap(lv.grid, cfg),
                "episodes": cfg.agent.episodes_per_level if results else 0,

@@ -1,4 +1,4 @@
-"""Figures: the paper's Fig. 6 (success vs episodes) and Fig. 7 (value function, policy), c_l map."""
+"""Figures: the paper's Fig. 6 (success vs episodes), Fig. 7 (value function, policy), c_l map."""
 
 from __future__ import annotations
 
