@@ -25,5 +25,5 @@ hydra:
     config:
       override_dirname:
         # Keys that never change a result (or are paths) stay out of job directory names.
-        exclude_keys: [progress, hydra.verbose, panel.cache_dir, compile_cache_dir, resume,
-                       +sweep, sweep, launcher]
+        exclude_keys: [progress, hydra.verbose, panel.cache_dir, panel.use_cache, compile_cache_dir,
+                       resume, +sweep, sweep, launcher]

@@ -37,7 +37,8 @@ PAPER_TABLE_IV = {"multiresolution": {"states": 8881, "state_action_pairs": 3552
 ACTION_NAMES_2D = ("+thickness", "-thickness", "+camber", "-camber")
 SUCCESS_TARGET = 0.98
 # Keys of the config that never change a result (excluded from the fingerprint).
-_NON_RESULT_KEYS = ("progress", "resume", "compile_cache_dir")
+_NON_RESULT_KEYS = ("progress", "resume", "compile_cache_dir", "panel.cache_dir",
+                    "panel.use_cache")
 # fold_in tags: every key is a pure function of (seed, purpose, level).
 _TRAIN, _EVAL, _BASELINE_TRAIN, _BASELINE_EVAL, _COMPOSITE = 1, 2, 3, 4, 5
 
@@ -47,7 +48,11 @@ def result_config(cfg: config_mod.Config) -> dict:
     """The part of the config that determines the results."""
     d = config_mod.to_dict(cfg)
     for key in _NON_RESULT_KEYS:
-        d.pop(key, None)
+        *parents, leaf = key.split(".")
+        node = d
+        for parent in parents:
+            node = node[parent]
+        node.pop(leaf, None)
     return d
 
 
@@ -236,7 +241,7 @@ def train_and_evaluate(tables, env_params, cfg, seeds, *, episodes: int, train_t
                        eval_tag: int, level: int, keep_snapshots: bool, desc: str,
                        num_envs: int, q_init=None) -> LevelResult:
     """Train `num_seeds` learners on one grid and Monte Carlo evaluate every snapshot."""
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     ag = cfg.agent
     lcfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=episodes,
@@ -384,6 +389,26 @@ def _baseline_grid(cfg, levels) -> GridLevel | None:
         return None
 
 
+def build_levels(cfg: config_mod.Config, cl_fn=None) -> list[multires.Level]:
+    """The configured hierarchy (Sections III-IV): every level's c_l table, pseudo-goals, region.
+
+    `cl_fn` defaults to the cached panel table of `make_cl_fn`. A bad setting raises a
+    ConfigError naming the config settings, before any learning.
+    """
+    a, d = cfg.airfoil, cfg.discretization
+    bands = config_mod.level_bands(cfg)
+    cl_fn = cl_fn if cl_fn is not None else make_cl_fn(cfg, {})
+    try:
+        return multires.build_hierarchy(
+            tuple(a.lower), tuple(a.upper), tuple(d.h), d.g_f, d.M, cfg.goal.value,
+            bands=bands, cl_fn=cl_fn, rule=d.rule)
+    except ConfigError as err:  # name the config settings behind the function's arguments
+        raise ConfigError(
+            f"{err} [settings: discretization.h={list(d.h)}, discretization.g_f={d.g_f}, "
+            f"discretization.M={d.M}, goal.value={cfg.goal.value}, goal.band/discretization."
+            f"bands -> bands={[float(f'{b:.6g}') for b in bands]}]") from None
+
+
 def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     """Run (or continue) one experiment in `run_dir`; return the summary (also summary.json)."""
     from multires_q import plots
@@ -402,15 +427,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
 
     # 1. Discretization: every level's panel table, pseudo-goals and region (Sections III-IV).
     cl_fn = make_cl_fn(cfg, timings)
-    try:
-        levels = multires.build_hierarchy(
-            tuple(a.lower), tuple(a.upper), tuple(d.h), d.g_f, d.M, cfg.goal.value,
-            bands=bands, cl_fn=cl_fn, rule=d.rule)
-    except ConfigError as err:  # name the config settings behind the function's arguments
-        raise ConfigError(
-            f"{err} [settings: discretization.h={list(d.h)}, discretization.g_f={d.g_f}, "
-            f"discretization.M={d.M}, goal.value={cfg.goal.value}, goal.band/discretization."
-            f"bands -> bands={[float(f'{b:.6g}') for b in bands]}]") from None
+    levels = build_levels(cfg, cl_fn)
     maps = multires.level_maps(levels)
     # The directory now belongs to this config (written only once every check has passed).
     write_json(run_dir / "run_config.json", {"fingerprint": fingerprint,

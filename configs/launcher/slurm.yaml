@@ -14,4 +14,7 @@ hydra:
     partition: null
     account: null
     array_parallelism: 32
+    # A job that reaches timeout_min (or is preempted) is requeued up to this many times; it
+    # reruns in the same job directory and continues from its last finished level.
+    max_num_timeout: 3
     setup: []

@@ -1,0 +1,257 @@
+"""Sweeps as a researcher runs them: `experiments/run.py -m ...` in a subprocess, at the smoke size.
+
+Covers the sweep parts of issues 5 and 6: one directory and one complete summary.json per job,
+the aggregated table and figure (by the Hydra callback and by `experiments/aggregate.py`), the
+`+sweep=gf_M` file, a restarted sweep that skips finished jobs, and results that do not depend
+on the launcher (basic, joblib, submitit's local executor, all real).
+
+Every command runs with a temporary working directory, so the default panel cache
+(`panel.cache_dir=.cache/panel`, relative) lands there, is shared by all jobs of this module, and
+never touches the checkout; overriding `panel.cache_dir` instead would put the path into every
+job's directory name (`hydra.sweep.subdir` is the override dirname).
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+RUN = ROOT / "experiments" / "run.py"
+AGGREGATE = ROOT / "experiments" / "aggregate.py"
+TINY = ["experiment=smoke", "progress=false", "num_seeds=1", "evaluation.runs=32"]
+GF_SWEEP = "discretization.g_f=0.5,0.25"
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+TIMEOUT_S = 300
+
+
+def _env() -> dict:
+    return dict(os.environ, PYTHONHASHSEED="0", HYDRA_FULL_ERROR="1")
+
+
+def run_py(*args: str, cwd: Path, script: Path = RUN) -> subprocess.CompletedProcess:
+    """Run an entry-point script as a user would; fail with its output if it fails."""
+    proc = subprocess.run([sys.executable, str(script), *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=TIMEOUT_S, env=_env())
+    if proc.returncode != 0:
+        raise AssertionError(f"{script.name} {' '.join(args)} failed ({proc.returncode}):\n"
+                             f"{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}")
+    return proc
+
+
+def summaries(sweep_dir: Path) -> dict[float, tuple[Path, dict]]:
+    """Every job's summary.json below `sweep_dir`, keyed by the job's g_f."""
+    out = {}
+    for path in sorted(sweep_dir.rglob("summary.json")):
+        data = json.loads(path.read_text())
+        out[data["config"]["discretization"]["g_f"]] = (path, data)
+    return out
+
+
+def result_numbers(summary: dict) -> dict:
+    """The numbers a job reports (no timings, paths or provenance)."""
+    single = summary["single_resolution"]
+    return {
+        "levels": [{k: lvl[k] for k in ("spacing", "lower", "upper", "goal_band", "states",
+                                        "state_action_pairs", "pseudo_goals", "success_curve",
+                                        "episodes_to_98", "env_steps")}
+                   for lvl in summary["levels"]],
+        "composite_success": summary["composite_success"],
+        "multiresolution": summary["multiresolution"],
+        "single_resolution": {k: single.get(k) for k in ("states", "state_action_pairs",
+                                                         "success_curve", "env_steps")},
+        "seeds": summary["seeds"],
+        "config_fingerprint": summary["config_fingerprint"],
+    }
+
+
+def assert_same_q_tables(job_a: Path, job_b: Path) -> None:
+    """Both jobs saved bit-identical Q tables, snapshots and success arrays."""
+    with np.load(job_a / "q_tables.npz") as a, np.load(job_b / "q_tables.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for name in a.files:
+            if name != "config_json":
+                np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+class Sweep(NamedTuple):
+    """A basic-launcher sweep that was killed after its first job and then restarted."""
+
+    dir: Path
+    first_summary: Path
+    first_bytes: bytes
+    first_mtime_ns: int
+    restart: subprocess.CompletedProcess
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("sweeps")
+
+
+@pytest.fixture(scope="module")
+def sweep(workdir) -> Sweep:
+    """Start a 2-job sweep, SIGKILL it once the first job is complete, rerun the same command."""
+    sweep_dir = workdir / "basic"
+    args = ["-m", GF_SWEEP, *TINY, f"hydra.sweep.dir={sweep_dir}"]
+    log_path = workdir / "interrupted.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, str(RUN), *args], cwd=workdir, stdout=log,
+                                stderr=subprocess.STDOUT, env=_env(), start_new_session=True)
+        deadline = time.monotonic() + TIMEOUT_S
+        done: list[Path] = []
+        try:
+            while not done:
+                if proc.poll() is not None:
+                    raise AssertionError(f"sweep ended ({proc.returncode}) before it could be "
+                                         f"interrupted:\n{log_path.read_text()[-4000:]}")
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"no job finished in {TIMEOUT_S} s")
+                time.sleep(0.1)
+                done = list(sweep_dir.rglob("summary.json"))
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)  # the whole group, panel workers included
+            proc.wait()
+    assert len(done) == 1, f"expected the sweep to be killed during its second job, got {done}"
+    first = done[0]
+    first_bytes, first_mtime_ns = first.read_bytes(), first.stat().st_mtime_ns
+    restart = run_py(*args, cwd=workdir)
+    return Sweep(sweep_dir, first, first_bytes, first_mtime_ns, restart)
+
+
+@pytest.mark.slow
+def test_multirun_gives_each_job_its_own_directory_and_complete_summary(sweep):
+    jobs = summaries(sweep.dir)
+    assert sorted(jobs) == [0.25, 0.5]
+    dirs = {path.parent for path, _ in jobs.values()}
+    assert len(dirs) == 2 and all(d.parent == sweep.dir for d in dirs)
+    for g_f, (path, data) in jobs.items():
+        assert data["complete"] is True
+        assert "discretization.g_f=" + str(g_f) in path.parent.name
+        assert data["config"]["discretization"]["g_f"] == g_f
+        assert len(data["levels"]) == 2
+        assert data["levels"][1]["spacing"] == [g_f * h for h in data["levels"][0]["spacing"]]
+        assert all(lvl["success_curve"] for lvl in data["levels"])
+        assert data["composite_success"] is not None
+        for name in ("fig6_success.png", "fig7_value_policy.png", "q_tables.npz", "table4.md"):
+            assert (path.parent / name).is_file(), name
+    # A finer second level holds more states.
+    assert jobs[0.25][1]["levels"][1]["states"] > jobs[0.5][1]["levels"][1]["states"]
+
+
+@pytest.mark.slow
+def test_multirun_end_aggregates_one_table_and_one_figure(sweep):
+    for name in ("results.csv", "results.md", "results.png"):
+        assert (sweep.dir / name).is_file(), name
+    assert (sweep.dir / "results.png").read_bytes()[:8] == PNG_MAGIC
+    with open(sweep.dir / "results.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2
+    jobs = summaries(sweep.dir)
+    for row in rows:
+        path, data = jobs[float(row["g_f"])]
+        assert row["job"] == path.parent.name
+        assert int(row["M"]) == 2 and int(row["num_seeds"]) == 1
+        assert float(row["composite_success"]) == data["composite_success"]["mean"]
+        assert int(row["states"]) == data["multiresolution"]["states"]
+        assert int(row["single_states"]) == data["single_resolution"]["states"]
+        assert row["episodes_to_98"] == " / ".join(
+            "-" if lvl["episodes_to_98"] is None else str(lvl["episodes_to_98"])
+            for lvl in data["levels"])
+    md = (sweep.dir / "results.md").read_text().splitlines()
+    assert len(md) == 2 + 2 and md[0].startswith("| job | g_f | M |")
+
+
+@pytest.mark.slow
+def test_aggregate_script_reproduces_the_callbacks_results(sweep):
+    before = {name: (sweep.dir / name).read_bytes() for name in ("results.csv", "results.md")}
+    for name in ("results.csv", "results.md", "results.png"):
+        (sweep.dir / name).unlink()
+    proc = run_py(str(sweep.dir), cwd=sweep.dir.parent, script=AGGREGATE)
+    for name, content in before.items():
+        assert (sweep.dir / name).read_bytes() == content, name
+    assert (sweep.dir / "results.png").read_bytes()[:8] == PNG_MAGIC
+    assert proc.stdout == before["results.md"].decode()
+
+
+def test_aggregate_script_rejects_a_missing_directory(tmp_path):
+    missing = tmp_path / "no_such_sweep"
+    proc = subprocess.run([sys.executable, str(AGGREGATE), str(missing)], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=TIMEOUT_S, env=_env())
+    assert proc.returncode == 2
+    assert "is not a directory" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+def test_restarted_sweep_skips_finished_jobs_and_leaves_their_summary_unchanged(sweep):
+    skipped = [line for line in sweep.restart.stdout.splitlines() if "skipping" in line]
+    assert skipped, sweep.restart.stdout
+    # Only the finished job says so (in its log line and its printed line); the killed one reruns.
+    assert all(str(sweep.first_summary) in line for line in skipped), skipped
+    assert sweep.first_summary.read_bytes() == sweep.first_bytes
+    assert sweep.first_summary.stat().st_mtime_ns == sweep.first_mtime_ns
+    jobs = summaries(sweep.dir)
+    assert len(jobs) == 2 and all(data["complete"] for _, data in jobs.values())
+
+
+def test_gf_M_sweep_file_is_a_multirun_of_the_12_jobs_of_the_paper_grid(tmp_path):
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import OmegaConf
+
+    proc = run_py("+sweep=gf_M", "--cfg", "hydra", cwd=tmp_path)
+    hydra_cfg = OmegaConf.create(proc.stdout).hydra
+    assert hydra_cfg.mode == "MULTIRUN"  # no -m needed
+    params = OmegaConf.to_container(hydra_cfg.sweeper.params)
+    # Expand exactly as Hydra's basic sweeper does when it launches the jobs.
+    overrides = OverridesParser.create().parse_overrides([f"{k}={v}" for k, v in params.items()])
+    (batch,) = BasicSweeper.split_arguments(overrides, None)
+    jobs = {tuple(sorted(job)) for job in batch}
+    expected = {tuple(sorted((f"discretization.g_f={g}", f"discretization.M={m}")))
+                for g, m in itertools.product(("0.1", "0.2", "0.25", "0.5"), ("2", "3", "4"))}
+    assert len(batch) == 12 and jobs == expected
+
+
+@pytest.mark.slow
+def test_joblib_launcher_runs_jobs_in_parallel_with_the_basic_launchers_numbers(sweep, workdir):
+    sweep_dir = workdir / "joblib"
+    proc = run_py("-m", GF_SWEEP, *TINY, "launcher=joblib", f"hydra.sweep.dir={sweep_dir}",
+                  cwd=workdir)
+    assert "Joblib.Parallel(n_jobs=2" in proc.stdout + proc.stderr
+    basic, joblib = summaries(sweep.dir), summaries(sweep_dir)
+    assert sorted(joblib) == [0.25, 0.5]
+    for g_f in joblib:
+        assert joblib[g_f][1]["complete"] is True
+        assert result_numbers(joblib[g_f][1]) == result_numbers(basic[g_f][1])
+        assert_same_q_tables(joblib[g_f][0].parent, basic[g_f][0].parent)
+    assert (sweep_dir / "results.csv").is_file()
+
+
+@pytest.mark.slow
+def test_submitit_local_runs_a_job_of_the_sweep_file_with_the_basic_launchers_numbers(sweep,
+                                                                                      workdir):
+    sweep_dir = workdir / "submitit"
+    # The sweep file, narrowed on the command line to the basic sweep's g_f = 0.5 job.
+    run_py("+sweep=gf_M", "discretization.g_f=0.5", "discretization.M=2", *TINY,
+           "launcher=submitit_local", f"hydra.sweep.dir={sweep_dir}", cwd=workdir)
+    logs = list((sweep_dir / ".submitit").rglob("*_log.out"))
+    assert logs, "the job did not go through submitit's executor"
+    jobs = summaries(sweep_dir)
+    assert sorted(jobs) == [0.5]
+    path, data = jobs[0.5]
+    assert data["complete"] is True
+    assert result_numbers(data) == result_numbers(summaries(sweep.dir)[0.5][1])
+    assert_same_q_tables(path.parent, summaries(sweep.dir)[0.5][0].parent)
+    assert (sweep_dir / "results.csv").is_file()
