@@ -80,6 +80,9 @@ class AgentConfig:
     eps_end: float = 0.05
     init_from_coarser: bool = False
     q_dtype: str = "float32"
+    # Levels with more states keep only their final Q: every snapshot is still evaluated, but
+    # R x seeds x S x A snapshots of a multi-million-state level would not fit in memory.
+    snapshot_max_states: int = 250_000
 
 
 @dataclass

@@ -464,7 +464,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
                                                          jnp.asarray(maps.down[j]))
                 res = train_and_evaluate(
                     tables, env_params, cfg, seeds, episodes=cfg.agent.episodes_per_level,
-                    train_tag=_TRAIN, eval_tag=_EVAL, level=lv.level, keep_snapshots=True,
+                    train_tag=_TRAIN, eval_tag=_EVAL, level=lv.level,
+                    keep_snapshots=lv.grid.n_vertices <= cfg.agent.snapshot_max_states,
                     desc=f"level {lv.level}/{len(levels)}", num_envs=cfg.num_envs,
                     q_init=q_init)
                 _save_checkpoint(path, res, fingerprint, cfg,

@@ -7,3 +7,4 @@ eps_start: 1.0
 eps_end: 0.05
 init_from_coarser: false
 q_dtype: float32
+snapshot_max_states: 250000
