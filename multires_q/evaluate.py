@@ -46,9 +46,9 @@ from multires_q.env import (
     start_indices,
 )
 from multires_q.errors import ConfigError
-from multires_q.qlearning import _step_draws, select_action
+from multires_q.qlearning import _bits, _draws_from_bits, _fold_in, select_action
 
-DEFAULT_POOL = 8192  # evaluation runs stepped side by side (speed only)
+DEFAULT_POOL = 2048  # evaluation runs stepped side by side (speed only)
 
 
 class _Hierarchy(NamedTuple):
@@ -73,21 +73,30 @@ class _Pool(NamedTuple):
     next_run: jax.Array  # int32[] next run id to hand out
     success: jax.Array  # bool[total] result per run
     steps: jax.Array  # int32[total] length per run
+    # The slot's next-step words, `_step_bits(step_key, t)`, computed at the end of the
+    # previous iteration: through the carry they are materialised once, instead of XLA
+    # duplicating the unrolled hash into each fusion that uses them.
+    bits: jax.Array  # uint32[P, 4]
 
 
-def _run_step(step_key, t, level, vertex, q, b, h: _Hierarchy, n_start, cap, eps):
+def _step_bits(step_key, t):
+    """The uint32[4] words of step `t` of the run with key `step_key` (`_step_draws`)."""
+    return _bits(_fold_in(step_key, t), (4,))
+
+
+def _run_step(bits, t, level, vertex, q, b, h: _Hierarchy, n_start, cap, eps):
     """One step of one run (rules in the module docstring; M = 1 is a plain level).
 
     Args:
-      step_key: the run's key; this step's draws come from `fold_in(step_key, t)`, so a
-        run's outcome does not depend on how runs are scheduled.
+      bits: this step's words `_step_bits(step_key, t)` (draws from `fold_in(step_key, t)`
+        of the run's key), so a run's outcome does not depend on how runs are scheduled.
       t, level, vertex: the run's state; q: [B, M, S_max, A]; b: the run's table index.
 
     Returns:
       (level, vertex, t, done, success) after the step.
     """
     num_levels, _, num_actions = h.neighbors.shape
-    d = _step_draws(jax.random.fold_in(step_key, t), (), num_actions, n_start)
+    d = _draws_from_bits(bits, num_actions, n_start)
     a = select_action(q[b, level, vertex], d.explore_u, d.random_action, d.tie_bits, eps)
     target = h.neighbors[level, vertex, a]
     descend = (target == LEAVES_REGION) & (level > 0)
@@ -123,11 +132,15 @@ def _pool_rates(keys, q, h: _Hierarchy, start0: jax.Array, cap, eps, runs: int, 
     start_vertex = start_index[rank_from_bits(start_bits, n_start)]
     step = jax.vmap(_run_step, in_axes=(0, 0, 0, 0, None, 0, None, None, None, None))
 
+    def bits_at(run, t):
+        """Words of step t of each slot's run (empty slots: any valid run; unused)."""
+        return jax.vmap(_step_bits)(step_keys[jnp.minimum(run, total - 1)], t)
+
     def body(p: _Pool) -> _Pool:
         active = p.run < total
         rid = jnp.minimum(p.run, total - 1)
         level, vertex, t, done, success = step(
-            step_keys[rid], p.t, p.level, p.vertex, q, rid // runs, h, n_start, cap, eps
+            p.bits, p.t, p.level, p.vertex, q, rid // runs, h, n_start, cap, eps
         )
         done = done & active
         finished = jnp.where(done, p.run, total)  # out of range: dropped
@@ -136,14 +149,17 @@ def _pool_rates(keys, q, h: _Hierarchy, start0: jax.Array, cap, eps, runs: int, 
         refill = done & (new_run < total)
         fresh = start_vertex[jnp.minimum(new_run, total - 1)]
         zero = jnp.zeros_like(t)
+        run = jnp.where(done, jnp.where(refill, new_run, total), p.run).astype(jnp.int32)
+        t_end, t = t, jnp.where(done, zero, t)
         return _Pool(
-            run=jnp.where(done, jnp.where(refill, new_run, total), p.run).astype(jnp.int32),
+            run=run,
             level=jnp.where(done, zero, level),
             vertex=jnp.where(done, fresh, vertex),
-            t=jnp.where(done, zero, t),
-            next_run=p.next_run + jnp.sum(done, dtype=jnp.int32),
+            t=t,
+            next_run=p.next_run + rank[-1] + 1,  # + sum(done)
             success=p.success.at[finished].set(success, mode="drop"),
-            steps=p.steps.at[finished].set(t, mode="drop"),
+            steps=p.steps.at[finished].set(t_end, mode="drop"),
+            bits=bits_at(run, t),
         )
 
     zeros = jnp.zeros((slots,), jnp.int32)
@@ -155,6 +171,7 @@ def _pool_rates(keys, q, h: _Hierarchy, start0: jax.Array, cap, eps, runs: int, 
         next_run=jnp.asarray(slots, jnp.int32),
         success=jnp.zeros((total,), bool),
         steps=jnp.zeros((total,), jnp.int32),
+        bits=bits_at(jnp.arange(slots, dtype=jnp.int32), zeros),
     )
     final = jax.lax.while_loop(lambda p: jnp.any(p.run < total), body, init)
     success = final.success.reshape(num_tables, runs)

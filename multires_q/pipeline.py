@@ -422,7 +422,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     fingerprint = config_fingerprint(cfg)
     seeds = seed_list(cfg)
     timings = {"panel": 0.0, "learning": 0.0, "evaluation": 0.0}
-    a, d = cfg.airfoil, cfg.discretization
+    a = cfg.airfoil
     bands = config_mod.level_bands(cfg)
 
     # 1. Discretization: every level's panel table, pseudo-goals and region (Sections III-IV).

@@ -29,7 +29,10 @@ Randomness: each learner carries one key; every batched step splits it once
 of the step's random numbers for all environments (one `random.bits` call of 4 words per
 environment: explore uniform, random action, tie-break, reset rank).
 `reference.py` replays the same keys through the same function, which is how the tests
-check `num_envs = 1` against a plain NumPy loop step for step.
+check `num_envs = 1` against a plain NumPy loop step for step. (For speed on CPU the
+learner computes each step's split and bits one step ahead, at the end of the previous
+step, through its loop carry, with an unrolled threefry hash bit-identical to
+`jax.random`'s; the numbers are exactly those of `split` + `_step_draws`.)
 
 Seeds: `train_chunks` takes a `LearnerState` with a leading seed axis. The per-agent step
 is written for one learner and vmapped; the chunk's `while_loop` is written outside that
@@ -42,6 +45,7 @@ carry, Q table included, on every iteration.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable, Sequence
 from functools import partial
 from typing import NamedTuple
@@ -159,6 +163,12 @@ class _ChunkCarry(NamedTuple):
     iterations: jax.Array  # int32
     return_sum: jax.Array  # float32
     successes: jax.Array  # int32
+    # The next step's randomness, precomputed from `learner.key` at the end of the previous
+    # step: (next_key, step_bits) = (split(key)[0], bits of split(key)[1]). Passing it
+    # through the loop carry materialises it; computed inline, XLA duplicates the unrolled
+    # hash into every consumer fusion (once per element of the [K, K] pair compare).
+    next_key: jax.Array
+    step_bits: jax.Array  # uint32[num_envs, 4]
 
 
 # ----------------------------------------------------------------------------- randomness
@@ -174,6 +184,72 @@ def _unit(bits: jax.Array) -> jax.Array:
     return (bits >> 8).astype(jnp.float32) * jnp.float32(2.0**-24)
 
 
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+
+
+def _threefry2x32(k1, k2, x1, x2):
+    """The Threefry-2x32 hash (20 rounds) of counts (x1, x2) under key (k1, k2), unrolled.
+
+    Bit-identical to `jax.random`'s threefry2x32 primitive, whose CPU lowering is a rolled
+    5-trip `while_loop` (each trip a dozen tiny kernels); unrolled, XLA fuses the whole
+    hash into the surrounding elementwise work.
+    """
+    ks = (k1, k2, k1 ^ k2 ^ np.uint32(0x1BD11BDA))
+    x0, x1 = x1 + ks[0], x2 + ks[1]
+    for i in range(5):
+        for r in _ROTATIONS[i % 2]:
+            x0 = x0 + x1
+            x1 = (x1 << np.uint32(r)) | (x1 >> np.uint32(32 - r))
+            x1 = x0 ^ x1
+        x0 = x0 + ks[(i + 1) % 3]
+        x1 = x1 + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return x0, x1
+
+
+def _is_threefry(key: jax.Array) -> bool:
+    """Typed key using the default threefry2x32 implementation (the fast paths below)."""
+    try:
+        return "threefry2x32" in str(jax.random.key_impl(key))
+    except (TypeError, ValueError):
+        return False
+
+
+def _split2(key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """`jax.random.split(key)` of a scalar typed key, bit-identical (partitionable threefry)."""
+    if not (_is_threefry(key) and jax.config.jax_threefry_partitionable):
+        new, sub = jax.random.split(key)
+        return new, sub
+    data = jax.random.key_data(key)
+    zero = jnp.zeros((2,), jnp.uint32)
+    b1, b2 = _threefry2x32(data[0], data[1], zero, jnp.arange(2, dtype=jnp.uint32))
+    impl = jax.random.key_impl(key)
+    out = jnp.stack([b1, b2], axis=-1)  # [2, 2]
+    return (jax.random.wrap_key_data(out[0], impl=impl),
+            jax.random.wrap_key_data(out[1], impl=impl))
+
+
+def _fold_in(key: jax.Array, data: jax.Array) -> jax.Array:
+    """`jax.random.fold_in(key, data)` of a scalar typed key and int data, bit-identical."""
+    if not _is_threefry(key):
+        return jax.random.fold_in(key, data)
+    kd = jax.random.key_data(key)
+    lo = jnp.asarray(data).astype(jnp.uint32)
+    b1, b2 = _threefry2x32(kd[0], kd[1], jnp.zeros_like(lo), lo)
+    return jax.random.wrap_key_data(jnp.stack([b1, b2]), impl=jax.random.key_impl(key))
+
+
+def _bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """`jax.random.bits(key, shape, uint32)` of a scalar typed key, bit-identical."""
+    size = math.prod(shape)
+    if not (_is_threefry(key) and jax.config.jax_threefry_partitionable) or not shape \
+            or size >= 2**32:
+        return jax.random.bits(key, shape, jnp.uint32)
+    data = jax.random.key_data(key)
+    lo = jnp.arange(size, dtype=jnp.uint32).reshape(shape)
+    b1, b2 = _threefry2x32(data[0], data[1], jnp.zeros_like(lo), lo)
+    return b1 ^ b2
+
+
 def _step_draws(key: jax.Array, shape: tuple[int, ...], num_actions: int, n_start) -> StepDraws:
     """Every random number of one step for `shape` environments, from one key.
 
@@ -181,7 +257,11 @@ def _step_draws(key: jax.Array, shape: tuple[int, ...], num_actions: int, n_star
     of 4 is also many times faster than an odd one with partitionable threefry on CPU);
     `reference.py` replays the learner's keys through this same function.
     """
-    bits = jax.random.bits(key, (*shape, 4), jnp.uint32)
+    return _draws_from_bits(_bits(key, (*shape, 4)), num_actions, n_start)
+
+
+def _draws_from_bits(bits: jax.Array, num_actions: int, n_start) -> StepDraws:
+    """`StepDraws` from the uint32[..., 4] words of `_step_draws`."""
     return StepDraws(
         explore_u=_unit(bits[..., 0]),
         random_action=rank_from_bits(bits[..., 1], num_actions),
@@ -290,10 +370,17 @@ def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerCon
     )
 
 
+def _next_randomness(key: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
+    """(new key, uint32[n, 4] step words) of the batched step that starts from `key`."""
+    key, step_key = _split2(key)
+    return key, _bits(step_key, (n, 4))
+
+
 def _begin_chunk(learner: LearnerState, cfg: LearnerConfig) -> _ChunkCarry:
     """Activate the first min(num_envs, record_every) environments for a new chunk."""
     n, quota = cfg.envs, cfg.record_every
     zero_i = jnp.zeros((), jnp.int32)
+    next_key, step_bits = _next_randomness(learner.key, n)
     return _ChunkCarry(
         learner=learner,
         active=jnp.arange(n, dtype=jnp.int32) < quota,
@@ -304,6 +391,8 @@ def _begin_chunk(learner: LearnerState, cfg: LearnerConfig) -> _ChunkCarry:
         iterations=zero_i,
         return_sum=jnp.zeros((), jnp.float32),
         successes=zero_i,
+        next_key=next_key,
+        step_bits=step_bits,
     )
 
 
@@ -322,8 +411,7 @@ def _agent_step(
     running = carry.completed < quota
 
     start_index, n_start = starts
-    key, step_key = jax.random.split(learner.key)
-    draws = _step_draws(step_key, (n,), num_actions, n_start)
+    draws = _draws_from_bits(carry.step_bits, num_actions, n_start)
     eps = epsilon_at(agent_params, learner.episodes, cfg.episodes)
     lr = learning_rate_at(agent_params, learner.episodes, cfg.episodes, learner.q.dtype)
 
@@ -347,14 +435,18 @@ def _agent_step(
     episode_return = carry.episode_return + jnp.where(valid, tr.reward.astype(jnp.float32), 0.0)
     return_sum = carry.return_sum + jnp.sum(jnp.where(done, episode_return, 0.0))
     episode_return = jnp.where(done, 0.0, episode_return)
-    n_done = jnp.sum(done, dtype=jnp.int32)
     # Only start new episodes while the chunk's quota is not yet started; lowest index first.
     rank = jnp.cumsum(done, dtype=jnp.int32) - 1
+    n_done = rank[-1] + 1
     restart = done & (rank < quota - carry.started)
-    n_valid = jnp.sum(valid, dtype=jnp.int32)
+    n_restart = jnp.clip(quota - carry.started, 0, n_done)  # == sum(restart)
+    # Integer counts in one reduction (each reduction is a couple of CPU kernels).
+    n_valid, n_success = jnp.sum(jnp.stack([valid, done & tr.success]), axis=-1, dtype=jnp.int32)
 
+    key = jnp.where(running, carry.next_key, learner.key)
+    next_key, step_bits = _next_randomness(key, n)
     learner = LearnerState(
-        key=jnp.where(running, key, learner.key),
+        key=key,
         q=q,
         env_state=env_state,
         episodes=learner.episodes + n_done,
@@ -364,12 +456,14 @@ def _agent_step(
         learner=learner,
         active=(valid & ~done) | restart,
         episode_return=episode_return,
-        started=carry.started + jnp.sum(restart, dtype=jnp.int32),
+        started=carry.started + n_restart,
         completed=carry.completed + n_done,
         steps=carry.steps + n_valid,
         iterations=carry.iterations + running.astype(jnp.int32),
         return_sum=return_sum,
-        successes=carry.successes + jnp.sum(done & tr.success, dtype=jnp.int32),
+        successes=carry.successes + n_success,
+        next_key=next_key,
+        step_bits=step_bits,
     )
 
 
