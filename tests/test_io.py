@@ -1,0 +1,37 @@
+"""Atomic writes: the target appears whole or not at all, with ordinary permissions."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from multires_q.io import atomic_path, save_npz, write_json
+
+
+def test_write_json_round_trips_and_leaves_no_temporary(tmp_path):
+    write_json(tmp_path / "s.json", {"a": np.float32(0.5), "b": np.arange(3)})
+    assert json.loads((tmp_path / "s.json").read_text()) == {"a": 0.5, "b": [0, 1, 2]}
+    assert [p.name for p in tmp_path.iterdir()] == ["s.json"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert (tmp_path / "s.json").stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_a_failed_write_keeps_the_previous_file_intact(tmp_path):
+    write_json(tmp_path / "s.json", {"ok": 1})
+    with pytest.raises(ValueError):
+        write_json(tmp_path / "s.json", {"bad": float("nan")})  # NaN is never written
+    with pytest.raises(RuntimeError), atomic_path(tmp_path / "s.json") as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("killed mid-write")
+    assert json.loads((tmp_path / "s.json").read_text()) == {"ok": 1}
+    assert [p.name for p in tmp_path.iterdir()] == ["s.json"]
+
+
+def test_save_npz_is_readable(tmp_path):
+    save_npz(tmp_path / "q.npz", q=np.ones((2, 3)))
+    with np.load(tmp_path / "q.npz") as d:
+        np.testing.assert_array_equal(d["q"], np.ones((2, 3)))
