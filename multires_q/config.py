@@ -273,10 +273,10 @@ def _validate_airfoil_box(a: AirfoilConfig) -> None:
 
 def level_bands(cfg: Config) -> list[float]:
     """Goal band per level: explicit list, or delta^j = delta^1 g_f^(j-1) (0.05, 0.01, 0.002)."""
+    from multires_q.multires import make_schedule
+
     d = cfg.discretization
-    if d.bands is not None:
-        return [float(b) for b in d.bands]
-    return [cfg.goal.band * d.g_f**j for j in range(d.M)]
+    return list(make_schedule(tuple(d.h), d.g_f, d.M, bands=d.bands, delta1=cfg.goal.band).bands)
 
 
 def baseline_episodes(cfg: Config) -> int:
