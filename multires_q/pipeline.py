@@ -447,6 +447,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     # 2. Learning, level by level, each level checkpointed when finished.
     results: list[LevelResult] = []
     prev_q = None
+    # Built once: used by training (levels not in a checkpoint) and by the composite agent.
+    all_tables = [_level_tables(lv) for lv in levels] if cfg.multiresolution else []
     if cfg.multiresolution:
         for j, lv in enumerate(levels):
             path = _checkpoint_path(run_dir, f"level_{lv.level}")
@@ -454,7 +456,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
             if res is not None:
                 log.info("level %d: loaded from checkpoint %s", lv.level, path)
             else:
-                tables = _level_tables(lv)
+                tables = all_tables[j]
                 env_params = env_mod.EnvParams(goal=cfg.goal.value,
                                                boundary_penalty=cfg.env.boundary_penalty,
                                                max_steps=step_cap(lv.grid, cfg))
@@ -508,7 +510,6 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     t0 = time.perf_counter()
     composite = None
     if results:
-        all_tables = [_level_tables(lv) for lv in levels]
         params = [env_mod.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
                                     max_steps=step_cap(lv.grid, cfg)) for lv in levels]
         comp = evaluate.composite_success_batched(
