@@ -104,6 +104,8 @@ class BaselineConfig:
     # Parallel episodes of the baseline learner (None = num_envs). Its 15,000 episodes on
     # 100,651 states are ~20M transitions: sequentially that alone would take ~70 s here.
     num_envs: int | None = 64
+    # Train it on a second thread beside the levels (numbers are identical either way).
+    concurrent: bool = True
 
 
 @dataclass

@@ -57,10 +57,14 @@ def write_text(path, text: str) -> None:
         tmp.write_text(text)
 
 
-def save_npz(path, **arrays) -> None:
-    """Write a compressed .npz atomically."""
+def save_npz(path, *, compress: bool = False, **arrays) -> None:
+    """Write an .npz atomically; uncompressed by default.
+
+    Q tables are float32 noise to zlib: the default level shrinks the paper run's tables
+    from 28 to 18 MB but costs about a second per run, on the critical path of a warm run.
+    """
     with atomic_path(path, suffix=".npz") as tmp:
-        np.savez_compressed(tmp, **arrays)
+        (np.savez_compressed if compress else np.savez)(tmp, **arrays)
 
 
 def save_figure(fig, path, **kwargs) -> None:

@@ -14,6 +14,7 @@ import logging
 import platform
 import subprocess
 import sys
+import threading
 import time
 import warnings
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ ACTION_NAMES_2D = ("+thickness", "-thickness", "+camber", "-camber")
 SUCCESS_TARGET = 0.98
 # Keys of the config that never change a result (excluded from the fingerprint).
 _NON_RESULT_KEYS = ("progress", "resume", "compile_cache_dir", "panel.cache_dir",
-                    "panel.use_cache")
+                    "panel.use_cache", "baseline.concurrent")
 # fold_in tags: every key is a pure function of (seed, purpose, level).
 _TRAIN, _EVAL, _BASELINE_TRAIN, _BASELINE_EVAL, _COMPOSITE = 1, 2, 3, 4, 5
 
@@ -239,7 +240,7 @@ def step_cap(grid: GridLevel, cfg) -> int:
 
 def train_and_evaluate(tables, env_params, cfg, seeds, *, episodes: int, train_tag: int,
                        eval_tag: int, level: int, keep_snapshots: bool, desc: str,
-                       num_envs: int, q_init=None) -> LevelResult:
+                       num_envs: int, q_init=None, bar_position: int = 0) -> LevelResult:
     """Train `num_seeds` learners on one grid and Monte Carlo evaluate every snapshot."""
     from tqdm import tqdm
 
@@ -256,7 +257,7 @@ def train_and_evaluate(tables, env_params, cfg, seeds, *, episodes: int, train_t
     snaps, success, ep, chunk_steps = [], [], [], []
     learn_s = eval_s = 0.0
     bar = tqdm(total=episodes, desc=desc, disable=not cfg.progress, leave=False,
-               unit="ep", dynamic_ncols=True)
+               unit="ep", dynamic_ncols=True, position=bar_position)
     for call in range(lcfg.num_chunks // per_call):
         t0 = time.perf_counter()
         state, out = qlearning.train_chunks(state, tables, env_params, aparams, lcfg, per_call)
@@ -409,6 +410,65 @@ def build_levels(cfg: config_mod.Config, cl_fn=None) -> list[multires.Level]:
             f"bands -> bands={[float(f'{b:.6g}') for b in bands]}]") from None
 
 
+class _Background:
+    """Run `fn(*args)` on a daemon thread (or inline); `result()` returns or re-raises."""
+
+    def __init__(self, fn, *args, concurrent: bool = True):
+        self._value = self._error = None
+        if not concurrent:
+            self._run(fn, args)
+            self._thread = None
+            return
+        self._thread = threading.Thread(target=self._run, args=(fn, args), daemon=True,
+                                        name=f"multires_q-{fn.__name__}")
+        self._thread.start()
+
+    def _run(self, fn, args):
+        try:
+            self._value = fn(*args)
+        except BaseException as err:  # noqa: BLE001  re-raised in the caller's thread
+            self._error = err
+
+    def join(self) -> None:
+        if self._thread is not None:
+            self._thread.join()
+
+    def result(self):
+        self.join()
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+def _run_baseline(cfg, run_dir, fingerprint, seeds, base_grid, cl_fn, band) -> LevelResult:
+    """Train and evaluate the single-resolution baseline (or load its checkpoint)."""
+    a = cfg.airfoil
+    path = _checkpoint_path(run_dir, "single_resolution")
+    base_res = _load_checkpoint(path, fingerprint)
+    if base_res is None:
+        region = np.ones(base_grid.n_vertices, dtype=bool)
+        base_cl = cl_fn(base_grid.vertices())
+        base_goal = multires.pseudo_goals(base_cl, cfg.goal.value, band, region)
+        if not base_goal.any():
+            raise ConfigError(f"single-resolution grid: goal band ±{band:g} holds no "
+                              f"vertex at h = {base_grid.h}")
+        nb = base_grid.neighbors(region, tuple(a.lower), tuple(a.upper))
+        tables = env_mod.make_tables(base_cl, base_goal, region, nb)
+        env_params = env_mod.EnvParams(goal=cfg.goal.value,
+                                       boundary_penalty=cfg.env.boundary_penalty,
+                                       max_steps=step_cap(base_grid, cfg))
+        base_res = train_and_evaluate(
+            tables, env_params, cfg, seeds, episodes=config_mod.baseline_episodes(cfg),
+            train_tag=_BASELINE_TRAIN, eval_tag=_BASELINE_EVAL, level=0,
+            keep_snapshots=cfg.baseline.save_snapshots, desc="single resolution",
+            num_envs=baseline_num_envs(cfg), bar_position=1)
+        _save_checkpoint(path, base_res, fingerprint, cfg,
+                         purpose_keys(seeds, _BASELINE_TRAIN, 0))
+    log.info("single resolution: final success %.3f after %d episodes",
+             float(base_res.success[:, -1].mean()), int(base_res.episodes[-1]))
+    return base_res
+
+
 def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     """Run (or continue) one experiment in `run_dir`; return the summary (also summary.json)."""
     from multires_q import plots
@@ -444,86 +504,77 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
                  lv.level, lv.grid.h, lv.grid.lower, lv.grid.upper, lv.n_states,
                  int(lv.pseudo_goals.sum()), lv.goal_band)
 
-    # 2. Learning, level by level, each level checkpointed when finished.
-    results: list[LevelResult] = []
-    prev_q = None
-    # Built once: used by training (levels not in a checkpoint) and by the composite agent.
-    all_tables = [_level_tables(lv) for lv in levels] if cfg.multiresolution else []
-    if cfg.multiresolution:
-        for j, lv in enumerate(levels):
-            path = _checkpoint_path(run_dir, f"level_{lv.level}")
-            res = _load_checkpoint(path, fingerprint)
-            if res is not None:
-                log.info("level %d: loaded from checkpoint %s", lv.level, path)
-            else:
-                tables = all_tables[j]
-                env_params = env_mod.EnvParams(goal=cfg.goal.value,
-                                               boundary_penalty=cfg.env.boundary_penalty,
-                                               max_steps=step_cap(lv.grid, cfg))
-                q_init = None
-                if cfg.agent.init_from_coarser and prev_q is not None:
-                    q_init = qlearning.init_from_coarser(jnp.asarray(prev_q),
-                                                         jnp.asarray(maps.down[j]))
-                res = train_and_evaluate(
-                    tables, env_params, cfg, seeds, episodes=cfg.agent.episodes_per_level,
-                    train_tag=_TRAIN, eval_tag=_EVAL, level=lv.level,
-                    keep_snapshots=lv.grid.n_vertices <= cfg.agent.snapshot_max_states,
-                    desc=f"level {lv.level}/{len(levels)}", num_envs=cfg.num_envs,
-                    q_init=q_init)
-                _save_checkpoint(path, res, fingerprint, cfg,
-                                 purpose_keys(seeds, _TRAIN, lv.level))
-            curve = success_curve(res.episodes, res.success)
-            log.info("level %d: final success %.3f, 98%% reached at %s episodes, "
-                     "learn %.1f s, eval %.1f s", lv.level, curve[-1][1],
-                     episodes_to_target(curve), res.learn_s, res.eval_s)
-            results.append(res)
-            prev_q = res.q_final
-
-    # 3. The single-resolution baseline with the same total episode budget.
-    base_res = None
+    # The single-resolution baseline does not depend on the levels: it trains beside them on a
+    # second thread (JAX releases the GIL while it computes, and XLA:CPU runs each of these
+    # programs on one core), so on 2 cores the levels add little to the run's wall time.
+    # Its timings then overlap the levels': timings_s.total is the wall time.
+    baseline = None
     if base_grid is not None:
-        path = _checkpoint_path(run_dir, "single_resolution")
-        base_res = _load_checkpoint(path, fingerprint)
-        if base_res is None:
-            region = np.ones(base_grid.n_vertices, dtype=bool)
-            base_cl = cl_fn(base_grid.vertices())
-            base_goal = multires.pseudo_goals(base_cl, cfg.goal.value, bands[-1], region)
-            if not base_goal.any():
-                raise ConfigError(f"single-resolution grid: goal band ±{bands[-1]:g} holds no "
-                                  f"vertex at h = {base_grid.h}")
-            nb = base_grid.neighbors(region, tuple(a.lower), tuple(a.upper))
-            tables = env_mod.make_tables(base_cl, base_goal, region, nb)
-            env_params = env_mod.EnvParams(goal=cfg.goal.value,
-                                           boundary_penalty=cfg.env.boundary_penalty,
-                                           max_steps=step_cap(base_grid, cfg))
-            base_res = train_and_evaluate(
-                tables, env_params, cfg, seeds, episodes=config_mod.baseline_episodes(cfg),
-                train_tag=_BASELINE_TRAIN, eval_tag=_BASELINE_EVAL, level=0,
-                keep_snapshots=cfg.baseline.save_snapshots, desc="single resolution",
-                num_envs=baseline_num_envs(cfg))
-            _save_checkpoint(path, base_res, fingerprint, cfg,
-                             purpose_keys(seeds, _BASELINE_TRAIN, 0))
-        log.info("single resolution: final success %.3f after %d episodes",
-                 float(base_res.success[:, -1].mean()), int(base_res.episodes[-1]))
+        baseline = _Background(
+            _run_baseline, cfg, run_dir, fingerprint, seeds, base_grid, cl_fn, bands[-1],
+            concurrent=cfg.baseline.concurrent and cfg.multiresolution)
 
-    # 4. Composite multiresolution agent, value function and policy.
-    t0 = time.perf_counter()
-    composite = None
-    if results:
-        params = [env_mod.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
-                                    max_steps=step_cap(lv.grid, cfg)) for lv in levels]
-        comp = evaluate.composite_success_batched(
-            shard_seeds(purpose_keys(seeds, _COMPOSITE, 0)), all_tables,
-            shard_seeds([jnp.asarray(r.q_final) for r in results]),
-            list(maps.up[:-1]), list(maps.down[1:]),
-            params, runs=cfg.evaluation.runs,
-            random_action_prob=cfg.evaluation.random_action_prob)
-        mean, lower, upper = evaluate.summarize_over_seeds(np.asarray(comp)[:, None])
-        composite = {"mean": float(mean[0]), "lower": float(lower[0]), "upper": float(upper[0]),
-                     "per_seed": [float(c) for c in np.asarray(comp)]}
-    timings["evaluation"] += time.perf_counter() - t0
+    try:
+        # 2. Learning, level by level, each level checkpointed when finished.
+        results: list[LevelResult] = []
+        prev_q = None
+        # Built once: used by training (levels not in a checkpoint) and by the composite agent.
+        all_tables = [_level_tables(lv) for lv in levels] if cfg.multiresolution else []
+        if cfg.multiresolution:
+            for j, lv in enumerate(levels):
+                path = _checkpoint_path(run_dir, f"level_{lv.level}")
+                res = _load_checkpoint(path, fingerprint)
+                if res is not None:
+                    log.info("level %d: loaded from checkpoint %s", lv.level, path)
+                else:
+                    tables = all_tables[j]
+                    env_params = env_mod.EnvParams(goal=cfg.goal.value,
+                                                   boundary_penalty=cfg.env.boundary_penalty,
+                                                   max_steps=step_cap(lv.grid, cfg))
+                    q_init = None
+                    if cfg.agent.init_from_coarser and prev_q is not None:
+                        q_init = qlearning.init_from_coarser(jnp.asarray(prev_q),
+                                                             jnp.asarray(maps.down[j]))
+                    res = train_and_evaluate(
+                        tables, env_params, cfg, seeds, episodes=cfg.agent.episodes_per_level,
+                        train_tag=_TRAIN, eval_tag=_EVAL, level=lv.level,
+                        keep_snapshots=lv.grid.n_vertices <= cfg.agent.snapshot_max_states,
+                        desc=f"level {lv.level}/{len(levels)}", num_envs=cfg.num_envs,
+                        q_init=q_init)
+                    _save_checkpoint(path, res, fingerprint, cfg,
+                                     purpose_keys(seeds, _TRAIN, lv.level))
+                curve = success_curve(res.episodes, res.success)
+                log.info("level %d: final success %.3f, 98%% reached at %s episodes, "
+                         "learn %.1f s, eval %.1f s", lv.level, curve[-1][1],
+                         episodes_to_target(curve), res.learn_s, res.eval_s)
+                results.append(res)
+                prev_q = res.q_final
 
-    # 5. Outputs.
+        # 3. Composite multiresolution agent, value function and policy (Fig. 7).
+        t0 = time.perf_counter()
+        composite = None
+        if results:
+            params = [env_mod.EnvParams(goal=cfg.goal.value,
+                                        boundary_penalty=cfg.env.boundary_penalty,
+                                        max_steps=step_cap(lv.grid, cfg)) for lv in levels]
+            comp = evaluate.composite_success_batched(
+                shard_seeds(purpose_keys(seeds, _COMPOSITE, 0)), all_tables,
+                shard_seeds([jnp.asarray(r.q_final) for r in results]),
+                list(maps.up[:-1]), list(maps.down[1:]),
+                params, runs=cfg.evaluation.runs,
+                random_action_prob=cfg.evaluation.random_action_prob)
+            mean, lower, upper = evaluate.summarize_over_seeds(np.asarray(comp)[:, None])
+            composite = {"mean": float(mean[0]), "lower": float(lower[0]), "upper": float(upper[0]),
+                         "per_seed": [float(c) for c in np.asarray(comp)]}
+        timings["evaluation"] += time.perf_counter() - t0
+        _write_level_outputs(run_dir, cfg, levels, results, maps, plots)
+    except Exception:
+        if baseline is not None:  # its checkpoint is kept for a rerun: nothing is lost
+            baseline.join()
+        raise
+
+    # 4. The single-resolution baseline (same total episode budget), then the outputs.
+    base_res = None if baseline is None else baseline.result()
     timings["learning"] += sum(r.learn_s for r in results) + (base_res.learn_s if base_res else 0)
     timings["evaluation"] += sum(r.eval_s for r in results) + (base_res.eval_s if base_res else 0)
     env_steps = sum(r.env_steps for r in results) + (base_res.env_steps if base_res else 0)
@@ -568,12 +619,16 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
         "goal": cfg.goal.value, "final_goal_band": bands[-1], "levels": level_rows,
         "composite_success": composite, "multiresolution": multi, "single_resolution": single,
-        "timings_s": timings, "throughput": {
+        "timings_s": timings,
+        # With the baseline beside the levels their timings overlap (total is the wall time).
+        "baseline_concurrent": bool(base_res is not None and cfg.baseline.concurrent
+                                    and cfg.multiresolution),
+        "throughput": {
             "env_steps": env_steps,
             "env_steps_per_s": env_steps / timings["learning"] if timings["learning"] else None},
         "seeds": seeds, "config": config_mod.to_dict(cfg), "provenance": provenance(),
     }
-    _write_outputs(run_dir, summary, cfg, levels, results, base_res, base_grid, maps, plots)
+    _write_outputs(run_dir, summary, levels, results, base_res, maps, plots)
     summary["timings_s"]["total"] = time.perf_counter() - t_start
     summary["complete"] = True
     write_json(run_dir / "summary.json", summary)  # last: its presence means "complete"
@@ -583,16 +638,29 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     return summary
 
 
-def _write_outputs(run_dir, summary, cfg, levels, results, base_res, base_grid, maps, plots):
-    """Figures, Table IV, c_l table and Q tables (each file written atomically)."""
-    md, csv = table_iv(summary)
-    write_text(run_dir / "table4.md", md)
-    write_text(run_dir / "table4.csv", csv)
+def _write_level_outputs(run_dir, cfg, levels, results, maps, plots):
+    """The outputs that need only the levels (written while the baseline may still train)."""
     lv1 = levels[0]
     pts = lv1.grid.vertices()
     header = ",".join(cfg.airfoil.axes) + ",cl"
     rows = [",".join(f"{v:.6g}" for v in p) + f",{c:.8f}" for p, c in zip(pts, lv1.cl, strict=True)]
     write_text(run_dir / "cl_level1.csv", header + "\n" + "\n".join(rows) + "\n")
+    if levels[0].grid.ndim == 2:
+        plots.plot_levels(levels, run_dir / "levels.png", labels=_labels(cfg))
+        x, y, cl = _display_grid(cfg, levels)
+        plots.plot_cl_map(x, y, cl, cfg.goal.value, run_dir / "cl_map.png", labels=_labels(cfg))
+        if results:
+            value, policy = _value_policy_grid(levels, results, x, y)
+            plots.plot_value_policy(x, y, value, policy, cl, cfg.goal.value,
+                                    run_dir / "fig7_value_policy.png", labels=_labels(cfg),
+                                    action_names=list(ACTION_NAMES_2D))
+
+
+def _write_outputs(run_dir, summary, levels, results, base_res, maps, plots):
+    """Table IV, Fig. 6 and the Q tables (each file written atomically)."""
+    md, csv = table_iv(summary)
+    write_text(run_dir / "table4.md", md)
+    write_text(run_dir / "table4.csv", csv)
     plots.plot_success(summary, run_dir / "fig6_success.png")
     arrays = {}
     for lv, res in zip(levels, results, strict=False):
@@ -614,15 +682,6 @@ def _write_outputs(run_dir, summary, cfg, levels, results, base_res, base_grid, 
     if arrays:
         save_npz(run_dir / "q_tables.npz", config_json=np.str_(json.dumps(summary["config"])),
                  seeds=np.asarray(summary["seeds"]), **arrays)
-    if levels[0].grid.ndim == 2:
-        plots.plot_levels(levels, run_dir / "levels.png", labels=_labels(cfg))
-        x, y, cl = _display_grid(cfg, levels, base_grid, base_res)
-        plots.plot_cl_map(x, y, cl, cfg.goal.value, run_dir / "cl_map.png", labels=_labels(cfg))
-        if results:
-            value, policy = _value_policy_grid(levels, results, x, y)
-            plots.plot_value_policy(x, y, value, policy, cl, cfg.goal.value,
-                                    run_dir / "fig7_value_policy.png", labels=_labels(cfg),
-                                    action_names=list(ACTION_NAMES_2D))
 
 
 def _labels(cfg):
@@ -631,7 +690,7 @@ def _labels(cfg):
     return tuple(units[name] for name in cfg.airfoil.axes)
 
 
-def _display_grid(cfg, levels, base_grid, base_res):
+def _display_grid(cfg, levels):
     """A plotting grid over the whole domain at the finest spacing (capped at ~400 x 400)."""
     a = cfg.airfoil
     axes = []

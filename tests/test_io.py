@@ -31,7 +31,11 @@ def test_a_failed_write_keeps_the_previous_file_intact(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["s.json"]
 
 
-def test_save_npz_is_readable(tmp_path):
-    save_npz(tmp_path / "q.npz", q=np.ones((2, 3)))
+@pytest.mark.parametrize("compress", [False, True])
+def test_save_npz_is_readable(tmp_path, compress):
+    q = np.zeros((200, 4))
+    save_npz(tmp_path / "q.npz", compress=compress, q=q)
     with np.load(tmp_path / "q.npz") as d:
-        np.testing.assert_array_equal(d["q"], np.ones((2, 3)))
+        np.testing.assert_array_equal(d["q"], q)
+    size = (tmp_path / "q.npz").stat().st_size
+    assert (size < q.nbytes) == compress  # zeros compress; the default stores them as they are

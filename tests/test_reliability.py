@@ -65,6 +65,19 @@ def test_same_config_and_seed_give_bit_identical_numbers_and_q_tables(reference,
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
+def test_baseline_beside_or_after_the_levels_gives_the_same_numbers(reference, cache_dir,
+                                                                      tmp_path):
+    """`baseline.concurrent` only changes the schedule: numbers, tables and fingerprint agree."""
+    ref_dir, ref = reference
+    assert ref["config"]["baseline"]["concurrent"] is True and ref["single_resolution"]["trained"]
+    seq = _run(tmp_path / "sequential", cache_dir, "baseline.concurrent=false")
+    assert _results(seq) == {**_results(ref), "config": seq["config"]}
+    assert {**seq["config"], "baseline": ref["config"]["baseline"]} == ref["config"]
+    a, b = _arrays(ref_dir), _arrays(tmp_path / "sequential")
+    for key in a.keys() - {"config_json"}:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
 def test_another_seed_gives_other_numbers(reference, cache_dir, tmp_path):
     _, ref = reference
     other = _run(tmp_path / "other", cache_dir, "seed=7")
