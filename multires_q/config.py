@@ -79,6 +79,12 @@ class AgentConfig:
     eps_start: float = 1.0
     eps_end: float = 0.05
     init_from_coarser: bool = False
+    # Initial value of every Q(s, a) of a fresh table (the baseline's too). Not 0: with the
+    # default boundary penalty of 0 a step out of the region is learned as exactly 0, so a
+    # zero table cannot tell "stepped out here" from "never tried" and random tie-breaking
+    # keeps choosing the exit. Any positive value far below the per-step rewards removes
+    # that tie (README, "Initial Q"); 0 is the literal zero table.
+    q_init: float = 1e-7
     q_dtype: str = "float32"
     # Levels with more states keep only their final Q: every snapshot is still evaluated, but
     # R x seeds x S x A snapshots of a multi-million-state level would not fit in memory.
@@ -91,6 +97,9 @@ class EvaluationConfig:
 
     runs: int = 500
     random_action_prob: float = 0.05
+    # Monte Carlo runs of the optimal policy (Q* by value iteration) of every level and of the
+    # composite agent: the ceiling the learned tables are measured against. 0 disables it.
+    ceiling_runs: int = 10_000
 
 
 @dataclass
@@ -217,6 +226,8 @@ def validate(cfg: Config) -> None:
     for key, eps in (("agent.eps_start", ag.eps_start), ("agent.eps_end", ag.eps_end)):
         if not (0 <= eps <= 1):
             raise ConfigError(f"{key} must lie in [0, 1], got {eps}")
+    if not math.isfinite(ag.q_init):
+        raise ConfigError(f"agent.q_init must be a finite number, got {ag.q_init}")
     if ag.q_dtype not in ("float32", "float64"):
         raise ConfigError(f"agent.q_dtype must be 'float32' or 'float64', got {ag.q_dtype!r}")
     if not isinstance(cfg.seed, int) or cfg.seed < 0:
@@ -224,6 +235,10 @@ def validate(cfg: Config) -> None:
     _positive_int("num_seeds", cfg.num_seeds)
     _positive_int("num_envs", cfg.num_envs)
     _positive_int("evaluation.runs", cfg.evaluation.runs)
+    if not isinstance(cfg.evaluation.ceiling_runs, int) or cfg.evaluation.ceiling_runs < 0:
+        raise ConfigError(
+            f"evaluation.ceiling_runs must be an integer >= 0, got {cfg.evaluation.ceiling_runs!r}"
+        )
     if not (0 <= cfg.evaluation.random_action_prob <= 1):
         raise ConfigError(
             f"evaluation.random_action_prob must lie in [0, 1], got "

@@ -397,6 +397,39 @@ def composite_success(
 # ----------------------------------------------------------------------------- V and pi
 
 
+def optimal_q(tables: LevelTables, params: EnvParams, gamma: float, *, tol: float = 1e-12,
+              max_iter: int = 100_000) -> np.ndarray:
+    """Q* of one level: the fixed point of the Eq. 1 target, by value iteration (float64).
+
+    The level is deterministic, so Q*(s, a) = r + gamma max_a' Q*(s', a'), with no bootstrap
+    where the step ends the episode (a pseudo-goal, or a step out of the region: reward
+    `boundary_penalty`, state stays). Q-learning converges to this table, so the Monte Carlo
+    success of Q* is the ceiling any learned table can reach under the evaluation's random
+    actions. Without a step cap (it truncates, it is not part of the MDP).
+
+    Returns:
+      float64[S, A].
+    """
+    if not 0 <= gamma < 1:
+        raise ConfigError(f"gamma must lie in [0, 1), got {gamma}")
+    cl = np.asarray(tables.cl, np.float64)
+    nb = np.asarray(tables.neighbors)
+    goal = np.asarray(tables.goal, bool)
+    blocked = nb < 0
+    nxt = np.where(blocked, np.arange(cl.shape[0])[:, None], nb)
+    g = float(params.goal)
+    reward = np.where(blocked, float(params.boundary_penalty),
+                      np.abs(g - cl)[:, None] - np.abs(g - cl[nxt]))  # Eq. 13
+    bootstrap = ~(blocked | goal[nxt])
+    q = np.where(bootstrap, 0.0, reward)
+    for _ in range(max_iter):
+        new = reward + gamma * np.where(bootstrap, q.max(axis=1)[nxt], 0.0)
+        if np.max(np.abs(new - q), initial=0.0) <= tol:
+            return new
+        q = new
+    raise FloatingPointError(f"value iteration did not converge in {max_iter} sweeps")
+
+
 def value_and_policy(q: jax.Array) -> tuple[jax.Array, jax.Array]:
     """V(s) = max_a Q(s, a) (Eq. 14) and the greedy action (Eq. 15; ties -> lowest index).
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -32,6 +33,25 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+# atomic_path's temporaries: "." + target name + "." + mkstemp's 8 random characters + suffix.
+_TEMPORARY = re.compile(r"^\..+\.[a-z0-9_]{8}(\.[A-Za-z0-9]+)*$")
+
+
+def remove_temporaries(directory) -> list[Path]:
+    """Delete the temporaries a killed writer left in `directory` (not recursive).
+
+    A SIGKILL between `mkstemp` and the rename leaves `.<name>.<random><suffix>` behind; the
+    target itself is never half-written. Call this only where no other process is writing.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        return []
+    removed = [p for p in directory.iterdir() if p.is_file() and _TEMPORARY.match(p.name)]
+    for p in removed:
+        p.unlink(missing_ok=True)
+    return removed
 
 
 def _json_default(obj):

@@ -29,7 +29,7 @@ from multires_q import env as env_mod
 from multires_q import evaluate, multires, qlearning
 from multires_q.errors import ConfigError
 from multires_q.grid import GridLevel, single_resolution_counts
-from multires_q.io import save_npz, write_json, write_text
+from multires_q.io import remove_temporaries, save_npz, write_json, write_text
 
 log = logging.getLogger("multires_q")
 
@@ -41,7 +41,9 @@ SUCCESS_TARGET = 0.98
 _NON_RESULT_KEYS = ("progress", "resume", "compile_cache_dir", "panel.cache_dir",
                     "panel.use_cache", "baseline.concurrent")
 # fold_in tags: every key is a pure function of (seed, purpose, level).
-_TRAIN, _EVAL, _BASELINE_TRAIN, _BASELINE_EVAL, _COMPOSITE = 1, 2, 3, 4, 5
+_TRAIN, _EVAL, _BASELINE_TRAIN, _BASELINE_EVAL, _COMPOSITE, _CEILING = 1, 2, 3, 4, 5, 6
+# Levels above this size get no optimal-policy ceiling (value iteration in NumPy).
+_CEILING_MAX_STATES = 250_000
 
 
 # ----------------------------------------------------------------------------- config helpers
@@ -252,6 +254,8 @@ def train_and_evaluate(tables, env_params, cfg, seeds, *, episodes: int, train_t
     train_keys = purpose_keys(seeds, train_tag, level)
     eval_keys = purpose_keys(seeds, eval_tag, level)
     per_call = _chunks_per_call(lcfg.num_chunks)
+    if q_init is None and ag.q_init != 0:
+        q_init = jnp.full(tables.neighbors.shape, ag.q_init, lcfg.q_dtype)
     state = shard_seeds(qlearning.init_learner(train_keys, tables, env_params, lcfg, q_init))
     eval_keys = shard_seeds(eval_keys)
     snaps, success, ep, chunk_steps = [], [], [], []
@@ -440,6 +444,41 @@ class _Background:
         return self._value
 
 
+def optimal_policy_success(cfg, levels, tables, maps) -> dict | None:
+    """Monte Carlo success of Q* (`evaluate.optimal_q`) per level and for the composite agent.
+
+    The same evaluation as the learned tables (random starts, `random_action_prob` random
+    actions, step caps) with `evaluation.ceiling_runs` runs: the ceiling of the success
+    curves, set by the random actions and the boundaries, not by learning.
+    """
+    if any(lv.n_states > _CEILING_MAX_STATES for lv in levels):
+        log.info("optimal-policy ceiling skipped: a level has more than %d states",
+                 _CEILING_MAX_STATES)
+        return None
+    ev = cfg.evaluation
+    params = [env_mod.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
+                                max_steps=step_cap(lv.grid, cfg)) for lv in levels]
+    qs = [jnp.asarray(evaluate.optimal_q(t, p, cfg.agent.gamma), cfg.agent.q_dtype)
+          for t, p in zip(tables, params, strict=True)]
+    keys = jax.random.split(jax.random.fold_in(jax.random.key(cfg.seed), _CEILING),
+                            len(levels) + 1)
+    per_level = [
+        float(np.asarray(evaluate.success_rate_batched(
+            keys[j][None], t, q[None, None], p, runs=ev.ceiling_runs,
+            random_action_prob=ev.random_action_prob))[0, 0])
+        for j, (t, q, p) in enumerate(zip(tables, qs, params, strict=True))
+    ]
+    comp = float(np.asarray(evaluate.composite_success_batched(
+        keys[-1][None], tables, [q[None] for q in qs], list(maps.up[:-1]), list(maps.down[1:]),
+        params, runs=ev.ceiling_runs, random_action_prob=ev.random_action_prob))[0])
+    half = 1.96 * np.sqrt(comp * (1 - comp) / ev.ceiling_runs)  # binomial, normal approx.
+    log.info("optimal policies: level success %s, composite %.4f (%d runs)",
+             ", ".join(f"{x:.4f}" for x in per_level), comp, ev.ceiling_runs)
+    return {"runs": ev.ceiling_runs, "levels": per_level,
+            "composite": {"mean": comp, "lower": max(0.0, comp - half),
+                          "upper": min(1.0, comp + half)}}
+
+
 def _run_baseline(cfg, run_dir, fingerprint, seeds, base_grid, cl_fn, band) -> LevelResult:
     """Train and evaluate the single-resolution baseline (or load its checkpoint)."""
     a = cfg.airfoil
@@ -478,6 +517,9 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     config_mod.validate(cfg)
     _check_run_dir(cfg, run_dir)
+    for d in (run_dir, run_dir / "checkpoints"):  # left by a killed run; this run owns the dir
+        for stale in remove_temporaries(d):
+            log.info("removed %s, a temporary file of an interrupted run", stale)
     enable_compilation_cache(cfg.compile_cache_dir)
     fingerprint = config_fingerprint(cfg)
     seeds = seed_list(cfg)
@@ -566,6 +608,9 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
             mean, lower, upper = evaluate.summarize_over_seeds(np.asarray(comp)[:, None])
             composite = {"mean": float(mean[0]), "lower": float(lower[0]), "upper": float(upper[0]),
                          "per_seed": [float(c) for c in np.asarray(comp)]}
+        optimal = None
+        if results and cfg.evaluation.ceiling_runs:
+            optimal = optimal_policy_success(cfg, levels, all_tables, maps)
         timings["evaluation"] += time.perf_counter() - t0
         _write_level_outputs(run_dir, cfg, levels, results, maps, plots)
     except Exception:
@@ -585,7 +630,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
                "states": lv.n_states, "state_action_pairs": lv.n_states * lv.grid.n_actions,
                "pseudo_goals": int(lv.pseudo_goals.sum()), "step_cap": step_cap(lv.grid, cfg),
                "episodes": cfg.agent.episodes_per_level if results else 0,
-               "success_curve": [], "episodes_to_98": None}
+               "success_curve": [], "episodes_to_98": None,
+               "optimal_policy_success": optimal["levels"][j] if optimal else None}
         if results:
             row["success_curve"] = success_curve(results[j].episodes, results[j].success)
             row["episodes_to_98"] = episodes_to_target(row["success_curve"])
@@ -618,7 +664,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     summary = {
         "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
         "goal": cfg.goal.value, "final_goal_band": bands[-1], "levels": level_rows,
-        "composite_success": composite, "multiresolution": multi, "single_resolution": single,
+        "composite_success": composite, "optimal_policy": optimal,
+        "multiresolution": multi, "single_resolution": single,
         "timings_s": timings,
         # With the baseline beside the levels their timings overlap (total is the wall time).
         "baseline_concurrent": bool(base_res is not None and cfg.baseline.concurrent

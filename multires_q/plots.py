@@ -33,6 +33,10 @@ def plot_success(summary: dict, path) -> None:
         colour = _LEVEL_COLOURS[(lvl["level"] - 1) % len(_LEVEL_COLOURS)]
         label = f"level {lvl['level']} (±{lvl['goal_band']:g}, {lvl['states']:,} states)"
         _band(ax, lvl["success_curve"], offset, colour, label)
+        if lvl.get("optimal_policy_success") is not None:  # ceiling: Q* under the same test
+            ax.hlines(lvl["optimal_policy_success"], offset, offset + lvl["episodes"],
+                      colors=colour, linestyles="--", lw=0.9,
+                      label="optimal policy (Q*), same test" if offset == 0 else None)
         offset += lvl["episodes"]
         ax.axvline(offset, color="0.85", lw=0.8, zorder=0)
         if lvl.get("env_steps_curve"):
@@ -52,6 +56,10 @@ def plot_success(summary: dict, path) -> None:
                     mec="k", label=f"multiresolution composite ({comp['mean']:.1%})")
         if step_offset:
             ax_s.plot([step_offset], [comp["mean"]], "*", ms=14, color="gold", mec="k")
+    best = (summary.get("optimal_policy") or {}).get("composite")
+    if best:
+        ax.plot([offset], [best["mean"]], "*", ms=14, mfc="none", mec="k",
+                label=f"composite with Q* ({best['mean']:.1%})")
     for a in (ax, ax_s):
         a.axhline(0.98, color="k", ls=":", lw=0.8, label="98 %" if a is ax else None)
         a.set_ylim(-0.02, 1.02)

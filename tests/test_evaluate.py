@@ -9,6 +9,7 @@ import pytest  # noqa: E402
 
 from multires_q import env as E  # noqa: E402
 from multires_q import evaluate as EV  # noqa: E402
+from multires_q.errors import ConfigError  # noqa: E402
 
 UP, DOWN = 2, 3  # actions +h_2, -h_2 (second axis)
 
@@ -203,3 +204,22 @@ def test_composite_agent_accepts_level_maps_with_one_map_per_level():
     with pytest.raises(ValueError, match="up"):
         EV.composite_success(jax.random.key(3), levels, qs, [np.full(25, -1)], [down1],
                              E.EnvParams(max_steps=20), runs=50)
+
+
+@pytest.mark.parametrize("penalty", [0.0, -0.3])
+def test_optimal_q_is_the_closed_form_on_a_chain(penalty):
+    """Chain 0..L-1, c_l = i/(L-1), goal g = 1 at the right end: every step right earns
+    Delta = 1/(L-1), so Q*(i, right) = Delta (1 - gamma^d) / (1 - gamma) with d = L-1-i."""
+    length, gamma = 6, 0.9
+    idx = np.arange(length)
+    neighbors = np.stack([np.where(idx + 1 < length, idx + 1, -2), np.where(idx > 0, idx - 1, -2)],
+                         1).astype(np.int32)
+    tables = E.make_tables(idx / (length - 1), idx == length - 1, np.ones(length, bool), neighbors)
+    q = EV.optimal_q(tables, E.EnvParams(goal=1.0, boundary_penalty=penalty), gamma)
+    delta, d = 1 / (length - 1), length - 1 - idx
+    v = delta * (1 - gamma ** d) / (1 - gamma)
+    np.testing.assert_allclose(q[:-1, 0], v[:-1], rtol=1e-6)  # c_l is stored as float32
+    np.testing.assert_allclose(q[1:-1, 1], -delta + gamma * v[:-2], rtol=1e-6)  # c_l is stored as float32
+    assert q[0, 1] == penalty  # the step out of the domain: reward only, no bootstrap
+    with pytest.raises(ConfigError, match="gamma"):
+        EV.optimal_q(tables, E.EnvParams(goal=1.0), 1.0)

@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from multires_q.io import atomic_path, save_npz, write_json
+from multires_q.io import atomic_path, remove_temporaries, save_npz, write_json
 
 
 def test_write_json_round_trips_and_leaves_no_temporary(tmp_path):
@@ -39,3 +39,19 @@ def test_save_npz_is_readable(tmp_path, compress):
         np.testing.assert_array_equal(d["q"], q)
     size = (tmp_path / "q.npz").stat().st_size
     assert (size < q.nbytes) == compress  # zeros compress; the default stores them as they are
+
+
+
+def test_remove_temporaries_deletes_only_what_atomic_path_leaves(tmp_path):
+    keep = ["summary.json", "q_tables.npz", ".hidden", "a.b.c"]
+    for name in keep:
+        (tmp_path / name).write_text("x")
+    (tmp_path / ".hydra").mkdir()
+    seen = []
+    with pytest.raises(RuntimeError), atomic_path(tmp_path / "level_1.npz", ".npz") as tmp:
+        seen.append(tmp.name)
+        raise RuntimeError("killed")  # atomic_path removes its temporary here ...
+    # ... a SIGKILL does not: recreate what it would have left.
+    (tmp_path / seen[0]).write_text("half")
+    assert [p.name for p in remove_temporaries(tmp_path)] == seen
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*keep, ".hydra"])

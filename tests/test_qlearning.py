@@ -65,6 +65,22 @@ def test_hand_computed_td_update():
     np.testing.assert_array_equal(np.asarray(new), [[1.0, 3.5], [3.0, 5.0]])
 
 
+@pytest.mark.parametrize(("q0", "exit_can_win"), [(0.0, True), (1e-7, False)])
+def test_a_learned_exit_ties_with_untried_actions_only_from_a_zero_table(q0, exit_can_win):
+    """Why agent.q_init defaults to 1e-7: the boundary step (reward 0, terminal) is learned as
+    exactly the zero table's value, so random tie-breaking still picks it; from 1e-7 it is
+    learned as 5e-8 and the greedy action is always one of the three untried ones."""
+    q = jnp.full((3, 4), q0, jnp.float32)
+    one = lambda x, dt=jnp.int32: jnp.array([x], dt)  # noqa: E731
+    # Vertex 1 takes action 3 out of the region: reward 0, terminated, state stays.
+    q = QL.td_update(q, one(1), one(3), one(0.0, jnp.float32), one(1), one(True, bool),
+                     one(True, bool), 0.5, 0.9)
+    assert float(q[1, 3]) == np.float32(q0) / 2  # q0 + 0.5 * (0 - q0)
+    chosen = {int(QL.greedy_action(q[1], jnp.uint32(bits))) for bits in range(64)}
+    assert (3 in chosen) is exit_can_win
+    assert {0, 1, 2} <= chosen  # ties among the untried actions are still broken at random
+
+
 def test_terminated_does_not_bootstrap_but_truncated_does():
     q = jnp.array([[0.0, 0.0], [4.0, 2.0]], jnp.float32)
     s, a, nxt = (jnp.zeros(1, jnp.int32),) * 2 + (jnp.ones(1, jnp.int32),)
@@ -163,14 +179,16 @@ def test_different_seeds_give_different_tables():
     assert not np.array_equal(out.q[0], out.q[1])
 
 
-def test_one_env_matches_the_numpy_reference_step_for_step():
+@pytest.mark.parametrize(("penalty", "q0"), [(-0.25, None), (0.0, 1e-7)])
+def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0):
     tables, _ = box_level(5, 6, goal_row=3)
-    env_params = E.EnvParams(goal=0.5, boundary_penalty=-0.25, max_steps=12)
+    env_params = E.EnvParams(goal=0.5, boundary_penalty=penalty, max_steps=12)
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
     cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10)
-    _, out = QL.train_level([11], tables, env_params, agent, cfg)
+    q_init = None if q0 is None else np.full(tables.neighbors.shape, q0, np.float32)
+    _, out = QL.train_level([11], tables, env_params, agent, cfg, q_init)
     ref = train_reference(tables, env_params, agent, episodes=40, record_every=10,
-                          key=jax.random.key(11))
+                          key=jax.random.key(11), q_init=q_init)
     # Same trajectories (step counts, successes) and the same tables up to float32 rounding:
     # XLA may fuse a multiply-add (one rounding) where NumPy rounds twice.
     np.testing.assert_array_equal(np.asarray(out.stats.steps[0]), ref.steps)

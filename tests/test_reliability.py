@@ -100,11 +100,14 @@ def test_a_run_killed_after_level_1_resumes_bit_identically(reference, cache_dir
     assert level1.exists(), "level 1 never finished"
     assert not (run_dir / "summary.json").exists(), "the run finished before it could be killed"
     level1_bytes = level1.read_bytes()
-    # No half-written file is visible: only complete checkpoints and atomic temporaries' absence.
-    assert not [p for p in run_dir.rglob("*") if p.name.startswith(".") and p.is_file()
-                and p.suffix in (".json", ".npz", ".png")]
+    # No half-written file under a final name: every checkpoint that exists is complete. (A
+    # writer killed mid-write, e.g. the baseline thread, can only leave a dot-temporary.)
+    for path in (run_dir / "checkpoints").glob("[!.]*.npz"):
+        with np.load(path) as d:
+            assert d.files, path
 
     resumed = _run(run_dir, cache_dir)  # the same command in the same directory
+    assert not [p for p in run_dir.rglob(".*") if p.is_file() and ".hydra" not in p.parts]
     log = (run_dir / "run.log").read_text()
     assert "level 1: loaded from checkpoint" in log
     assert level1.read_bytes() == level1_bytes  # level 1 was not recomputed
@@ -140,6 +143,8 @@ BAD_INPUT = [
     ("agent.episodes_per_level=0", "agent.episodes_per_level"),
     ("num_seeds=0", "num_seeds"),
     ("num_envs=-2", "num_envs"),
+    ("agent.q_init=nan", "agent.q_init"),
+    ("evaluation.ceiling_runs=-1", "evaluation.ceiling_runs"),
     ("goal.band=0.000001", "holds no vertex"),
     ("goal.value=5.0", "outside the c_l range"),
     ("panel.n_panels=8", "panel.n_panels"),

@@ -57,6 +57,12 @@ def test_summary_has_the_documented_keys_and_sane_values(smoke_run):
         assert list(curve[:, 0]) == [100, 200]
         assert np.all((curve[:, 2] <= curve[:, 1]) & (curve[:, 1] <= curve[:, 3]))
         assert np.all((0 <= curve[:, 1:]) & (curve[:, 1:] <= 1))
+    # The optimal-policy ceiling (Q* by value iteration, same Monte Carlo test) per level.
+    opt = s["optimal_policy"]
+    assert opt["runs"] == 10_000 and len(opt["levels"]) == 2
+    assert [lvl["optimal_policy_success"] for lvl in s["levels"]] == opt["levels"]
+    assert all(0.5 < x <= 1 for x in opt["levels"])
+    assert opt["composite"]["lower"] <= opt["composite"]["mean"] <= opt["composite"]["upper"]
     # level 2 lies inside level 1, with half the spacing (g_f = 0.5)
     l1, l2 = s["levels"]
     assert l2["spacing"] == [0.5 * h for h in l1["spacing"]]
