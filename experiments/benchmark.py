@@ -4,6 +4,7 @@
     python experiments/benchmark.py learning   # env steps/s, num_envs in {1, 64, 4096}, NumPy
     python experiments/benchmark.py run        # the default run cold (no caches) and warm
     python experiments/benchmark.py sweep      # the paper sweep: 12 jobs x 5 seeds, wall, memory
+    python experiments/benchmark.py seeds      # episodes to 98 % over many seeds (--seeds 40)
     python experiments/benchmark.py all        # panel, learning, run
 
 Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-readable).
@@ -15,6 +16,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import resource
 import subprocess
 import sys
@@ -156,13 +158,70 @@ def bench_sweep(num_seeds: int = 5) -> dict:
             "num_seeds": num_seeds, "results_md": table}
 
 
+def _first_at(episodes, curve, target: float = 0.98):
+    hit = [int(e) for e, m in zip(episodes, curve, strict=True) if m >= target]
+    return hit[0] if hit else None
+
+
+def bench_seeds(num_seeds: int = 40, group: int = 5, overrides=()) -> dict:
+    """The default levels with `num_seeds` seeds: how far `episodes_to_98` is from luck.
+
+    The issue checks "within 2,500 episodes" on the mean of a few seeds' 500-run success
+    rates. This runs the default config (baseline off) with seeds 0..num_seeds-1 in one
+    vmapped batch, then reports, per level, the mean curve over all seeds (with its 95 %
+    t-interval) and `episodes_to_98` of every consecutive group of `group` seeds -- the
+    spread a 5-seed run can show by chance alone.
+    """
+    import numpy as np
+
+    if num_seeds < 2 * group:
+        raise SystemExit(f"benchmark seeds: --seeds must be >= {2 * group}, got {num_seeds}")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        run_dir = tmp / "seeds"
+        cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "progress=false",
+               f"num_seeds={num_seeds}", "baseline.enabled=false", f"hydra.run.dir={run_dir}",
+               *overrides]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        summary = json.loads((run_dir / "summary.json").read_text())
+        with np.load(run_dir / "q_tables.npz") as z:
+            per_level = [(z[f"level{lv['level']}_episodes"], z[f"level{lv['level']}_success"])
+                         for lv in summary["levels"]]
+    levels = []
+    for lv, (episodes, success) in zip(summary["levels"], per_level, strict=True):
+        groups = [_first_at(episodes, success[i:i + group].mean(axis=0))
+                  for i in range(0, num_seeds - group + 1, group)]
+        reached = [g for g in groups if g is not None]
+        levels.append({
+            "level": lv["level"], "states": lv["states"],
+            "episodes_to_98_all_seeds": lv["episodes_to_98"],
+            "success_curve_all_seeds": lv["success_curve"],
+            f"episodes_to_98_per_{group}_seeds": groups,
+            "groups_within_2500": sum(1 for g in reached if g <= 2500),
+            "groups": len(groups),
+        })
+        print(f"level {lv['level']}: all {num_seeds} seeds reach 98 % at "
+              f"{lv['episodes_to_98']} episodes; groups of {group}: {groups}")
+        near = [c for c in lv["success_curve"] if 2000 <= c[0] <= 3000]
+        print("   mean [95 % CI] over all seeds: " + ", ".join(
+            f"{int(e)}: {m:.4f} [{lo:.4f}, {hi:.4f}]" for e, m, lo, hi in near))
+    return {"num_seeds": num_seeds, "group": group, "overrides": list(overrides), "wall_s": wall,
+            "composite_success": summary["composite_success"], "levels": levels}
+
+
 def main(argv=None) -> int:
     """Run the chosen benchmarks and write their JSON next to the repo."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "all"])
+    parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "seeds", "all"])
+    parser.add_argument("overrides", nargs="*",
+                        help="seeds: Hydra overrides of the default config (written to "
+                             "benchmarks/seeds_<overrides>.json)")
     parser.add_argument("--quick", action="store_true", help="panel: one repeat, no full grid")
-    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="seeds per run (learning, sweep: 5; seeds: 40)")
     args = parser.parse_args(argv)
     todo = ["panel", "learning", "run"] if args.what == "all" else [args.what]
     for name in todo:
@@ -171,11 +230,16 @@ def main(argv=None) -> int:
             result = bench_panel(quick=args.quick)
             print(json.dumps(result, indent=2))
         elif name == "learning":
-            result = bench_learning(num_seeds=args.seeds)
+            result = bench_learning(num_seeds=args.seeds or 5)
         elif name == "run":
             result = bench_run()
+        elif name == "seeds":
+            result = bench_seeds(num_seeds=args.seeds or 40, overrides=args.overrides)
+            if args.overrides:
+                name = "seeds_" + "_".join(re.sub(r"[^A-Za-z0-9.=-]", "", o).replace("=", "-")
+                                           for o in args.overrides)
         else:
-            result = bench_sweep(num_seeds=args.seeds)
+            result = bench_sweep(num_seeds=args.seeds or 5)
         result["machine"] = _machine()
         result["benchmark_s"] = time.perf_counter() - t0
         write_json(OUT / f"{name}.json", result)
