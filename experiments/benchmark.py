@@ -18,6 +18,7 @@ import os
 import platform
 import re
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -149,6 +150,10 @@ def bench_sweep(num_seeds: int = 5) -> dict:
         wall = time.perf_counter() - t0
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         table = (tmp / "sweep" / "results.md").read_text() if proc.returncode == 0 else None
+        if table:  # keep the aggregated table, CSV and figure beside the JSON
+            (OUT / "sweep").mkdir(parents=True, exist_ok=True)
+            for name in ("results.md", "results.csv", "results.png"):
+                shutil.copyfile(tmp / "sweep" / name, OUT / "sweep" / name)
     print(f"paper sweep: exit {proc.returncode}, {wall:.0f} s wall, peak RSS {peak:.0f} MiB")
     if table:
         print(table)

@@ -60,14 +60,21 @@ def plot_success(summary: dict, path) -> None:
     if best:
         ax.plot([offset], [best["mean"]], "*", ms=14, mfc="none", mec="k",
                 label=f"composite with Q* ({best['mean']:.1%})")
+    # Zoom on the data (the 98 % line and the ceilings are what a reader compares against).
+    lows = [np.asarray(c, float)[:, 2].min() for c in
+            [lvl["success_curve"] for lvl in summary.get("levels", [])]
+            + [single.get("success_curve") or []] if len(c)]
+    if comp:
+        lows.append(comp["lower"])
+    bottom = max(-0.02, min([*lows, 0.95]) - 0.02)
     for a in (ax, ax_s):
         a.axhline(0.98, color="k", ls=":", lw=0.8, label="98 %" if a is ax else None)
-        a.set_ylim(-0.02, 1.02)
+        a.set_ylim(bottom, 1.005)
     ax.set_xlabel("episodes")
     ax.set_ylabel("Monte Carlo success rate")
     n_seeds = len(summary.get("seeds", [])) or 1
     ax.set_title(f"Success vs episodes (mean and 95 % band over {n_seeds} seeds)")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="lower center", fontsize=8)
     ax_s.set_xscale("log")
     ax_s.set_xlabel("environment transitions per learner (cumulative)")
     ax_s.set_title("Same curves vs experience")
