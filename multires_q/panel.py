@@ -395,6 +395,37 @@ def _worker_main(in_path, out_path, n_panels, order, closed_te, chunk):
     np.savez(out_path, cl=cl, piv=piv, berr=berr)
 
 
+_WORKER_DIR_PREFIX = "multires_q_lift_"
+
+
+def remove_stale_worker_dirs(tmpdir: str | None = None) -> list[str]:
+    """Delete the worker folders of table runs whose process is gone (e.g. SIGKILLed).
+
+    Each folder is named `multires_q_lift_<pid>_<random>`; one whose <pid> no longer exists
+    can only be garbage (a reused pid keeps its folder: conservative).
+    """
+    import re
+    import shutil
+    import tempfile
+
+    tmpdir = tmpdir or tempfile.gettempdir()
+    removed = []
+    pattern = re.compile(rf"^{_WORKER_DIR_PREFIX}(\d+)_")
+    for name in os.listdir(tmpdir):
+        match = pattern.match(name)
+        path = os.path.join(tmpdir, name)
+        if not match or not os.path.isdir(path):
+            continue
+        try:
+            os.kill(int(match.group(1)), 0)
+        except ProcessLookupError:
+            shutil.rmtree(path, ignore_errors=True)
+            removed.append(path)
+        except (PermissionError, OverflowError):
+            pass  # another user's live process, or not a pid
+    return removed
+
+
 def _lift_pool(pts, n_panels, order, closed_te, chunk, workers):
     """Split the points over `workers` fresh Python processes (one core each).
 
@@ -409,7 +440,8 @@ def _lift_pool(pts, n_panels, order, closed_te, chunk, workers):
     env = dict(os.environ, **_WORKER_ENV)
     env["PYTHONPATH"] = os.pathsep.join([root] + [p for p in [env.get("PYTHONPATH")] if p])
     slabs = np.array_split(np.arange(len(pts)), workers)
-    with tempfile.TemporaryDirectory(prefix="multires_q_lift_") as tmp:
+    remove_stale_worker_dirs()
+    with tempfile.TemporaryDirectory(prefix=f"{_WORKER_DIR_PREFIX}{os.getpid()}_") as tmp:
         procs = []
         for w, rows in enumerate(slabs):
             in_path = os.path.join(tmp, f"in{w}.npy")

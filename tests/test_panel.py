@@ -242,3 +242,21 @@ def test_diagnostics_of_a_normal_solve_are_healthy():
     sol = _solve(18.0, 5.0, 0.2, 5.0, n_panels=128)
     assert float(sol.pivot_ratio) < 1e6
     assert float(sol.backward_error) < 1e-13
+
+
+def test_worker_folders_of_dead_runs_are_removed_and_live_ones_kept(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead_pid = int(dead.stdout)  # exited: its pid names no process now (unless reused)
+    stale = tmp_path / f"multires_q_lift_{dead_pid}_abc"
+    live = tmp_path / f"multires_q_lift_{os.getpid()}_def"
+    other = tmp_path / "multires_q_lift_notapid"
+    for d in (stale, live, other):
+        d.mkdir()
+        (d / "in0.npy").write_bytes(b"x")
+    assert panel.remove_stale_worker_dirs(str(tmp_path)) == [str(stale)]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name])
