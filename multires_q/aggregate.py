@@ -23,7 +23,7 @@ PAPER_POINT = {"g_f": 0.2, "M": 3, "states": 8881, "state_action_pairs": 35524,
                "single_states": 100651, "composite_success": 0.99}
 
 COLUMNS = ("job", "g_f", "M", "rule", "num_seeds", "composite_success", "composite_lower",
-           "composite_upper", "episodes_to_98", "states", "state_action_pairs",
+           "composite_upper", "composite_ceiling", "episodes_to_98", "states", "state_action_pairs",
            "single_states", "single_state_action_pairs", "single_final_success", "total_s")
 
 
@@ -50,6 +50,7 @@ def summary_row(path: Path, data: dict, root: Path) -> dict:
     single = data.get("single_resolution") or {}
     curve = single.get("success_curve") or []
     multi = data.get("multiresolution") or {}
+    ceiling = ((data.get("optimal_policy") or {}).get("composite") or {}).get("mean")
     return {
         "job": str(path.parent.relative_to(root)) or ".",
         "g_f": disc["g_f"],
@@ -59,6 +60,7 @@ def summary_row(path: Path, data: dict, root: Path) -> dict:
         "composite_success": comp.get("mean"),
         "composite_lower": comp.get("lower"),
         "composite_upper": comp.get("upper"),
+        "composite_ceiling": ceiling,  # the same test on Q* (None: a level too big for it)
         "episodes_to_98": " / ".join(
             "-" if lvl.get("episodes_to_98") is None else str(lvl["episodes_to_98"])
             for lvl in data.get("levels", [])

@@ -165,6 +165,7 @@ def test_multirun_end_aggregates_one_table_and_one_figure(sweep):
         assert row["job"] == path.parent.name
         assert int(row["M"]) == 2 and int(row["num_seeds"]) == 1
         assert float(row["composite_success"]) == data["composite_success"]["mean"]
+        assert float(row["composite_ceiling"]) == data["optimal_policy"]["composite"]["mean"]
         assert int(row["states"]) == data["multiresolution"]["states"]
         assert int(row["single_states"]) == data["single_resolution"]["states"]
         assert row["episodes_to_98"] == " / ".join(
