@@ -404,8 +404,9 @@ def optimal_q(tables: LevelTables, params: EnvParams, gamma: float, *, tol: floa
     The level is deterministic, so Q*(s, a) = r + gamma max_a' Q*(s', a'), with no bootstrap
     where the step ends the episode (a pseudo-goal, or a step out of the region: reward
     `boundary_penalty`, state stays). Q-learning converges to this table, so the Monte Carlo
-    success of Q* is the ceiling any learned table can reach under the evaluation's random
-    actions. Without a step cap (it truncates, it is not part of the MDP).
+    success of Q* is where the learned success curves go under the evaluation's random
+    actions (a limit, not a strict bound: a partly learned table can be safer). Without a
+    step cap (it truncates, it is not part of the MDP).
 
     Returns:
       float64[S, A].
