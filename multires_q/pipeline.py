@@ -240,6 +240,12 @@ def step_cap(grid: GridLevel, cfg) -> int:
     return max(1, int(round(cfg.env.step_cap_factor * sum(n - 1 for n in grid.shape))))
 
 
+def env_params_for(grid: GridLevel, cfg) -> env_mod.EnvParams:
+    """The environment parameters of one grid: goal, boundary penalty and its step cap."""
+    return env_mod.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
+                             max_steps=step_cap(grid, cfg))
+
+
 def train_and_evaluate(tables, env_params, cfg, seeds, *, episodes: int, train_tag: int,
                        eval_tag: int, level: int, keep_snapshots: bool, desc: str,
                        num_envs: int, q_init=None, bar_position: int = 0) -> LevelResult:
@@ -444,7 +450,7 @@ class _Background:
         return self._value
 
 
-def optimal_policy_success(cfg, levels, tables, maps) -> dict | None:
+def optimal_policy_success(cfg, levels, tables, params, maps) -> dict | None:
     """Monte Carlo success of Q* (`evaluate.optimal_q`) per level and for the composite agent.
 
     The same evaluation as the learned tables (random starts, `random_action_prob` random
@@ -456,8 +462,6 @@ def optimal_policy_success(cfg, levels, tables, maps) -> dict | None:
                  _CEILING_MAX_STATES)
         return None
     ev = cfg.evaluation
-    params = [env_mod.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
-                                max_steps=step_cap(lv.grid, cfg)) for lv in levels]
     qs = [jnp.asarray(evaluate.optimal_q(t, p, cfg.agent.gamma), cfg.agent.q_dtype)
           for t, p in zip(tables, params, strict=True)]
     keys = jax.random.split(jax.random.fold_in(jax.random.key(cfg.seed), _CEILING),
@@ -493,9 +497,7 @@ def _run_baseline(cfg, run_dir, fingerprint, seeds, base_grid, cl_fn, band) -> L
                               f"vertex at h = {base_grid.h}")
         nb = base_grid.neighbors(region, tuple(a.lower), tuple(a.upper))
         tables = env_mod.make_tables(base_cl, base_goal, region, nb)
-        env_params = env_mod.EnvParams(goal=cfg.goal.value,
-                                       boundary_penalty=cfg.env.boundary_penalty,
-                                       max_steps=step_cap(base_grid, cfg))
+        env_params = env_params_for(base_grid, cfg)
         base_res = train_and_evaluate(
             tables, env_params, cfg, seeds, episodes=config_mod.baseline_episodes(cfg),
             train_tag=_BASELINE_TRAIN, eval_tag=_BASELINE_EVAL, level=0,
@@ -562,6 +564,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         prev_q = None
         # Built once: used by training (levels not in a checkpoint) and by the composite agent.
         all_tables = [_level_tables(lv) for lv in levels] if cfg.multiresolution else []
+        level_params = [env_params_for(lv.grid, cfg) for lv in levels]
         if cfg.multiresolution:
             for j, lv in enumerate(levels):
                 path = _checkpoint_path(run_dir, f"level_{lv.level}")
@@ -569,10 +572,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
                 if res is not None:
                     log.info("level %d: loaded from checkpoint %s", lv.level, path)
                 else:
-                    tables = all_tables[j]
-                    env_params = env_mod.EnvParams(goal=cfg.goal.value,
-                                                   boundary_penalty=cfg.env.boundary_penalty,
-                                                   max_steps=step_cap(lv.grid, cfg))
+                    tables, env_params = all_tables[j], level_params[j]
                     q_init = None
                     if cfg.agent.init_from_coarser and prev_q is not None:
                         q_init = qlearning.init_from_coarser(jnp.asarray(prev_q),
@@ -596,21 +596,18 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         t0 = time.perf_counter()
         composite = None
         if results:
-            params = [env_mod.EnvParams(goal=cfg.goal.value,
-                                        boundary_penalty=cfg.env.boundary_penalty,
-                                        max_steps=step_cap(lv.grid, cfg)) for lv in levels]
             comp = evaluate.composite_success_batched(
                 shard_seeds(purpose_keys(seeds, _COMPOSITE, 0)), all_tables,
                 shard_seeds([jnp.asarray(r.q_final) for r in results]),
                 list(maps.up[:-1]), list(maps.down[1:]),
-                params, runs=cfg.evaluation.runs,
+                level_params, runs=cfg.evaluation.runs,
                 random_action_prob=cfg.evaluation.random_action_prob)
             mean, lower, upper = evaluate.summarize_over_seeds(np.asarray(comp)[:, None])
             composite = {"mean": float(mean[0]), "lower": float(lower[0]), "upper": float(upper[0]),
                          "per_seed": [float(c) for c in np.asarray(comp)]}
         optimal = None
         if results and cfg.evaluation.ceiling_runs:
-            optimal = optimal_policy_success(cfg, levels, all_tables, maps)
+            optimal = optimal_policy_success(cfg, levels, all_tables, level_params, maps)
         timings["evaluation"] += time.perf_counter() - t0
         _write_level_outputs(run_dir, cfg, levels, results, maps, plots)
     except Exception:
