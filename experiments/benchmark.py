@@ -163,11 +163,6 @@ def bench_sweep(num_seeds: int = 5) -> dict:
             "num_seeds": num_seeds, "results_md": table}
 
 
-def _first_at(episodes, curve, target: float = 0.98):
-    hit = [int(e) for e, m in zip(episodes, curve, strict=True) if m >= target]
-    return hit[0] if hit else None
-
-
 def bench_seeds(num_seeds: int = 40, group: int = 5, overrides=()) -> dict:
     """The default levels with `num_seeds` seeds: how far `episodes_to_98` is from luck.
 
@@ -178,6 +173,8 @@ def bench_seeds(num_seeds: int = 40, group: int = 5, overrides=()) -> dict:
     spread a 5-seed run can show by chance alone.
     """
     import numpy as np
+
+    from multires_q import pipeline
 
     if num_seeds < 2 * group:
         raise SystemExit(f"benchmark seeds: --seeds must be >= {2 * group}, got {num_seeds}")
@@ -196,7 +193,9 @@ def bench_seeds(num_seeds: int = 40, group: int = 5, overrides=()) -> dict:
                          for lv in summary["levels"]]
     levels = []
     for lv, (episodes, success) in zip(summary["levels"], per_level, strict=True):
-        groups = [_first_at(episodes, success[i:i + group].mean(axis=0))
+        # The run's own rule (pipeline.episodes_to_target on the mean over seeds), per group.
+        groups = [pipeline.episodes_to_target(
+                      pipeline.success_curve(episodes, success[i:i + group]))
                   for i in range(0, num_seeds - group + 1, group)]
         reached = [g for g in groups if g is not None]
         levels.append({
