@@ -68,7 +68,7 @@ def bench_learning(num_seeds: int = 5) -> dict:
     import jax
     import numpy as np
 
-    from multires_q import env, qlearning
+    from multires_q import env, qlearning, rng
     from multires_q.reference import train_reference
 
     levels = {"level 3 size (401 x 21)": ((401, 21), (10.0, 1.3), (18.0, 1.7), 0.002),
@@ -80,7 +80,7 @@ def bench_learning(num_seeds: int = 5) -> dict:
         for n_envs in (1, 64, 4096):
             cfg = qlearning.LearnerConfig(num_envs=n_envs, episodes=1000 if n_envs == 1 else 2000,
                                           record_every=200)
-            keys = qlearning.seed_keys(range(num_seeds))
+            keys = rng.seed_keys(range(num_seeds))
             for _attempt in ("compile", "timed"):
                 state = qlearning.init_learner(keys, tables, params, cfg)
                 t0 = time.perf_counter()

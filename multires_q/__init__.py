@@ -30,13 +30,8 @@ from multires_q.multires import (  # noqa: E402
     refine,
 )
 from multires_q.panel import lift_coefficient, lift_table, solve_airfoil, solve_airfoils  # noqa: E402
-from multires_q.qlearning import (  # noqa: E402
-    AgentParams,
-    LearnerConfig,
-    init_learner,
-    train_chunks,
-    train_level,
-)
+from multires_q.qlearning import AgentParams, LearnerConfig, init_learner, train_chunks  # noqa: E402
+from multires_q.training import train_level  # noqa: E402
 
 __all__ = [
     "AgentParams", "Config", "ConfigError", "EnvParams", "GridLevel", "LearnerConfig", "Level",

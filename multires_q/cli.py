@@ -41,7 +41,7 @@ def run_from_dictconfig(cfg, run_dir: Path) -> dict | None:
 
 def _is_complete(summary_path: Path, cfg) -> bool:
     """True if the summary exists, parses, is marked complete and was made by the same config."""
-    from multires_q.pipeline import config_fingerprint
+    from multires_q.provenance import config_fingerprint
 
     if not summary_path.is_file():
         return False

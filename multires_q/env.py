@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from multires_q.errors import ConfigError
+from multires_q.rng import rank_from_bits
 
 LEAVES_REGION = -1  # neighbour entry: the step leaves this level's region (still in the domain)
 LEAVES_DOMAIN = -2  # neighbour entry: the step leaves the whole domain
@@ -161,11 +162,6 @@ def start_indices(tables: LevelTables) -> tuple[jax.Array, jax.Array]:
     num_states = tables.start.shape[0]
     index = jnp.nonzero(tables.start, size=num_states, fill_value=0)[0].astype(jnp.int32)
     return index, jnp.sum(tables.start, dtype=jnp.int32)
-
-
-def rank_from_bits(bits: jax.Array, n: jax.Array) -> jax.Array:
-    """Map uniform uint32 bits to [0, n): `bits % n` (modulo bias below n / 2**32, negligible)."""
-    return (bits % jnp.asarray(n, jnp.uint32)).astype(jnp.int32)
 
 
 def move(tables: LevelTables, vertex: jax.Array, action: jax.Array) -> Move:

@@ -37,16 +37,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q.env import (
-    LEAVES_DOMAIN,
-    LEAVES_REGION,
-    EnvParams,
-    LevelTables,
-    rank_from_bits,
-    start_indices,
-)
+from multires_q import rng
+from multires_q.env import LEAVES_DOMAIN, LEAVES_REGION, EnvParams, LevelTables, start_indices
 from multires_q.errors import ConfigError
-from multires_q.qlearning import _bits, _draws_from_bits, _fold_in, select_action
+from multires_q.qlearning import select_action
 
 DEFAULT_POOL = 2048  # evaluation runs stepped side by side (speed only)
 
@@ -73,22 +67,17 @@ class _Pool(NamedTuple):
     next_run: jax.Array  # int32[] next run id to hand out
     success: jax.Array  # bool[total] result per run
     steps: jax.Array  # int32[total] length per run
-    # The slot's next-step words, `_step_bits(step_key, t)`, computed at the end of the
+    # The slot's next-step words, `rng.run_step_words(step_key, t)`, computed at the end of the
     # previous iteration: through the carry they are materialised once, instead of XLA
     # duplicating the unrolled hash into each fusion that uses them.
     bits: jax.Array  # uint32[P, 4]
-
-
-def _step_bits(step_key, t):
-    """The uint32[4] words of step `t` of the run with key `step_key` (`_step_draws`)."""
-    return _bits(_fold_in(step_key, t), (4,))
 
 
 def _run_step(bits, t, level, vertex, q, b, h: _Hierarchy, n_start, cap, eps):
     """One step of one run (rules in the module docstring; M = 1 is a plain level).
 
     Args:
-      bits: this step's words `_step_bits(step_key, t)` (draws from `fold_in(step_key, t)`
+      bits: this step's words `rng.run_step_words(step_key, t)` (draws from `fold_in(step_key, t)`
         of the run's key), so a run's outcome does not depend on how runs are scheduled.
       t, level, vertex: the run's state; q: [B, M, S_max, A]; b: the run's table index.
 
@@ -96,7 +85,7 @@ def _run_step(bits, t, level, vertex, q, b, h: _Hierarchy, n_start, cap, eps):
       (level, vertex, t, done, success) after the step.
     """
     num_levels, _, num_actions = h.neighbors.shape
-    d = _draws_from_bits(bits, num_actions, n_start)
+    d = rng.draws_from_bits(bits, num_actions, n_start)
     a = select_action(q[b, level, vertex], d.explore_u, d.random_action, d.tie_bits, eps)
     target = h.neighbors[level, vertex, a]
     descend = (target == LEAVES_REGION) & (level > 0)
@@ -129,12 +118,12 @@ def _pool_rates(keys, q, h: _Hierarchy, start0: jax.Array, cap, eps, runs: int, 
     split = jax.vmap(jax.random.split)(run_keys)  # [total, 2]: start key, step key
     start_keys, step_keys = split[:, 0], split[:, 1]
     start_bits = jax.vmap(lambda k: jax.random.bits(k, (), jnp.uint32))(start_keys)
-    start_vertex = start_index[rank_from_bits(start_bits, n_start)]
+    start_vertex = start_index[rng.rank_from_bits(start_bits, n_start)]
     step = jax.vmap(_run_step, in_axes=(0, 0, 0, 0, None, 0, None, None, None, None))
 
     def bits_at(run, t):
         """Words of step t of each slot's run (empty slots: any valid run; unused)."""
-        return jax.vmap(_step_bits)(step_keys[jnp.minimum(run, total - 1)], t)
+        return jax.vmap(rng.run_step_words)(step_keys[jnp.minimum(run, total - 1)], t)
 
     def body(p: _Pool) -> _Pool:
         active = p.run < total

@@ -8,16 +8,10 @@ derived from (seed, level), the resumed run is bit-identical to an uninterrupted
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
-import platform
-import subprocess
-import sys
 import threading
 import time
-import warnings
-from dataclasses import dataclass
 from pathlib import Path
 
 import jax
@@ -26,10 +20,18 @@ import numpy as np
 
 from multires_q import config as config_mod
 from multires_q import env as env_mod
-from multires_q import evaluate, multires, qlearning
+from multires_q import evaluate, multires, qlearning, training
 from multires_q.errors import ConfigError
 from multires_q.grid import GridLevel, single_resolution_counts
-from multires_q.io import remove_temporaries, save_npz, write_json, write_text
+from multires_q.io import save_npz, write_json, write_text
+from multires_q.provenance import (
+    config_fingerprint,
+    prepare_run_dir,
+    provenance,
+    result_config,
+)
+from multires_q.rng import Purpose, ceiling_keys, purpose_keys
+from multires_q.training import LevelResult, checkpoint_path, load_checkpoint, shard_seeds
 
 log = logging.getLogger("multires_q")
 
@@ -37,86 +39,8 @@ PAPER_TABLE_IV = {"multiresolution": {"states": 8881, "state_action_pairs": 3552
                   "single_resolution": {"states": 100651, "state_action_pairs": 402604}}
 ACTION_NAMES_2D = ("+thickness", "-thickness", "+camber", "-camber")
 SUCCESS_TARGET = 0.98
-# Keys of the config that never change a result (excluded from the fingerprint).
-_NON_RESULT_KEYS = ("progress", "resume", "compile_cache_dir", "panel.cache_dir",
-                    "panel.use_cache", "baseline.concurrent")
-# fold_in tags: every key is a pure function of (seed, purpose, level).
-_TRAIN, _EVAL, _BASELINE_TRAIN, _BASELINE_EVAL, _COMPOSITE, _CEILING = 1, 2, 3, 4, 5, 6
 # Levels above this size get no optimal-policy ceiling (value iteration in NumPy).
 _CEILING_MAX_STATES = 250_000
-
-
-# ----------------------------------------------------------------------------- config helpers
-def result_config(cfg: config_mod.Config) -> dict:
-    """The part of the config that determines the results."""
-    d = config_mod.to_dict(cfg)
-    for key in _NON_RESULT_KEYS:
-        *parents, leaf = key.split(".")
-        node = d
-        for parent in parents:
-            node = node[parent]
-        node.pop(leaf, None)
-    return d
-
-
-def config_fingerprint(cfg: config_mod.Config) -> str:
-    """sha256 of the result-determining config (used for resume and skip decisions)."""
-    text = json.dumps(result_config(cfg), sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _diff(a: dict, b: dict, prefix: str = "") -> list[str]:
-    out = []
-    for k in sorted(set(a) | set(b)):
-        va, vb = a.get(k, "<missing>"), b.get(k, "<missing>")
-        if isinstance(va, dict) and isinstance(vb, dict):
-            out += _diff(va, vb, f"{prefix}{k}.")
-        elif va != vb:
-            out.append(f"{prefix}{k}: {va!r} (in directory) vs {vb!r} (requested)")
-    return out
-
-
-def _check_run_dir(cfg, run_dir: Path) -> None:
-    """Refuse to continue a run directory that was made by a different config."""
-    path = run_dir / "run_config.json"
-    if not path.is_file():
-        return
-    try:
-        previous = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        warnings.warn(f"unreadable {path}; treating {run_dir} as a fresh run", stacklevel=2)
-        return
-    if previous.get("fingerprint") != config_fingerprint(cfg):
-        diffs = _diff(previous.get("config", {}), result_config(cfg))
-        shown = "; ".join(diffs[:4]) + (" ..." if len(diffs) > 4 else "")
-        raise ConfigError(
-            f"resume directory {str(run_dir)!r} was made with a different config: {shown}"
-        )
-
-
-# ----------------------------------------------------------------------------- provenance
-def provenance() -> dict:
-    """Git commit, package versions, host and JAX backend: what a reader needs to trust a run."""
-    root = Path(__file__).resolve().parents[1]
-    try:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
-                                text=True, timeout=5).stdout.strip() or None
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                                    cwd=root, capture_output=True, text=True,
-                                    timeout=5).stdout.strip())
-    except (OSError, subprocess.SubprocessError):
-        commit, dirty = None, None
-    from importlib.metadata import PackageNotFoundError, version
-
-    versions = {}
-    for pkg in ("jax", "jaxlib", "numpy", "optax", "chex", "hydra-core", "matplotlib"):
-        try:
-            versions[pkg] = version(pkg)
-        except PackageNotFoundError:
-            versions[pkg] = None
-    return {"git_commit": commit, "git_dirty": dirty, "python": sys.version.split()[0],
-            "versions": versions, "host": platform.node(), "platform": platform.platform(),
-            "jax_backend": jax.default_backend(), "devices": [str(d) for d in jax.devices()]}
 
 
 def enable_compilation_cache(path: str | None) -> None:
@@ -162,77 +86,33 @@ def make_cl_fn(cfg: config_mod.Config, timings: dict):
     return cl_fn
 
 
-# ----------------------------------------------------------------------------- learning
-@dataclass
-class LevelResult:
-    """Host-side result of training + evaluating one grid (all seeds)."""
-
-    q_final: np.ndarray  # [seeds, S, A]
-    snapshots: np.ndarray | None  # [seeds, R, S, A]
-    episodes: np.ndarray  # [R] completed episodes at each snapshot
-    success: np.ndarray  # [seeds, R] Monte Carlo success of each snapshot
-    env_steps: int  # environment transitions, all seeds
-    learn_s: float
-    eval_s: float
-    chunk_steps: np.ndarray  # [seeds, R] environment transitions of each learner per chunk
-
-    def arrays(self) -> dict:
-        out = {"q_final": self.q_final, "episodes": self.episodes, "success": self.success,
-               "chunk_steps": self.chunk_steps,
-               "env_steps": np.int64(self.env_steps), "learn_s": np.float64(self.learn_s),
-               "eval_s": np.float64(self.eval_s)}
-        if self.snapshots is not None:
-            out["snapshots"] = self.snapshots
-        return out
-
-    @classmethod
-    def from_arrays(cls, d) -> LevelResult:
-        return cls(q_final=d["q_final"], snapshots=d["snapshots"] if "snapshots" in d else None,
-                   episodes=d["episodes"], success=d["success"], env_steps=int(d["env_steps"]),
-                   learn_s=float(d["learn_s"]), eval_s=float(d["eval_s"]),
-                   chunk_steps=d["chunk_steps"])
-
-
 def seed_list(cfg) -> list[int]:
     """The seeds of this job: seed, seed+1, ..., seed+num_seeds-1."""
     return [cfg.seed + i for i in range(cfg.num_seeds)]
 
 
-def purpose_keys(seeds, purpose: int, level: int) -> jax.Array:
-    """Typed keys [seeds]: key(seed) folded with (purpose, level); identical in any batch."""
-    return jnp.stack([jax.random.fold_in(jax.random.fold_in(jax.random.key(s), purpose), level)
-                      for s in seeds])
+def train_and_evaluate(tables, env_params, cfg, seeds, *, episodes: int, train_tag: int,
+                       eval_tag: int, level: int, keep_snapshots: bool, desc: str,
+                       num_envs: int, q_init=None, bar_position: int = 0) -> LevelResult:
+    """Train `num_seeds` learners on one grid and Monte Carlo evaluate every snapshot."""
+    ag = cfg.agent
+    lcfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=episodes,
+                                   record_every=ag.record_every, q_dtype=ag.q_dtype)
+    aparams = qlearning.AgentParams(learning_rate=ag.learning_rate, gamma=ag.gamma,
+                                    eps_start=ag.eps_start, eps_end=ag.eps_end)
+    if q_init is None and ag.q_init != 0:
+        q_init = jnp.full(tables.neighbors.shape, ag.q_init, lcfg.q_dtype)
+    return training.train_and_evaluate(
+        tables, env_params, aparams, lcfg,
+        training.EvalSettings(cfg.evaluation.runs, cfg.evaluation.random_action_prob),
+        train_keys=purpose_keys(seeds, train_tag, level),
+        eval_keys=purpose_keys(seeds, eval_tag, level), q_init=q_init,
+        keep_snapshots=keep_snapshots,
+        progress=training.Progress(desc, cfg.progress, bar_position))
 
 
-def seed_sharding(num_seeds: int):
-    """NamedSharding of a leading seed axis over all local devices (None on one device).
-
-    The seed axis of every learner array is split across devices, so a multi-GPU node (or
-    `XLA_FLAGS=--xla_force_host_platform_device_count=2` on a CPU) is used without code
-    changes; a seed count that the device count does not divide uses the largest divisor.
-    """
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-    devices = jax.local_devices()
-    n = max(d for d in range(1, len(devices) + 1) if num_seeds % d == 0)
-    if n == 1:
-        return None
-    mesh = Mesh(np.asarray(devices[:n]), ("seeds",))
-    return NamedSharding(mesh, PartitionSpec("seeds"))
-
-
-def shard_seeds(tree):
-    """Place every leaf of `tree` (leading axis = seeds) sharded over the local devices."""
-    leaves = jax.tree.leaves(tree)
-    sharding = seed_sharding(leaves[0].shape[0]) if leaves else None
-    if sharding is None:
-        return tree
-    return jax.tree.map(lambda x: jax.device_put(x, sharding), tree)
-
-
-def _chunks_per_call(n_chunks: int, target: int = 5) -> int:
-    """Largest divisor of n_chunks <= target: fixed per level, so results never depend on it."""
-    return max(d for d in range(1, min(target, n_chunks) + 1) if n_chunks % d == 0)
+def _save_checkpoint(path, result, fingerprint, cfg, keys):
+    training.save_checkpoint(path, result, fingerprint, result_config(cfg), keys)
 
 
 def step_cap(grid: GridLevel, cfg) -> int:
@@ -244,86 +124,6 @@ def env_params_for(grid: GridLevel, cfg) -> env_mod.EnvParams:
     """The environment parameters of one grid: goal, boundary penalty and its step cap."""
     return env_mod.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
                              max_steps=step_cap(grid, cfg))
-
-
-def train_and_evaluate(tables, env_params, cfg, seeds, *, episodes: int, train_tag: int,
-                       eval_tag: int, level: int, keep_snapshots: bool, desc: str,
-                       num_envs: int, q_init=None, bar_position: int = 0) -> LevelResult:
-    """Train `num_seeds` learners on one grid and Monte Carlo evaluate every snapshot."""
-    from tqdm import tqdm
-
-    ag = cfg.agent
-    lcfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=episodes,
-                                   record_every=ag.record_every, q_dtype=ag.q_dtype)
-    aparams = qlearning.AgentParams(learning_rate=ag.learning_rate, gamma=ag.gamma,
-                                    eps_start=ag.eps_start, eps_end=ag.eps_end)
-    train_keys = purpose_keys(seeds, train_tag, level)
-    eval_keys = purpose_keys(seeds, eval_tag, level)
-    per_call = _chunks_per_call(lcfg.num_chunks)
-    if q_init is None and ag.q_init != 0:
-        q_init = jnp.full(tables.neighbors.shape, ag.q_init, lcfg.q_dtype)
-    state = shard_seeds(qlearning.init_learner(train_keys, tables, env_params, lcfg, q_init))
-    eval_keys = shard_seeds(eval_keys)
-    snaps, success, ep, chunk_steps = [], [], [], []
-    learn_s = eval_s = 0.0
-    bar = tqdm(total=episodes, desc=desc, disable=not cfg.progress, leave=False,
-               unit="ep", dynamic_ncols=True, position=bar_position)
-    for call in range(lcfg.num_chunks // per_call):
-        t0 = time.perf_counter()
-        state, out = qlearning.train_chunks(state, tables, env_params, aparams, lcfg, per_call)
-        jax.block_until_ready(out.q)
-        learn_s += time.perf_counter() - t0
-        if not bool(jnp.all(out.stats.finite)):
-            raise FloatingPointError(
-                f"{desc}: Q became non-finite by episode {(call + 1) * per_call * ag.record_every}"
-            )
-        t0 = time.perf_counter()
-        keys_k = jax.vmap(lambda k, c=call: jax.random.fold_in(k, c))(eval_keys)
-        rate = evaluate.success_rate_batched(
-            keys_k, tables, out.q, env_params, runs=cfg.evaluation.runs,
-            random_action_prob=cfg.evaluation.random_action_prob)
-        rate = np.asarray(rate)
-        eval_s += time.perf_counter() - t0
-        success.append(rate)
-        ep.append(np.asarray(out.stats.episodes[0]))
-        chunk_steps.append(np.asarray(out.stats.steps, dtype=np.int64))
-        if keep_snapshots:
-            snaps.append(np.asarray(out.q))
-        bar.update(per_call * ag.record_every)
-        bar.set_postfix(success=f"{rate[:, -1].mean():.3f}")
-    bar.close()
-    return LevelResult(
-        q_final=np.asarray(state.q), snapshots=np.concatenate(snaps, axis=1) if snaps else None,
-        episodes=np.concatenate(ep), success=np.concatenate(success, axis=1),
-        env_steps=int(np.concatenate(chunk_steps, axis=1).sum()), learn_s=learn_s, eval_s=eval_s,
-        chunk_steps=np.concatenate(chunk_steps, axis=1))
-
-
-# ----------------------------------------------------------------------------- checkpoints
-def _checkpoint_path(run_dir: Path, name: str) -> Path:
-    return run_dir / "checkpoints" / f"{name}.npz"
-
-
-def _load_checkpoint(path: Path, fingerprint: str) -> LevelResult | None:
-    """A finished level's result, or None if absent; a corrupt file is reported and ignored."""
-    if not path.is_file():
-        return None
-    try:
-        with np.load(path, allow_pickle=False) as d:
-            if str(d["fingerprint"]) != fingerprint:
-                raise ConfigError(f"checkpoint {path} was made with a different config")
-            return LevelResult.from_arrays({k: d[k] for k in d.files})
-    except ConfigError:
-        raise
-    except Exception as err:  # truncated/corrupt: recompute, never use
-        warnings.warn(f"ignoring unreadable checkpoint {path}: {err}", stacklevel=2)
-        return None
-
-
-def _save_checkpoint(path: Path, result: LevelResult, fingerprint: str, cfg, keys) -> None:
-    save_npz(path, fingerprint=np.str_(fingerprint),
-             config_json=np.str_(json.dumps(result_config(cfg), sort_keys=True)),
-             key_data=np.asarray(jax.random.key_data(keys)), **result.arrays())
 
 
 # ----------------------------------------------------------------------------- summaries
@@ -464,8 +264,7 @@ def optimal_policy_success(cfg, levels, tables, params, maps) -> dict | None:
     ev = cfg.evaluation
     qs = [jnp.asarray(evaluate.optimal_q(t, p, cfg.agent.gamma), cfg.agent.q_dtype)
           for t, p in zip(tables, params, strict=True)]
-    keys = jax.random.split(jax.random.fold_in(jax.random.key(cfg.seed), _CEILING),
-                            len(levels) + 1)
+    keys = ceiling_keys(cfg.seed, len(levels))
     per_level = [
         float(np.asarray(evaluate.success_rate_batched(
             keys[j][None], t, q[None, None], p, runs=ev.ceiling_runs,
@@ -486,8 +285,8 @@ def optimal_policy_success(cfg, levels, tables, params, maps) -> dict | None:
 def _run_baseline(cfg, run_dir, fingerprint, seeds, base_grid, cl_fn, band) -> LevelResult:
     """Train and evaluate the single-resolution baseline (or load its checkpoint)."""
     a = cfg.airfoil
-    path = _checkpoint_path(run_dir, "single_resolution")
-    base_res = _load_checkpoint(path, fingerprint)
+    path = checkpoint_path(run_dir, "single_resolution")
+    base_res = load_checkpoint(path, fingerprint)
     if base_res is None:
         region = np.ones(base_grid.n_vertices, dtype=bool)
         base_cl = cl_fn(base_grid.vertices())
@@ -500,11 +299,11 @@ def _run_baseline(cfg, run_dir, fingerprint, seeds, base_grid, cl_fn, band) -> L
         env_params = env_params_for(base_grid, cfg)
         base_res = train_and_evaluate(
             tables, env_params, cfg, seeds, episodes=config_mod.baseline_episodes(cfg),
-            train_tag=_BASELINE_TRAIN, eval_tag=_BASELINE_EVAL, level=0,
+            train_tag=Purpose.BASELINE_TRAIN, eval_tag=Purpose.BASELINE_EVAL, level=0,
             keep_snapshots=cfg.baseline.save_snapshots, desc="single resolution",
             num_envs=baseline_num_envs(cfg), bar_position=1)
         _save_checkpoint(path, base_res, fingerprint, cfg,
-                         purpose_keys(seeds, _BASELINE_TRAIN, 0))
+                         purpose_keys(seeds, Purpose.BASELINE_TRAIN, 0))
     log.info("single resolution: final success %.3f after %d episodes",
              float(base_res.success[:, -1].mean()), int(base_res.episodes[-1]))
     return base_res
@@ -515,13 +314,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     from multires_q import plots
 
     t_start = time.perf_counter()
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     config_mod.validate(cfg)
-    _check_run_dir(cfg, run_dir)
-    for d in (run_dir, run_dir / "checkpoints"):  # left by a killed run; this run owns the dir
-        for stale in remove_temporaries(d):
-            log.info("removed %s, a temporary file of an interrupted run", stale)
+    run_dir = prepare_run_dir(cfg, run_dir)
     enable_compilation_cache(cfg.compile_cache_dir)
     fingerprint = config_fingerprint(cfg)
     seeds = seed_list(cfg)
@@ -567,8 +361,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         level_params = [env_params_for(lv.grid, cfg) for lv in levels]
         if cfg.multiresolution:
             for j, lv in enumerate(levels):
-                path = _checkpoint_path(run_dir, f"level_{lv.level}")
-                res = _load_checkpoint(path, fingerprint)
+                path = checkpoint_path(run_dir, f"level_{lv.level}")
+                res = load_checkpoint(path, fingerprint)
                 if res is not None:
                     log.info("level %d: loaded from checkpoint %s", lv.level, path)
                 else:
@@ -579,12 +373,12 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
                                                              jnp.asarray(maps.down[j]))
                     res = train_and_evaluate(
                         tables, env_params, cfg, seeds, episodes=cfg.agent.episodes_per_level,
-                        train_tag=_TRAIN, eval_tag=_EVAL, level=lv.level,
+                        train_tag=Purpose.TRAIN, eval_tag=Purpose.EVAL, level=lv.level,
                         keep_snapshots=lv.grid.n_vertices <= cfg.agent.snapshot_max_states,
                         desc=f"level {lv.level}/{len(levels)}", num_envs=cfg.num_envs,
                         q_init=q_init)
                     _save_checkpoint(path, res, fingerprint, cfg,
-                                     purpose_keys(seeds, _TRAIN, lv.level))
+                                     purpose_keys(seeds, Purpose.TRAIN, lv.level))
                 curve = success_curve(res.episodes, res.success)
                 log.info("level %d: final success %.3f, 98%% reached at %s episodes, "
                          "learn %.1f s, eval %.1f s", lv.level, curve[-1][1],
@@ -597,7 +391,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         composite = None
         if results:
             comp = evaluate.composite_success_batched(
-                shard_seeds(purpose_keys(seeds, _COMPOSITE, 0)), all_tables,
+                shard_seeds(purpose_keys(seeds, Purpose.COMPOSITE, 0)), all_tables,
                 shard_seeds([jnp.asarray(r.q_final) for r in results]),
                 list(maps.up[:-1]), list(maps.down[1:]),
                 level_params, runs=cfg.evaluation.runs,

@@ -25,14 +25,11 @@ Rules (documented here because they define what "an episode" and "an update" mea
   (step cap) do.
 
 Randomness: each learner carries one key; every batched step splits it once
-(`key, step_key = split(key)`) and `_step_draws(step_key, ...)` turns `step_key` into all
-of the step's random numbers for all environments (one `random.bits` call of 4 words per
-environment: explore uniform, random action, tie-break, reset rank).
-`reference.py` replays the same keys through the same function, which is how the tests
-check `num_envs = 1` against a plain NumPy loop step for step. (For speed on CPU the
-learner computes each step's split and bits one step ahead, at the end of the previous
-step, through its loop carry, with an unrolled threefry hash bit-identical to
-`jax.random`'s; the numbers are exactly those of `split` + `_step_draws`.)
+(`key, step_key = split(key)`) and turns `step_key` into all of the step's random numbers
+for all environments (`rng.step_draws`: 4 words per environment). For speed on CPU the
+learner computes each step's split and words one step ahead, at the end of the previous
+step, through its loop carry, with `rng`'s unrolled threefry (bit-identical to
+`jax.random`); `reference.py` replays the same keys through `rng.step_draws`.
 
 Seeds: `train_chunks` takes a `LearnerState` with a leading seed axis. The per-agent step
 is written for one learner and vmapped; the chunk's `while_loop` is written outside that
@@ -45,8 +42,6 @@ carry, Q table included, on every iteration.
 from __future__ import annotations
 
 import dataclasses
-import math
-from collections.abc import Callable, Sequence
 from functools import partial
 from typing import NamedTuple
 
@@ -55,14 +50,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from multires_q.env import (
-    EnvParams,
-    EnvState,
-    LevelTables,
-    rank_from_bits,
-    start_indices,
-    step_to,
-)
+from multires_q import rng
+from multires_q.env import EnvParams, EnvState, LevelTables, start_indices, step_to
 from multires_q.errors import ConfigError
 
 
@@ -114,15 +103,6 @@ class AgentParams(NamedTuple):
     learning_rate_end: float | jax.Array | None = None  # None: constant learning rate
 
 
-class StepDraws(NamedTuple):
-    """All random numbers of one step (leading axes = the `shape` given to `_step_draws`)."""
-
-    explore_u: jax.Array  # float32 in [0, 1): explore if < epsilon
-    random_action: jax.Array  # int32 in [0, A): the action taken when exploring
-    tie_bits: jax.Array  # uint32: picks uniformly among tied greedy actions
-    reset_rank: jax.Array  # int32 in [0, n_start): which start vertex an auto-reset picks
-
-
 class LearnerState(NamedTuple):
     """One learner between chunks (all its environments idle, states already reset)."""
 
@@ -171,110 +151,6 @@ class _ChunkCarry(NamedTuple):
     step_bits: jax.Array  # uint32[num_envs, 4]
 
 
-# ----------------------------------------------------------------------------- randomness
-
-
-def seed_keys(seeds: Sequence[int]) -> jax.Array:
-    """Typed keys [len(seeds)], key i = `jax.random.key(seeds[i])` (a batch is a stack of runs)."""
-    return jnp.stack([jax.random.key(int(s)) for s in seeds])
-
-
-def _unit(bits: jax.Array) -> jax.Array:
-    """uint32 bits -> float32 uniform on [0, 1) with 24 random bits (exact in float32)."""
-    return (bits >> 8).astype(jnp.float32) * jnp.float32(2.0**-24)
-
-
-_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
-
-
-def _threefry2x32(k1, k2, x1, x2):
-    """The Threefry-2x32 hash (20 rounds) of counts (x1, x2) under key (k1, k2), unrolled.
-
-    Bit-identical to `jax.random`'s threefry2x32 primitive, whose CPU lowering is a rolled
-    5-trip `while_loop` (each trip a dozen tiny kernels); unrolled, XLA fuses the whole
-    hash into the surrounding elementwise work.
-    """
-    ks = (k1, k2, k1 ^ k2 ^ np.uint32(0x1BD11BDA))
-    x0, x1 = x1 + ks[0], x2 + ks[1]
-    for i in range(5):
-        for r in _ROTATIONS[i % 2]:
-            x0 = x0 + x1
-            x1 = (x1 << np.uint32(r)) | (x1 >> np.uint32(32 - r))
-            x1 = x0 ^ x1
-        x0 = x0 + ks[(i + 1) % 3]
-        x1 = x1 + ks[(i + 2) % 3] + np.uint32(i + 1)
-    return x0, x1
-
-
-def _is_threefry(key: jax.Array) -> bool:
-    """Typed key using the default threefry2x32 implementation (the fast paths below)."""
-    try:
-        return "threefry2x32" in str(jax.random.key_impl(key))
-    except (TypeError, ValueError):
-        return False
-
-
-def _split2(key: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """`jax.random.split(key)` of a scalar typed key, bit-identical (partitionable threefry)."""
-    if not (_is_threefry(key) and jax.config.jax_threefry_partitionable):
-        new, sub = jax.random.split(key)
-        return new, sub
-    data = jax.random.key_data(key)
-    zero = jnp.zeros((2,), jnp.uint32)
-    b1, b2 = _threefry2x32(data[0], data[1], zero, jnp.arange(2, dtype=jnp.uint32))
-    impl = jax.random.key_impl(key)
-    out = jnp.stack([b1, b2], axis=-1)  # [2, 2]
-    return (jax.random.wrap_key_data(out[0], impl=impl),
-            jax.random.wrap_key_data(out[1], impl=impl))
-
-
-def _fold_in(key: jax.Array, data: jax.Array) -> jax.Array:
-    """`jax.random.fold_in(key, data)` of a scalar typed key and int data, bit-identical."""
-    if not _is_threefry(key):
-        return jax.random.fold_in(key, data)
-    kd = jax.random.key_data(key)
-    lo = jnp.asarray(data).astype(jnp.uint32)
-    b1, b2 = _threefry2x32(kd[0], kd[1], jnp.zeros_like(lo), lo)
-    return jax.random.wrap_key_data(jnp.stack([b1, b2]), impl=jax.random.key_impl(key))
-
-
-def _bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
-    """`jax.random.bits(key, shape, uint32)` of a scalar typed key, bit-identical."""
-    size = math.prod(shape)
-    if not (_is_threefry(key) and jax.config.jax_threefry_partitionable) or not shape \
-            or size >= 2**32:
-        return jax.random.bits(key, shape, jnp.uint32)
-    data = jax.random.key_data(key)
-    lo = jnp.arange(size, dtype=jnp.uint32).reshape(shape)
-    b1, b2 = _threefry2x32(data[0], data[1], jnp.zeros_like(lo), lo)
-    return b1 ^ b2
-
-
-def _step_draws(key: jax.Array, shape: tuple[int, ...], num_actions: int, n_start) -> StepDraws:
-    """Every random number of one step for `shape` environments, from one key.
-
-    One `jax.random.bits` call of 4 words per environment, whatever A is (a trailing axis
-    of 4 is also many times faster than an odd one with partitionable threefry on CPU);
-    `reference.py` replays the learner's keys through this same function.
-    """
-    return _draws_from_bits(_bits(key, (*shape, 4)), num_actions, n_start)
-
-
-def _draws_from_bits(bits: jax.Array, num_actions: int, n_start) -> StepDraws:
-    """`StepDraws` from the uint32[..., 4] words of `_step_draws`."""
-    return StepDraws(
-        explore_u=_unit(bits[..., 0]),
-        random_action=rank_from_bits(bits[..., 1], num_actions),
-        tie_bits=bits[..., 2],
-        reset_rank=rank_from_bits(bits[..., 3], n_start),
-    )
-
-
-def _first_ranks(key: jax.Array, num_envs: int, n_start) -> jax.Array:
-    """Start ranks of the first episodes of `num_envs` environments (int32[num_envs])."""
-    return rank_from_bits(jax.random.bits(key, (num_envs,), jnp.uint32), n_start)
-
-
 # ----------------------------------------------------------------------------- policy
 
 
@@ -282,7 +158,7 @@ def greedy_action(q_s: jax.Array, tie_bits: jax.Array) -> jax.Array:
     """argmax_a Q(s, a) (Eq. 15); among k tied actions the (tie_bits % k)-th, uniformly."""
     best = q_s == jnp.max(q_s)
     k = jnp.maximum(jnp.sum(best, dtype=jnp.int32), 1)  # 0 only if the row holds NaN
-    j = rank_from_bits(tie_bits, k)
+    j = rng.rank_from_bits(tie_bits, k)
     nth = best & (jnp.cumsum(best, dtype=jnp.int32) - 1 == j)
     return jnp.argmax(nth).astype(jnp.int32)
 
@@ -358,7 +234,7 @@ def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerCon
     del env_params
     index, n_start = start_indices(tables)
     key, reset_key = jax.random.split(key)
-    vertex = index[_first_ranks(reset_key, cfg.envs, n_start)]
+    vertex = index[rng.first_ranks(reset_key, cfg.envs, n_start)]
     env_state = EnvState(vertex=vertex, t=jnp.zeros((cfg.envs,), jnp.int32))
     q = jnp.zeros(tables.neighbors.shape, cfg.q_dtype) if q_init is None else q_init
     return LearnerState(
@@ -370,17 +246,11 @@ def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerCon
     )
 
 
-def _next_randomness(key: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
-    """(new key, uint32[n, 4] step words) of the batched step that starts from `key`."""
-    key, step_key = _split2(key)
-    return key, _bits(step_key, (n, 4))
-
-
 def _begin_chunk(learner: LearnerState, cfg: LearnerConfig) -> _ChunkCarry:
     """Activate the first min(num_envs, record_every) environments for a new chunk."""
     n, quota = cfg.envs, cfg.record_every
     zero_i = jnp.zeros((), jnp.int32)
-    next_key, step_bits = _next_randomness(learner.key, n)
+    next_key, step_bits = rng.next_step_words(learner.key, n)
     return _ChunkCarry(
         learner=learner,
         active=jnp.arange(n, dtype=jnp.int32) < quota,
@@ -411,7 +281,7 @@ def _agent_step(
     running = carry.completed < quota
 
     start_index, n_start = starts
-    draws = _draws_from_bits(carry.step_bits, num_actions, n_start)
+    draws = rng.draws_from_bits(carry.step_bits, num_actions, n_start)
     eps = epsilon_at(agent_params, learner.episodes, cfg.episodes)
     lr = learning_rate_at(agent_params, learner.episodes, cfg.episodes, learner.q.dtype)
 
@@ -444,7 +314,7 @@ def _agent_step(
     n_valid, n_success = jnp.sum(jnp.stack([valid, done & tr.success]), axis=-1, dtype=jnp.int32)
 
     key = jnp.where(running, carry.next_key, learner.key)
-    next_key, step_bits = _next_randomness(key, n)
+    next_key, step_bits = rng.next_step_words(key, n)
     learner = LearnerState(
         key=key,
         q=q,
@@ -504,7 +374,7 @@ def init_learner(
     """Initial state of `len(keys)` independent learners.
 
     Args:
-      keys: typed PRNG keys [seeds] (`seed_keys([0, 1, ...])`) or a sequence of int seeds.
+      keys: typed PRNG keys [seeds] (`rng.seed_keys([0, 1, ...])`) or a sequence of int seeds.
       tables: the level (`env.make_tables`).
       env_params: `EnvParams` shared by all seeds.
       cfg: static `LearnerConfig`.
@@ -514,7 +384,7 @@ def init_learner(
       LearnerState with a leading seed axis on every leaf.
     """
     if not (isinstance(keys, jax.Array) and jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)):
-        keys = seed_keys(list(keys))
+        keys = rng.seed_keys(list(keys))
     if keys.ndim != 1:
         raise ConfigError(f"keys must be a 1-D array of typed keys [seeds], got shape {keys.shape}")
     shape = tuple(tables.neighbors.shape)
@@ -566,44 +436,6 @@ def train_chunks(
 
     state, out = jax.lax.scan(chunk, state, None, length=n_chunks)
     return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
-
-
-def train_level(
-    keys: jax.Array,
-    tables: LevelTables,
-    env_params: EnvParams,
-    agent_params: AgentParams,
-    cfg: LearnerConfig,
-    q_init: jax.Array | None = None,
-    chunks_per_call: int | None = None,
-    callback: Callable[[int, ChunkOutput], None] | None = None,
-) -> tuple[LearnerState, ChunkOutput]:
-    """Train a level for all `cfg.num_chunks` chunks, `chunks_per_call` chunks per jitted call.
-
-    `callback(chunks_done, out)` runs on the host after every call (e.g. to advance a tqdm
-    bar); `chunks_per_call=None` runs the whole level in one call. A remainder call with
-    fewer chunks compiles once more. Raises FloatingPointError if Q becomes non-finite.
-
-    Returns:
-      (final state, ChunkOutput with q [seeds, R, S, A] and stats [seeds, R]).
-    """
-    total = cfg.num_chunks
-    per_call = total if chunks_per_call is None else int(chunks_per_call)
-    if per_call < 1:
-        raise ConfigError(f"chunks_per_call must be >= 1, got {chunks_per_call!r}")
-    state = init_learner(keys, tables, env_params, cfg, q_init)
-    outs, done = [], 0
-    while done < total:
-        k = min(per_call, total - done)
-        state, out = train_chunks(state, tables, env_params, agent_params, cfg, k)
-        done += k
-        if not bool(jnp.all(out.stats.finite)):
-            raise FloatingPointError(f"Q became non-finite by chunk {done} of {total}")
-        outs.append(out)
-        if callback is not None:
-            callback(done, out)
-    out = jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=1), *outs)
-    return state, out
 
 
 def init_from_coarser(q_coarse: jax.Array, fine_to_coarse_index: jax.Array) -> jax.Array:

@@ -3,7 +3,7 @@
 Two uses:
 - speed baseline for the benchmark, with its own NumPy random generator (`seed=`);
 - correctness reference: given a JAX `key=` it replays the JAX learner's random stream
-  (same key splits, same `qlearning._step_draws`, same schedules, evaluated eagerly), so the
+  (same key splits, same `rng.step_draws`, same schedules, evaluated eagerly), so the
   Q tables after N episodes must match the JAX learner with `num_envs = 1` exactly.
 
 Same rules as the JAX learner: epsilon-greedy with random argmax ties, Eq. 1 update in the
@@ -22,15 +22,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from multires_q import rng
 from multires_q.env import EnvParams, LevelTables
 from multires_q.errors import ConfigError
-from multires_q.qlearning import (
-    AgentParams,
-    _first_ranks,
-    _step_draws,
-    epsilon_at,
-    learning_rate_at,
-)
+from multires_q.qlearning import AgentParams, epsilon_at, learning_rate_at
 
 
 class ReferenceResult(NamedTuple):
@@ -45,9 +40,9 @@ class ReferenceResult(NamedTuple):
 
 @partial(jax.jit, static_argnames=("num_actions",))
 def _jax_step_draws(key, num_actions, n_start):
-    """Jitted `_step_draws` for one environment (replay mode)."""
+    """Jitted `rng.step_draws` for one environment (replay mode)."""
     key, step_key = jax.random.split(key)
-    d = _step_draws(step_key, (1,), num_actions, n_start)
+    d = rng.step_draws(step_key, (1,), num_actions, n_start)
     return key, d.explore_u[0], d.random_action[0], d.tie_bits[0], d.reset_rank[0]
 
 
@@ -61,7 +56,7 @@ def _jax_schedules(params, count, episodes):
 def _jax_first_rank(key, n_start):
     """The first reset of a one-environment learner (mirrors `qlearning._init_agent`)."""
     key, reset_key = jax.random.split(key)
-    return key, _first_ranks(reset_key, 1, n_start)[0]
+    return key, rng.first_ranks(reset_key, 1, n_start)[0]
 
 
 def train_reference(
@@ -111,7 +106,7 @@ def train_reference(
     gamma = f(agent_params.gamma)
     max_steps = int(env_params.max_steps)
     replay = key is not None
-    rng = None if replay else np.random.default_rng(seed)
+    gen = None if replay else np.random.default_rng(seed)
 
     def schedules(count):
         """(epsilon, learning rate) after `count` completed episodes."""
@@ -131,7 +126,7 @@ def train_reference(
         key, rank = _jax_first_rank(key, jnp.int32(n_start))
         vertex = int(start_index[int(rank)])
     else:
-        vertex = int(start_index[rng.integers(n_start)])
+        vertex = int(start_index[gen.integers(n_start)])
 
     snapshots, chunk_steps, chunk_return, chunk_success = [], [], [], []
     done_episodes, total_steps = 0, 0
@@ -148,9 +143,9 @@ def train_reference(
                     explore_u, random_action = np.float32(explore_u), int(random_action)
                     tie_bits, reset_rank = int(tie_bits), int(reset_rank)
                 else:
-                    explore_u = np.float32(rng.random())
-                    random_action = int(rng.integers(num_actions))
-                    tie_bits = int(rng.integers(2**32))
+                    explore_u = np.float32(gen.random())
+                    random_action = int(gen.integers(num_actions))
+                    tie_bits = int(gen.integers(2**32))
                     reset_rank = None
                 q_s = q[vertex]
                 if explore_u < eps:
@@ -176,7 +171,7 @@ def train_reference(
                 steps += 1
                 if terminated or truncated:
                     if reset_rank is None:
-                        reset_rank = int(rng.integers(n_start))
+                        reset_rank = int(gen.integers(n_start))
                     vertex = int(start_index[reset_rank])
                     break
                 vertex = nxt

@@ -10,6 +10,7 @@ import pytest  # noqa: E402
 
 from multires_q import env as E  # noqa: E402
 from multires_q import qlearning as QL  # noqa: E402
+from multires_q import training as T  # noqa: E402
 from multires_q.errors import ConfigError  # noqa: E402
 from multires_q.reference import train_reference  # noqa: E402
 
@@ -120,7 +121,7 @@ def test_learner_converges_to_value_iteration_q_star_on_a_chain():
     env_params = E.EnvParams(goal=0.6, max_steps=30)
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
     cfg = QL.LearnerConfig(num_envs=8, episodes=1200, record_every=400)
-    _, out = QL.train_level([0], tables, env_params, agent, cfg)
+    out = T.train_level([0], tables, env_params, agent, cfg)
     learned = np.asarray(out.q[0, -1])
     expected = q_star(tables, env_params, 0.9)
     non_goal = ~np.asarray(tables.goal)
@@ -136,7 +137,7 @@ def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs):
     tables = E.make_tables([0.0, 1.0, 0.5], [False, True, False], [True] * 3, neighbors)
     cfg = QL.LearnerConfig(num_envs=num_envs, episodes=300, record_every=100)
     env_params = E.EnvParams(goal=1.0, max_steps=5)
-    _, out = QL.train_level([0, 1], tables, env_params, QL.AgentParams(), cfg)
+    out = T.train_level([0, 1], tables, env_params, QL.AgentParams(), cfg)
     np.testing.assert_array_equal(out.stats.steps, 100)
     np.testing.assert_array_equal(out.stats.episodes, [[100, 200, 300]] * 2)
     np.testing.assert_array_equal(out.stats.iterations, -(-100 // min(num_envs, 100)))
@@ -146,8 +147,9 @@ def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs):
 def test_episode_count_is_exact_with_episodes_of_random_length(num_envs):
     tables, _ = box_level(6, 7, goal_row=4)
     cfg = QL.LearnerConfig(num_envs=num_envs, episodes=150, record_every=50)
-    state, out = QL.train_level([3], tables, E.EnvParams(goal=0.5, max_steps=40),
-                                QL.AgentParams(), cfg, chunks_per_call=2)
+    out = T.train_level([3], tables, E.EnvParams(goal=0.5, max_steps=40), QL.AgentParams(), cfg,
+                        per_call=2)
+    state = out.state
     np.testing.assert_array_equal(out.stats.episodes[0], [50, 100, 150])
     assert int(state.episodes[0]) == 150
     assert int(state.env_steps[0]) == int(out.stats.steps.sum())
@@ -157,7 +159,8 @@ def test_episode_count_is_exact_with_episodes_of_random_length(num_envs):
 def _small_run(seeds, num_envs=5):
     tables, _ = box_level(5, 6, goal_row=3)
     cfg = QL.LearnerConfig(num_envs=num_envs, episodes=60, record_every=20)
-    return QL.train_level(seeds, tables, E.EnvParams(goal=0.5, max_steps=25), QL.AgentParams(), cfg)
+    out = T.train_level(seeds, tables, E.EnvParams(goal=0.5, max_steps=25), QL.AgentParams(), cfg)
+    return out.state, (out.q, out.stats)
 
 
 def test_same_seed_gives_identical_tables_and_curves():
@@ -175,8 +178,8 @@ def test_seed_inside_a_vmapped_batch_equals_a_single_run_bitwise():
 
 
 def test_different_seeds_give_different_tables():
-    _, out = _small_run([0, 1])
-    assert not np.array_equal(out.q[0], out.q[1])
+    _, (q, _) = _small_run([0, 1])
+    assert not np.array_equal(q[0], q[1])
 
 
 @pytest.mark.parametrize(("penalty", "q0"), [(-0.25, None), (0.0, 1e-7)])
@@ -186,7 +189,7 @@ def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0):
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
     cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10)
     q_init = None if q0 is None else np.full(tables.neighbors.shape, q0, np.float32)
-    _, out = QL.train_level([11], tables, env_params, agent, cfg, q_init)
+    out = T.train_level([11], tables, env_params, agent, cfg, q_init=q_init)
     ref = train_reference(tables, env_params, agent, episodes=40, record_every=10,
                           key=jax.random.key(11), q_init=q_init)
     # Same trajectories (step counts, successes) and the same tables up to float32 rounding:
@@ -216,7 +219,7 @@ def test_non_finite_q_is_flagged_and_train_level_raises():
     _, out = QL.train_chunks(state, tables, E.EnvParams(max_steps=10), QL.AgentParams(), cfg, 1)
     assert not bool(out.stats.finite[0, 0])
     with pytest.raises(FloatingPointError):
-        QL.train_level([0], tables, E.EnvParams(max_steps=10), QL.AgentParams(), cfg, q_init)
+        T.train_level([0], tables, E.EnvParams(max_steps=10), QL.AgentParams(), cfg, q_init=q_init)
 
 
 def test_train_chunks_compiles_once_per_level_shape():
@@ -261,8 +264,8 @@ def test_padding_a_level_changes_no_learning_result():
     tables, _ = box_level(5, 6, goal_row=3)
     cfg = QL.LearnerConfig(num_envs=4, episodes=40, record_every=20)
     env_params = E.EnvParams(goal=0.5, max_steps=20)
-    _, plain = QL.train_level([2], tables, env_params, QL.AgentParams(), cfg)
-    _, padded = QL.train_level([2], E.pad_tables(tables, 50), env_params, QL.AgentParams(), cfg)
+    plain = T.train_level([2], tables, env_params, QL.AgentParams(), cfg)
+    padded = T.train_level([2], E.pad_tables(tables, 50), env_params, QL.AgentParams(), cfg)
     np.testing.assert_array_equal(padded.q[..., :30, :], plain.q)
     np.testing.assert_array_equal(padded.q[..., 30:, :], 0.0)
     np.testing.assert_array_equal(padded.stats.steps, plain.stats.steps)

@@ -1,0 +1,248 @@
+"""The one host driver of the learner: chunk loop, Monte Carlo evaluation, checkpoints.
+
+`train_level` runs the jitted `qlearning.train_chunks` a few chunks per call (shapes and
+loop bounds fixed per level, so results never depend on how the level is cut into calls),
+checks that Q stays finite and hands every call's output to a callback. `train_and_evaluate`
+is that loop with the paper's Fig. 6 measurement in the callback: the Monte Carlo success
+of every snapshot, for every seed. Finished levels are checkpointed atomically
+(`save_checkpoint` / `load_checkpoint`), so a rerun continues from the last finished level.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from multires_q import evaluate, qlearning, rng
+from multires_q.env import EnvParams, LevelTables
+from multires_q.errors import ConfigError
+from multires_q.io import save_npz
+
+
+class LevelRun(NamedTuple):
+    """What `train_level` returns: the final learners, the snapshots and the chunk statistics."""
+
+    state: qlearning.LearnerState  # leaves [seeds, ...]
+    q: jax.Array | None  # [seeds, R, S, A] snapshot after every chunk (None if not kept)
+    stats: qlearning.ChunkStats  # leaves [seeds, R]
+    learn_s: float  # seconds inside the jitted learner calls
+
+
+@dataclass
+class LevelResult:
+    """Host-side result of training + evaluating one grid (all seeds)."""
+
+    q_final: np.ndarray  # [seeds, S, A]
+    snapshots: np.ndarray | None  # [seeds, R, S, A]
+    episodes: np.ndarray  # [R] completed episodes at each snapshot
+    success: np.ndarray  # [seeds, R] Monte Carlo success of each snapshot
+    env_steps: int  # environment transitions, all seeds
+    learn_s: float
+    eval_s: float
+    chunk_steps: np.ndarray  # [seeds, R] environment transitions of each learner per chunk
+
+    def arrays(self) -> dict:
+        """The result as named arrays (what a checkpoint stores)."""
+        out = {"q_final": self.q_final, "episodes": self.episodes, "success": self.success,
+               "chunk_steps": self.chunk_steps,
+               "env_steps": np.int64(self.env_steps), "learn_s": np.float64(self.learn_s),
+               "eval_s": np.float64(self.eval_s)}
+        if self.snapshots is not None:
+            out["snapshots"] = self.snapshots
+        return out
+
+    @classmethod
+    def from_arrays(cls, d) -> LevelResult:
+        """Inverse of `arrays`."""
+        return cls(q_final=d["q_final"], snapshots=d["snapshots"] if "snapshots" in d else None,
+                   episodes=d["episodes"], success=d["success"], env_steps=int(d["env_steps"]),
+                   learn_s=float(d["learn_s"]), eval_s=float(d["eval_s"]),
+                   chunk_steps=d["chunk_steps"])
+
+
+class EvalSettings(NamedTuple):
+    """The Monte Carlo test of every snapshot (the paper's Sec. VI-B)."""
+
+    runs: int
+    random_action_prob: float
+
+
+class Progress(NamedTuple):
+    """A tqdm bar for one level (disabled: no output)."""
+
+    desc: str = ""
+    enabled: bool = False
+    position: int = 0
+
+
+# ----------------------------------------------------------------------------- devices
+def seed_sharding(num_seeds: int):
+    """NamedSharding of a leading seed axis over all local devices (None on one device).
+
+    The seed axis of every learner array is split across devices, so a multi-GPU node (or
+    `XLA_FLAGS=--xla_force_host_platform_device_count=2` on a CPU) is used without code
+    changes; a seed count that the device count does not divide uses the largest divisor.
+    """
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    devices = jax.local_devices()
+    n = max(d for d in range(1, len(devices) + 1) if num_seeds % d == 0)
+    if n == 1:
+        return None
+    mesh = Mesh(np.asarray(devices[:n]), ("seeds",))
+    return NamedSharding(mesh, PartitionSpec("seeds"))
+
+
+def shard_seeds(tree):
+    """Place every leaf of `tree` (leading axis = seeds) sharded over the local devices."""
+    leaves = jax.tree.leaves(tree)
+    sharding = seed_sharding(leaves[0].shape[0]) if leaves else None
+    if sharding is None:
+        return tree
+    return jax.tree.map(lambda x: jax.device_put(x, sharding), tree)
+
+
+def chunks_per_call(n_chunks: int, target: int = 5) -> int:
+    """Largest divisor of n_chunks <= target: fixed per level, so results never depend on it."""
+    return max(d for d in range(1, min(target, n_chunks) + 1) if n_chunks % d == 0)
+
+
+# ----------------------------------------------------------------------------- driver
+def train_level(
+    keys: jax.Array | Sequence[int],
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: qlearning.AgentParams,
+    cfg: qlearning.LearnerConfig,
+    *,
+    q_init: jax.Array | None = None,
+    per_call: int | None = None,
+    keep_snapshots: bool = True,
+    on_call: Callable[[int, qlearning.ChunkOutput], None] | None = None,
+) -> LevelRun:
+    """Train a level for all `cfg.num_chunks` chunks, `per_call` chunks per jitted call.
+
+    Args:
+      keys: typed keys [seeds] (or int seeds); tables, env_params, agent_params, cfg: as for
+        `qlearning.train_chunks`; q_init: optional initial Q, [S, A] or [seeds, S, A].
+      per_call: chunks per call (None: `chunks_per_call(num_chunks)`); a remainder call with
+        fewer chunks compiles once more.
+      keep_snapshots: keep every snapshot (R x seeds x S x A floats) in the result.
+      on_call: `on_call(call_index, out)` on the host after every call (evaluation, progress).
+
+    Returns:
+      LevelRun. Raises FloatingPointError if Q becomes non-finite.
+    """
+    total = cfg.num_chunks
+    per_call = chunks_per_call(total) if per_call is None else int(per_call)
+    if per_call < 1:
+        raise ConfigError(f"per_call must be >= 1, got {per_call!r}")
+    state = shard_seeds(qlearning.init_learner(keys, tables, env_params, cfg, q_init))
+    snaps, stats, learn_s, done, call = [], [], 0.0, 0, 0
+    while done < total:
+        k = min(per_call, total - done)
+        t0 = time.perf_counter()
+        state, out = qlearning.train_chunks(state, tables, env_params, agent_params, cfg, k)
+        jax.block_until_ready(out.q)
+        learn_s += time.perf_counter() - t0
+        done += k
+        if not bool(jnp.all(out.stats.finite)):
+            raise FloatingPointError(
+                f"Q became non-finite by chunk {done} of {total} "
+                f"(episode {done * cfg.record_every})")
+        if on_call is not None:
+            on_call(call, out)
+        stats.append(out.stats)
+        if keep_snapshots:
+            snaps.append(out.q)
+        call += 1
+    cat = lambda *xs: jnp.concatenate(xs, axis=1)  # noqa: E731
+    return LevelRun(state, cat(*snaps) if snaps else None, jax.tree.map(cat, *stats), learn_s)
+
+
+def train_and_evaluate(
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: qlearning.AgentParams,
+    cfg: qlearning.LearnerConfig,
+    evaluation: EvalSettings,
+    *,
+    train_keys: jax.Array,
+    eval_keys: jax.Array,
+    q_init: jax.Array | None = None,
+    keep_snapshots: bool = True,
+    progress: Progress | None = None,
+) -> LevelResult:
+    """Train one learner per key on one grid and Monte Carlo evaluate every snapshot.
+
+    The snapshots of the `c`-th call are evaluated with `rng.chunk_keys(eval_keys, c)`.
+    """
+    from tqdm import tqdm
+
+    progress = progress or Progress()
+    eval_keys = shard_seeds(eval_keys)
+    success: list[np.ndarray] = []
+    eval_s = 0.0
+    bar = tqdm(total=cfg.episodes, desc=progress.desc, disable=not progress.enabled,
+               leave=False, unit="ep", dynamic_ncols=True, position=progress.position)
+
+    def evaluate_call(call: int, out: qlearning.ChunkOutput) -> None:
+        nonlocal eval_s
+        t0 = time.perf_counter()
+        rate = np.asarray(evaluate.success_rate(
+            rng.chunk_keys(eval_keys, call), tables, out.q, env_params,
+            runs=evaluation.runs, random_action_prob=evaluation.random_action_prob))
+        eval_s += time.perf_counter() - t0
+        success.append(rate)
+        bar.update(out.q.shape[1] * cfg.record_every)
+        bar.set_postfix(success=f"{rate[:, -1].mean():.3f}")
+
+    run = train_level(train_keys, tables, env_params, agent_params, cfg, q_init=q_init,
+                      keep_snapshots=keep_snapshots, on_call=evaluate_call)
+    bar.close()
+    chunk_steps = np.asarray(run.stats.steps, dtype=np.int64)
+    return LevelResult(
+        q_final=np.asarray(run.state.q),
+        snapshots=None if run.q is None else np.asarray(run.q),
+        episodes=np.asarray(run.stats.episodes[0]), success=np.concatenate(success, axis=1),
+        env_steps=int(chunk_steps.sum()), learn_s=run.learn_s, eval_s=eval_s,
+        chunk_steps=chunk_steps)
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def checkpoint_path(run_dir: Path, name: str) -> Path:
+    """Where the checkpoint `name` (e.g. `level_1`, `single_resolution`) of a run lives."""
+    return Path(run_dir) / "checkpoints" / f"{name}.npz"
+
+
+def load_checkpoint(path: Path, fingerprint: str) -> LevelResult | None:
+    """A finished level's result, or None if absent; a corrupt file is reported and ignored."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            if str(d["fingerprint"]) != fingerprint:
+                raise ConfigError(f"checkpoint {path} was made with a different config")
+            return LevelResult.from_arrays({k: d[k] for k in d.files})
+    except ConfigError:
+        raise
+    except Exception as err:  # truncated/corrupt: recompute, never use
+        warnings.warn(f"ignoring unreadable checkpoint {path}: {err}", stacklevel=2)
+        return None
+
+
+def save_checkpoint(path: Path, result: LevelResult, fingerprint: str, config: dict,
+                    keys: jax.Array) -> None:
+    """Write a finished level atomically, with the config and the keys that made it."""
+    save_npz(path, fingerprint=np.str_(fingerprint),
+             config_json=np.str_(json.dumps(config, sort_keys=True)),
+             key_data=np.asarray(jax.random.key_data(keys)), **result.arrays())
