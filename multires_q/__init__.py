@@ -10,15 +10,11 @@ import jax
 # carry explicit dtypes (Q float32, indices int32), so this does not slow them down.
 jax.config.update("jax_enable_x64", True)
 
+from multires_q.composite import composite_success  # noqa: E402
 from multires_q.config import Config  # noqa: E402
 from multires_q.env import EnvParams, LevelTables, make_env, make_tables  # noqa: E402
 from multires_q.errors import ConfigError  # noqa: E402
-from multires_q.evaluate import (  # noqa: E402
-    composite_success,
-    success_rate,
-    summarize_over_seeds,
-    value_and_policy,
-)
+from multires_q.evaluate import success_rate  # noqa: E402
 from multires_q.grid import GridLevel, single_resolution_counts  # noqa: E402
 from multires_q.multires import (  # noqa: E402
     Level,
@@ -30,13 +26,16 @@ from multires_q.multires import (  # noqa: E402
     refine,
 )
 from multires_q.panel import lift_coefficient, lift_table, solve_airfoil, solve_airfoils  # noqa: E402
+from multires_q.planning import optimal_q, value_and_policy  # noqa: E402
 from multires_q.qlearning import AgentParams, LearnerConfig, init_learner, train_chunks  # noqa: E402
+from multires_q.stats import summarize_over_seeds  # noqa: E402
 from multires_q.training import train_level  # noqa: E402
 
 __all__ = [
     "AgentParams", "Config", "ConfigError", "EnvParams", "GridLevel", "LearnerConfig", "Level",
     "LevelTables", "build_hierarchy", "composite_success", "hierarchy_counts", "init_learner",
     "level_maps", "lift_coefficient", "lift_table", "locate", "make_env", "make_tables",
+    "optimal_q",
     "pseudo_goals", "refine", "single_resolution_counts", "solve_airfoil", "solve_airfoils",
     "success_rate", "summarize_over_seeds", "train_chunks", "train_level", "value_and_policy",
 ]

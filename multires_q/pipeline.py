@@ -18,9 +18,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from multires_q import composite, evaluate, multires, planning, qlearning, stats, training
 from multires_q import config as config_mod
 from multires_q import env as env_mod
-from multires_q import evaluate, multires, qlearning, training
 from multires_q.errors import ConfigError
 from multires_q.grid import GridLevel, single_resolution_counts
 from multires_q.io import save_npz, write_json, write_text
@@ -128,8 +128,8 @@ def env_params_for(grid: GridLevel, cfg) -> env_mod.EnvParams:
 
 # ----------------------------------------------------------------------------- summaries
 def success_curve(episodes, success) -> list[list[float]]:
-    """[[episodes, mean, lower, upper], ...] over seeds (see evaluate.summarize_over_seeds)."""
-    mean, lower, upper = evaluate.summarize_over_seeds(np.asarray(success))
+    """[[episodes, mean, lower, upper], ...] over seeds (see stats.summarize_over_seeds)."""
+    mean, lower, upper = stats.summarize_over_seeds(np.asarray(success))
     return [[int(e), float(m), float(lo), float(hi)]
             for e, m, lo, hi in zip(episodes, mean, lower, upper, strict=True)]
 
@@ -251,7 +251,7 @@ class _Background:
 
 
 def optimal_policy_success(cfg, levels, tables, params, maps) -> dict | None:
-    """Monte Carlo success of Q* (`evaluate.optimal_q`) per level and for the composite agent.
+    """Monte Carlo success of Q* (`planning.optimal_q`) per level and for the composite agent.
 
     The same evaluation as the learned tables (random starts, `random_action_prob` random
     actions, step caps) with `evaluation.ceiling_runs` runs: the ceiling of the success
@@ -262,16 +262,16 @@ def optimal_policy_success(cfg, levels, tables, params, maps) -> dict | None:
                  _CEILING_MAX_STATES)
         return None
     ev = cfg.evaluation
-    qs = [jnp.asarray(evaluate.optimal_q(t, p, cfg.agent.gamma), cfg.agent.q_dtype)
+    qs = [jnp.asarray(planning.optimal_q(t, p, cfg.agent.gamma), cfg.agent.q_dtype)
           for t, p in zip(tables, params, strict=True)]
     keys = ceiling_keys(cfg.seed, len(levels))
     per_level = [
-        float(np.asarray(evaluate.success_rate_batched(
+        float(np.asarray(evaluate.success_rate(
             keys[j][None], t, q[None, None], p, runs=ev.ceiling_runs,
             random_action_prob=ev.random_action_prob))[0, 0])
         for j, (t, q, p) in enumerate(zip(tables, qs, params, strict=True))
     ]
-    comp = float(np.asarray(evaluate.composite_success_batched(
+    comp = float(np.asarray(composite.composite_success(
         keys[-1][None], tables, [q[None] for q in qs], list(maps.up[:-1]), list(maps.down[1:]),
         params, runs=ev.ceiling_runs, random_action_prob=ev.random_action_prob))[0])
     half = 1.96 * np.sqrt(comp * (1 - comp) / ev.ceiling_runs)  # binomial, normal approx.
@@ -388,17 +388,18 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
 
         # 3. Composite multiresolution agent, value function and policy (Fig. 7).
         t0 = time.perf_counter()
-        composite = None
+        comp_summary = None
         if results:
-            comp = evaluate.composite_success_batched(
+            comp = composite.composite_success(
                 shard_seeds(purpose_keys(seeds, Purpose.COMPOSITE, 0)), all_tables,
                 shard_seeds([jnp.asarray(r.q_final) for r in results]),
                 list(maps.up[:-1]), list(maps.down[1:]),
                 level_params, runs=cfg.evaluation.runs,
                 random_action_prob=cfg.evaluation.random_action_prob)
-            mean, lower, upper = evaluate.summarize_over_seeds(np.asarray(comp)[:, None])
-            composite = {"mean": float(mean[0]), "lower": float(lower[0]), "upper": float(upper[0]),
-                         "per_seed": [float(c) for c in np.asarray(comp)]}
+            mean, lower, upper = stats.summarize_over_seeds(np.asarray(comp)[:, None])
+            comp_summary = {"mean": float(mean[0]), "lower": float(lower[0]),
+                            "upper": float(upper[0]),
+                            "per_seed": [float(c) for c in np.asarray(comp)]}
         optimal = None
         if results and cfg.evaluation.ceiling_runs:
             optimal = optimal_policy_success(cfg, levels, all_tables, level_params, maps)
@@ -455,7 +456,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     summary = {
         "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
         "goal": cfg.goal.value, "final_goal_band": bands[-1], "levels": level_rows,
-        "composite_success": composite, "optimal_policy": optimal,
+        "composite_success": comp_summary, "optimal_policy": optimal,
         "multiresolution": multi, "single_resolution": single,
         "timings_s": timings,
         # With the baseline beside the levels their timings overlap (total is the wall time).
@@ -471,8 +472,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     summary["complete"] = True
     write_json(run_dir / "summary.json", summary)  # last: its presence means "complete"
     log.info("done in %.1f s: composite success %s; states %d (single resolution %d); %s",
-             summary["timings_s"]["total"], None if composite is None else
-             f"{composite['mean']:.3f}", counts.states, single_counts.states, run_dir)
+             summary["timings_s"]["total"], None if comp_summary is None else
+             f"{comp_summary['mean']:.3f}", counts.states, single_counts.states, run_dir)
     return summary
 
 

@@ -1,60 +1,16 @@
 """Tests of the batched Q-learner: exact TD maths, known Q*, episode counting, seeds, reference."""
 
 import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
 
-jax.config.update("jax_enable_x64", True)  # as the package does; dtypes below stay explicit
-
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from multires_q import env as E  # noqa: E402
-from multires_q import qlearning as QL  # noqa: E402
-from multires_q import training as T  # noqa: E402
-from multires_q.errors import ConfigError  # noqa: E402
-from multires_q.reference import train_reference  # noqa: E402
-
-
-def box_level(nx, ny, goal_row, goal_value=0.5):
-    """A 2-D box grid, c_l rising linearly with the second axis, pseudo-goals on one row."""
-    ij = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), -1).reshape(-1, 2)
-    neighbors = np.empty((nx * ny, 4), np.int32)
-    for axis in range(2):
-        for k, sign in enumerate((1, -1)):
-            t = ij.copy()
-            t[:, axis] += sign
-            inside = (t[:, 0] >= 0) & (t[:, 0] < nx) & (t[:, 1] >= 0) & (t[:, 1] < ny)
-            neighbors[:, 2 * axis + k] = np.where(inside, t[:, 0] * ny + t[:, 1], E.LEAVES_DOMAIN)
-    cl = goal_value * ij[:, 1] / goal_row
-    tables = E.make_tables(cl, ij[:, 1] == goal_row, np.ones(nx * ny, bool), neighbors)
-    return tables, ij
-
-
-def chain_level(length):
-    """1-D chain 0..L-1 (action 0 = +1, action 1 = -1), goal at the right end, c_l = i / (L-1)."""
-    idx = np.arange(length)
-    right = np.where(idx + 1 < length, idx + 1, -2)
-    neighbors = np.stack([right, np.where(idx > 0, idx - 1, -2)], 1)
-    goal = idx == length - 1
-    return E.make_tables(idx / (length - 1), goal, np.ones(length, bool), neighbors)
-
-
-def q_star(tables, params, gamma, iters=500):
-    """Q* by value iteration on the deterministic level (terminal: goal or blocked step)."""
-    cl = np.asarray(tables.cl, np.float64)
-    nb = np.asarray(tables.neighbors)
-    goal = np.asarray(tables.goal)
-    g = params.goal
-    q = np.zeros(nb.shape)
-    for _ in range(iters):
-        v = q.max(1)
-        blocked = nb < 0
-        nxt = np.where(blocked, np.arange(len(cl))[:, None], nb)
-        eq13 = np.abs(g - cl)[:, None] - np.abs(g - cl[nxt])
-        r = np.where(blocked, params.boundary_penalty, eq13)
-        terminal = blocked | goal[nxt]
-        q = r + gamma * np.where(terminal, 0.0, v[nxt])
-    return q
+from multires_q import env as E
+from multires_q import qlearning as QL
+from multires_q import training as T
+from multires_q.errors import ConfigError
+from multires_q.planning import optimal_q
+from multires_q.reference import train_reference
 
 
 def test_hand_computed_td_update():
@@ -116,14 +72,14 @@ def test_argmax_ties_are_broken_at_random_not_by_action_order():
     assert 1800 < counts[1] < 2200 and 1800 < counts[2] < 2200
 
 
-def test_learner_converges_to_value_iteration_q_star_on_a_chain():
-    tables = chain_level(6)
+def test_learner_converges_to_value_iteration_q_star_on_a_chain(toy):
+    tables = toy.chain_level(6)
     env_params = E.EnvParams(goal=0.6, max_steps=30)
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
     cfg = QL.LearnerConfig(num_envs=8, episodes=1200, record_every=400)
     out = T.train_level([0], tables, env_params, agent, cfg)
     learned = np.asarray(out.q[0, -1])
-    expected = q_star(tables, env_params, 0.9)
+    expected = optimal_q(tables, env_params, 0.9)
     non_goal = ~np.asarray(tables.goal)
     np.testing.assert_allclose(learned[non_goal], expected[non_goal], atol=1e-5)
     assert np.asarray(out.stats.finite).all()
@@ -144,8 +100,8 @@ def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs):
 
 
 @pytest.mark.parametrize("num_envs", [1, 7, 64])
-def test_episode_count_is_exact_with_episodes_of_random_length(num_envs):
-    tables, _ = box_level(6, 7, goal_row=4)
+def test_episode_count_is_exact_with_episodes_of_random_length(num_envs, toy):
+    tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
     cfg = QL.LearnerConfig(num_envs=num_envs, episodes=150, record_every=50)
     out = T.train_level([3], tables, E.EnvParams(goal=0.5, max_steps=40), QL.AgentParams(), cfg,
                         per_call=2)
@@ -156,35 +112,39 @@ def test_episode_count_is_exact_with_episodes_of_random_length(num_envs):
     assert out.q.shape == (1, 3, 42, 4)
 
 
-def _small_run(seeds, num_envs=5):
-    tables, _ = box_level(5, 6, goal_row=3)
+@pytest.fixture(scope="module")
+def small_level(toy):
+    return toy.box_level(5, 6, goal_row=3, goal_value=0.5)[0]
+
+
+def _small_run(tables, seeds, num_envs=5):
     cfg = QL.LearnerConfig(num_envs=num_envs, episodes=60, record_every=20)
     out = T.train_level(seeds, tables, E.EnvParams(goal=0.5, max_steps=25), QL.AgentParams(), cfg)
     return out.state, (out.q, out.stats)
 
 
-def test_same_seed_gives_identical_tables_and_curves():
-    _, a = _small_run([4])
-    _, b = _small_run([4])
+def test_same_seed_gives_identical_tables_and_curves(small_level):
+    _, a = _small_run(small_level, [4])
+    _, b = _small_run(small_level, [4])
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
 
 
-def test_seed_inside_a_vmapped_batch_equals_a_single_run_bitwise():
-    _, batch = _small_run([3, 4, 9])
-    _, single = _small_run([4])
+def test_seed_inside_a_vmapped_batch_equals_a_single_run_bitwise(small_level):
+    _, batch = _small_run(small_level, [3, 4, 9])
+    _, single = _small_run(small_level, [4])
     for x, y in zip(jax.tree.leaves(batch), jax.tree.leaves(single), strict=True):
         np.testing.assert_array_equal(np.asarray(x)[1], np.asarray(y)[0])
 
 
-def test_different_seeds_give_different_tables():
-    _, (q, _) = _small_run([0, 1])
+def test_different_seeds_give_different_tables(small_level):
+    _, (q, _) = _small_run(small_level, [0, 1])
     assert not np.array_equal(q[0], q[1])
 
 
 @pytest.mark.parametrize(("penalty", "q0"), [(-0.25, None), (0.0, 1e-7)])
-def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0):
-    tables, _ = box_level(5, 6, goal_row=3)
+def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, toy):
+    tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
     env_params = E.EnvParams(goal=0.5, boundary_penalty=penalty, max_steps=12)
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
     cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10)
@@ -200,18 +160,18 @@ def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0):
     assert np.abs(ref.q).max() > 0  # it learned something, so the comparison is not vacuous
 
 
-def test_numpy_reference_with_its_own_generator_learns_the_chain():
-    tables = chain_level(5)
+def test_numpy_reference_with_its_own_generator_learns_the_chain(toy):
+    tables = toy.chain_level(5)
     env_params = E.EnvParams(goal=0.5, max_steps=20)
     agent = QL.AgentParams(eps_start=1.0, eps_end=1.0)
     ref = train_reference(tables, env_params, agent, episodes=600, record_every=300, seed=0)
     non_goal = ~np.asarray(tables.goal)
-    np.testing.assert_allclose(ref.q[-1][non_goal], q_star(tables, env_params, 0.9)[non_goal],
+    np.testing.assert_allclose(ref.q[-1][non_goal], optimal_q(tables, env_params, 0.9)[non_goal],
                                atol=1e-5)
 
 
-def test_non_finite_q_is_flagged_and_train_level_raises():
-    tables = chain_level(4)
+def test_non_finite_q_is_flagged_and_train_level_raises(toy):
+    tables = toy.chain_level(4)
     q_init = np.zeros((4, 2), np.float32)
     q_init[0, 0] = np.nan
     cfg = QL.LearnerConfig(num_envs=2, episodes=10, record_every=10)
@@ -222,14 +182,15 @@ def test_non_finite_q_is_flagged_and_train_level_raises():
         T.train_level([0], tables, E.EnvParams(max_steps=10), QL.AgentParams(), cfg, q_init=q_init)
 
 
-def test_train_chunks_compiles_once_per_level_shape():
-    tables, _ = box_level(4, 5, goal_row=2)
+def test_train_chunks_compiles_once_per_level_shape(toy):
+    tables, _ = toy.box_level(4, 5, goal_row=2, goal_value=0.5)
     cfg = QL.LearnerConfig(num_envs=3, episodes=20, record_every=10)
     env_params = E.EnvParams(goal=0.5, max_steps=10)
     state = QL.init_learner([0, 1], tables, env_params, cfg)
     state, _ = QL.train_chunks(state, tables, env_params, QL.AgentParams(), cfg, 1)
     before = QL.train_chunks._cache_size()
-    other, _ = box_level(4, 5, goal_row=3)  # same shapes, other contents and parameters
+    # Same shapes, other contents and parameters.
+    other, _ = toy.box_level(4, 5, goal_row=3, goal_value=0.5)
     QL.train_chunks(state, other, env_params._replace(goal=0.7), QL.AgentParams(gamma=0.8), cfg, 1)
     assert QL.train_chunks._cache_size() == before
 
@@ -249,19 +210,19 @@ def test_init_from_coarser_gathers_nearest_coarse_rows():
     np.testing.assert_array_equal(fine[0, 2], q_coarse[0, 0])
 
 
-def test_bad_settings_are_rejected_eagerly():
+def test_bad_settings_are_rejected_eagerly(toy):
     with pytest.raises(ConfigError, match="record_every"):
         QL.LearnerConfig(episodes=5000, record_every=300)
     with pytest.raises(ConfigError, match="num_envs"):
         QL.LearnerConfig(num_envs=0)
-    tables = chain_level(4)
+    tables = toy.chain_level(4)
     with pytest.raises(ConfigError, match="q_init"):
         QL.init_learner([0], tables, E.EnvParams(), QL.LearnerConfig(episodes=200),
                         np.zeros((3, 2)))
 
 
-def test_padding_a_level_changes_no_learning_result():
-    tables, _ = box_level(5, 6, goal_row=3)
+def test_padding_a_level_changes_no_learning_result(toy):
+    tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
     cfg = QL.LearnerConfig(num_envs=4, episodes=40, record_every=20)
     env_params = E.EnvParams(goal=0.5, max_steps=20)
     plain = T.train_level([2], tables, env_params, QL.AgentParams(), cfg)

@@ -1,0 +1,67 @@
+"""Fixtures shared by the test modules: float64 on, a panel cache per session, toy levels."""
+
+from __future__ import annotations
+
+import types
+
+import jax
+
+jax.config.update("jax_enable_x64", True)  # as the package does; the tests' dtypes stay explicit
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from multires_q import env as E  # noqa: E402
+from multires_q.grid import LEAVES_DOMAIN  # noqa: E402
+
+
+def grid_neighbors(nx: int, ny: int, x_exit: int = LEAVES_DOMAIN, y_exit: int = LEAVES_DOMAIN):
+    """Neighbour table of an nx x ny box (vertex i*ny + j at lattice (i, j)), written by hand.
+
+    Action 0/1 = +/-1 along x, 2/3 = +/-1 along y; a step off the box along x gives `x_exit`,
+    along y `y_exit` (LEAVES_DOMAIN or LEAVES_REGION).
+
+    Returns:
+      (ij int[S, 2] lattice coordinates, neighbours int32[S, 4]).
+    """
+    ij = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij"), -1).reshape(-1, 2)
+    nb = np.empty((nx * ny, 4), np.int32)
+    for axis, exit_code in ((0, x_exit), (1, y_exit)):
+        for k, sign in enumerate((1, -1)):
+            t = ij.copy()
+            t[:, axis] += sign
+            inside = (t[:, 0] >= 0) & (t[:, 0] < nx) & (t[:, 1] >= 0) & (t[:, 1] < ny)
+            nb[:, 2 * axis + k] = np.where(inside, t[:, 0] * ny + t[:, 1], exit_code)
+    return ij, nb
+
+
+def box_level(nx: int, ny: int, goal_row: int, goal_value: float = 1.0):
+    """A box level whose c_l rises linearly along y to `goal_value` on the pseudo-goal row.
+
+    Returns:
+      (LevelTables, ij lattice coordinates).
+    """
+    ij, nb = grid_neighbors(nx, ny)
+    cl = goal_value * ij[:, 1] / goal_row
+    return E.make_tables(cl, ij[:, 1] == goal_row, np.ones(nx * ny, bool), nb), ij
+
+
+def chain_level(length: int):
+    """1-D chain 0..L-1 (action 0 = +1, action 1 = -1), goal at the right end, c_l = i / (L-1)."""
+    idx = np.arange(length)
+    right = np.where(idx + 1 < length, idx + 1, LEAVES_DOMAIN)
+    neighbors = np.stack([right, np.where(idx > 0, idx - 1, LEAVES_DOMAIN)], 1).astype(np.int32)
+    return E.make_tables(idx / (length - 1), idx == length - 1, np.ones(length, bool), neighbors)
+
+
+@pytest.fixture(scope="session")
+def toy():
+    """Builders of small hand-made levels: `toy.box_level(...)`, `toy.chain_level(...)`, ..."""
+    return types.SimpleNamespace(grid_neighbors=grid_neighbors, box_level=box_level,
+                                 chain_level=chain_level)
+
+
+@pytest.fixture(scope="session")
+def panel_cache(tmp_path_factory):
+    """One lift-table cache for every run a test session starts (tables are keyed exactly)."""
+    return tmp_path_factory.mktemp("panel_cache")
