@@ -174,7 +174,7 @@ def bench_seeds(num_seeds: int = 40, group: int = 5, overrides=()) -> dict:
     """
     import numpy as np
 
-    from multires_q import pipeline
+    from multires_q import summary as summary_mod
 
     if num_seeds < 2 * group:
         raise SystemExit(f"benchmark seeds: --seeds must be >= {2 * group}, got {num_seeds}")
@@ -193,9 +193,9 @@ def bench_seeds(num_seeds: int = 40, group: int = 5, overrides=()) -> dict:
                          for lv in summary["levels"]]
     levels = []
     for lv, (episodes, success) in zip(summary["levels"], per_level, strict=True):
-        # The run's own rule (pipeline.episodes_to_target on the mean over seeds), per group.
-        groups = [pipeline.episodes_to_target(
-                      pipeline.success_curve(episodes, success[i:i + group]))
+        # The run's own rule (summary.episodes_to_target on the mean over seeds), per group.
+        groups = [summary_mod.episodes_to_target(
+                      summary_mod.success_curve(episodes, success[i:i + group]))
                   for i in range(0, num_seeds - group + 1, group)]
         reached = [g for g in groups if g is not None]
         levels.append({

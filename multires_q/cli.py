@@ -33,6 +33,7 @@ def run_from_dictconfig(cfg, run_dir: Path) -> dict | None:
             return json.loads(summary_path.read_text())
         from multires_q.pipeline import run_experiment
 
+        enable_compilation_cache(typed.compile_cache_dir)
         return run_experiment(typed, run_dir)
     except ConfigError as err:
         print(f"multires_q: error: {err}", file=sys.stderr)
@@ -50,3 +51,18 @@ def _is_complete(summary_path: Path, cfg) -> bool:
     except (OSError, json.JSONDecodeError):
         return False
     return bool(data.get("complete")) and data.get("config_fingerprint") == config_fingerprint(cfg)
+
+
+def enable_compilation_cache(path: str | None) -> None:
+    """Persist XLA executables across runs (a warm rerun then skips most compile time)."""
+    if not path:
+        return
+    import os
+
+    import jax
+
+    path = str(Path(path).resolve())
+    Path(path).mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", path)  # inherited by panel workers
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)

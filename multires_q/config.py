@@ -294,10 +294,3 @@ def level_bands(cfg: Config) -> list[float]:
 
     d = cfg.discretization
     return list(make_schedule(tuple(d.h), d.g_f, d.M, bands=d.bands, delta1=cfg.goal.band).bands)
-
-
-def baseline_episodes(cfg: Config) -> int:
-    """Total episode budget of the single-resolution baseline (default: same as all levels)."""
-    if cfg.baseline.episodes is not None:
-        return cfg.baseline.episodes
-    return cfg.discretization.M * cfg.agent.episodes_per_level

@@ -25,10 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from multires_q.errors import ConfigError
+from multires_q.grid import LEAVES_DOMAIN
 from multires_q.rng import rank_from_bits
-
-LEAVES_REGION = -1  # neighbour entry: the step leaves this level's region (still in the domain)
-LEAVES_DOMAIN = -2  # neighbour entry: the step leaves the whole domain
 
 
 class LevelTables(NamedTuple):
@@ -37,7 +35,7 @@ class LevelTables(NamedTuple):
     cl: jax.Array  # float[S] lift coefficient c_l at every vertex
     goal: jax.Array  # bool[S] pseudo-goals (|c_l - g| within the level's band)
     start: jax.Array  # bool[S] valid starts: in the region and not a pseudo-goal
-    neighbors: jax.Array  # int32[S, A] target vertex, or LEAVES_REGION / LEAVES_DOMAIN
+    neighbors: jax.Array  # int32[S, A] target vertex, or grid.LEAVES_REGION / LEAVES_DOMAIN
 
 
 class EnvParams(NamedTuple):
@@ -129,6 +127,12 @@ def make_tables(cl, goal, region, neighbors, *, cl_dtype=np.float32) -> LevelTab
     )
 
 
+def level_tables(level) -> LevelTables:
+    """`LevelTables` of a hierarchy level (`multires.Level`: c_l, region, pseudo-goals, Eq. 12)."""
+    cl = np.where(level.region, level.cl, 0.0)  # NaN outside the region is never read
+    return make_tables(cl, level.pseudo_goals, level.region, level.neighbors())
+
+
 def pad_tables(tables: LevelTables, num_states: int) -> LevelTables:
     """Pad a level to `num_states` vertices so levels of different sizes share one compile.
 
@@ -149,9 +153,9 @@ def pad_tables(tables: LevelTables, num_states: int) -> LevelTables:
     )
 
 
-def default_max_steps(shape, factor: int = 3) -> int:
-    """Step cap = `factor` x the grid diameter in steps (sum of (n_i - 1) over axes)."""
-    return int(factor * sum(int(n) - 1 for n in shape))
+def step_cap(shape, factor: float) -> int:
+    """Step cap = `factor` x the grid diameter in steps, sum of (n_i - 1), rounded (>= 1)."""
+    return max(1, int(round(factor * sum(int(n) - 1 for n in shape))))
 
 
 def start_indices(tables: LevelTables) -> tuple[jax.Array, jax.Array]:

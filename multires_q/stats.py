@@ -38,3 +38,9 @@ def summarize_over_seeds(success, method: str = "t"):
     t = _T975[n - 2] if n - 1 <= len(_T975) else 1.96
     half = t * x.std(axis=0, ddof=1) / math.sqrt(n)
     return mean, np.clip(mean - half, 0.0, 1.0), np.clip(mean + half, 0.0, 1.0)
+
+
+def binomial_interval(p: float, n: int) -> tuple[float, float]:
+    """95 % interval of a success fraction p from n independent runs (normal approximation)."""
+    half = 1.96 * math.sqrt(p * (1 - p) / n)
+    return max(0.0, p - half), min(1.0, p + half)

@@ -10,6 +10,7 @@ from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationError
 
 from multires_q import config as config_mod
+from multires_q import params
 from multires_q.errors import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -32,7 +33,7 @@ def test_default_config_is_the_papers_numerical_example():
     assert cfg.agent.episodes_per_level == 5000 and cfg.agent.record_every == 200
     assert cfg.airfoil.lower == [10.0, 0.0] and cfg.airfoil.upper == [18.0, 5.0]
     assert config_mod.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
-    assert config_mod.baseline_episodes(cfg) == 15000
+    assert params.baseline_episodes(cfg) == 15000
 
 
 @pytest.mark.parametrize("group", ["airfoil", "panel", "discretization", "agent", "evaluation",

@@ -10,6 +10,7 @@ import pytest  # noqa: E402
 
 from multires_q import env as E  # noqa: E402
 from multires_q.errors import ConfigError  # noqa: E402
+from multires_q.grid import LEAVES_REGION  # noqa: E402
 
 
 def line_level(region=None):
@@ -75,7 +76,7 @@ def test_boundary_step_is_terminal_failure_with_zero_plus_penalty_and_the_state_
     assert int(tr.next_obs) == 0 and float(tr.reward) == penalty
     assert bool(tr.terminated) and not bool(tr.success) and bool(tr.left_domain)
     tables = line_level(region=np.array([True, True, False, True, True]))
-    tables = tables._replace(neighbors=tables.neighbors.at[1, 0].set(E.LEAVES_REGION))
+    tables = tables._replace(neighbors=tables.neighbors.at[1, 0].set(LEAVES_REGION))
     _, tr = E.make_env(tables).step(jax.random.key(2), state(1), 0, params)  # leaves the region
     assert int(tr.next_obs) == 1 and float(tr.reward) == penalty
     assert bool(tr.terminated) and not bool(tr.left_domain)
@@ -105,5 +106,8 @@ def test_vmapped_step_equals_a_loop_of_single_steps():
             np.testing.assert_array_equal(np.asarray(b)[i], np.asarray(s))
 
 
-def test_default_max_steps_is_a_multiple_of_the_grid_diameter():
-    assert E.default_max_steps((17, 11)) == 3 * (16 + 10)
+def test_step_cap_is_a_rounded_multiple_of_the_grid_diameter():
+    assert E.step_cap((17, 11), 3.0) == 78  # 3 x (16 + 10): the default level 1
+    assert E.step_cap((401, 21), 3.0) == 1260  # 3 x (400 + 20): the default level 3
+    assert E.step_cap((5, 5), 0.3) == 2  # 0.3 x 8 = 2.4 rounds to 2
+    assert E.step_cap((2,), 0.1) == 1  # never below one step

@@ -1,0 +1,61 @@
+"""c_l over the configured state variables: the panel method's lift table as `points -> c_l`.
+
+The state is a subset of the NACA 4-digit parameters (thickness, camber, location of max
+camber, angle of attack); the parameters not in the state stay at their configured values.
+`LiftTable(cfg)` maps points [K, N] of the state to the full (t, m, p, alpha) and reads the
+on-disk cache (`multires_q.cache`) or solves (`multires_q.panel`). It keeps its own clock, so
+a run can report the seconds spent on c_l tables.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from multires_q import config as config_mod
+
+
+class LiftTable:
+    """`lift(points[K, N]) -> c_l[K]` over `cfg.airfoil.axes`, from the (cached) panel table."""
+
+    def __init__(self, cfg: config_mod.Config):
+        from multires_q import panel
+
+        a, p = cfg.airfoil, cfg.panel
+        self._fixed = {"thickness": a.thickness, "camber": a.camber,
+                       "camber_position": a.camber_position, "alpha_deg": a.alpha_deg}
+        self._columns = [a.axes.index(name) if name in a.axes else None
+                         for name in config_mod.AXIS_NAMES]
+        self._n_panels = int(p.n_panels) if p.n_panels is not None else tuple(panel.DEFAULT_PANELS)
+        self._cache_dir = p.cache_dir if p.use_cache else None
+        self._lock = threading.Lock()  # the baseline's thread asks for tables too
+        self._seconds = 0.0
+
+    @property
+    def seconds(self) -> float:
+        """Wall seconds spent in table look-ups and panel solves so far (all threads)."""
+        return self._seconds
+
+    def airfoil_points(self, points) -> np.ndarray:
+        """State points [K, N] -> (thickness, camber, camber_position, alpha_deg) [K, 4]."""
+        points = np.asarray(points, dtype=np.float64)
+        full = np.empty((len(points), 4))
+        for k, (name, col) in enumerate(zip(config_mod.AXIS_NAMES, self._columns, strict=True)):
+            full[:, k] = points[:, col] if col is not None else self._fixed[name]
+        return full
+
+    def __call__(self, points) -> np.ndarray:
+        """c_l float64[K] at the state points [K, N]."""
+        from multires_q import cache, panel
+
+        full = self.airfoil_points(points)
+        t0 = time.perf_counter()
+        if self._cache_dir is not None:
+            cl = cache.cached_lift_table(full, cache_dir=self._cache_dir, n_panels=self._n_panels)
+        else:
+            cl = panel.lift_table(full, n_panels=self._n_panels)
+        with self._lock:
+            self._seconds += time.perf_counter() - t0
+        return np.asarray(cl, dtype=np.float64)

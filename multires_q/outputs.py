@@ -1,0 +1,115 @@
+"""The files of a run directory: c_l table, Figs. 6-7, c_l map, levels, Table IV, Q tables.
+
+Every file is written atomically (`multires_q.io`), so a killed run never leaves a truncated
+output; `summary.json` is written last by the pipeline.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from multires_q import config as config_mod
+from multires_q import multires, planning, plots, summary
+from multires_q.io import save_npz, write_text
+
+AXIS_LABELS = {"thickness": "thickness (% chord)", "camber": "camber (% chord)",
+               "camber_position": "max-camber position (x/c)", "alpha_deg": "alpha (deg)"}
+
+
+def axis_labels(cfg: config_mod.Config) -> tuple[str, ...]:
+    """Plot labels of the configured state variables."""
+    return tuple(AXIS_LABELS[name] for name in cfg.airfoil.axes)
+
+
+def action_names(cfg: config_mod.Config) -> list[str]:
+    """Names of the 2N actions (Eq. 12: action 2i = +h_i, 2i+1 = -h_i)."""
+    return [f"{sign}{name}" for name in cfg.airfoil.axes for sign in "+-"]
+
+
+def display_grid(cfg: config_mod.Config, levels):
+    """A plotting grid over the whole domain at the finest spacing (capped at ~400 x 400)."""
+    a = cfg.airfoil
+    axes = []
+    for i in range(2):
+        n = int(round((a.upper[i] - a.lower[i]) / levels[-1].grid.h[i])) + 1
+        axes.append(np.linspace(a.lower[i], a.upper[i], min(n, 401)))
+    x, y = axes
+    pts = np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1).reshape(-1, 2)
+    level_idx, vertex_idx = multires.locate(levels, pts)
+    cl = np.empty(len(pts))
+    for j, lv in enumerate(levels):
+        sel = level_idx == j
+        cl[sel] = lv.cl[vertex_idx[sel]]
+    return x, y, cl.reshape(len(x), len(y))
+
+
+def value_policy_grid(levels, results, x, y):
+    """V (Eq. 14) and greedy policy (Eq. 15) of seed 0, each point from its finest level."""
+    pts = np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1).reshape(-1, 2)
+    level_idx, vertex_idx = multires.locate(levels, pts)
+    value, pol = planning.assemble_value_policy([r.q_final[0] for r in results], level_idx,
+                                                vertex_idx)
+    policy = pol.astype(float)
+    for j, res in enumerate(results):
+        sel = level_idx == j
+        q = res.q_final[0][vertex_idx[sel]]
+        policy[np.flatnonzero(sel)[np.all(q == 0, axis=-1)]] = np.nan  # never updated
+    shape = (len(x), len(y))
+    return value.astype(np.float64).reshape(shape), policy.reshape(shape)
+
+
+def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results) -> None:
+    """The outputs that need only the levels (written while the baseline may still train)."""
+    lv1 = levels[0]
+    pts = lv1.grid.vertices()
+    header = ",".join(cfg.airfoil.axes) + ",cl"
+    rows = [",".join(f"{v:.6g}" for v in p) + f",{c:.8f}" for p, c in zip(pts, lv1.cl, strict=True)]
+    write_text(run_dir / "cl_level1.csv", header + "\n" + "\n".join(rows) + "\n")
+    if levels[0].grid.ndim != 2:
+        return
+    labels = axis_labels(cfg)
+    plots.plot_levels(levels, run_dir / "levels.png", labels=labels)
+    x, y, cl = display_grid(cfg, levels)
+    plots.plot_cl_map(x, y, cl, cfg.goal.value, run_dir / "cl_map.png", labels=labels)
+    if results:
+        value, policy = value_policy_grid(levels, results, x, y)
+        plots.plot_value_policy(x, y, value, policy, cl, cfg.goal.value,
+                                run_dir / "fig7_value_policy.png", labels=labels,
+                                action_names=action_names(cfg))
+
+
+def q_table_arrays(levels, results, base, maps) -> dict:
+    """Final Q, snapshots, success, regions, pseudo-goals and maps per level; the baseline's."""
+    arrays = {}
+    for lv, res in zip(levels, results, strict=False):
+        arrays[f"level{lv.level}_q"] = res.q_final
+        if res.snapshots is not None:
+            arrays[f"level{lv.level}_snapshots"] = res.snapshots
+        arrays[f"level{lv.level}_episodes"] = res.episodes
+        arrays[f"level{lv.level}_success"] = res.success
+        arrays[f"level{lv.level}_region"] = lv.region
+        arrays[f"level{lv.level}_pseudo_goals"] = lv.pseudo_goals
+        arrays[f"level{lv.level}_up"] = maps.up[lv.level - 1]
+        arrays[f"level{lv.level}_down"] = maps.down[lv.level - 1]
+    if base is not None:
+        arrays["single_q"] = base.q_final
+        arrays["single_success"] = base.success
+        arrays["single_episodes"] = base.episodes
+        if base.snapshots is not None:
+            arrays["single_snapshots"] = base.snapshots
+    return arrays
+
+
+def write_outputs(run_dir: Path, doc: dict, levels, results, base, maps) -> None:
+    """Table IV, Fig. 6 and the Q tables."""
+    md, csv = summary.table_iv(doc)
+    write_text(run_dir / "table4.md", md)
+    write_text(run_dir / "table4.csv", csv)
+    plots.plot_success(doc, run_dir / "fig6_success.png")
+    arrays = q_table_arrays(levels, results, base, maps)
+    if arrays:
+        save_npz(run_dir / "q_tables.npz", config_json=np.str_(json.dumps(doc["config"])),
+                 seeds=np.asarray(doc["seeds"]), **arrays)

@@ -1,0 +1,115 @@
+"""The one adapter from the typed config to the library's parameters.
+
+The library layers (`qlearning`, `env`, `training`) take small static configs and traced
+parameter pytrees and know nothing of Hydra; the experiment config (`multires_q.config`)
+holds every default. These functions are the only place that maps one to the other, for
+a grid level and for the single-resolution baseline alike.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from multires_q import config as config_mod
+from multires_q import env, multires, qlearning, training
+from multires_q.errors import ConfigError
+from multires_q.grid import GridLevel
+
+
+class LearnerSettings(NamedTuple):
+    """Static learner config and traced parameters of one learner (a level or the baseline)."""
+
+    config: qlearning.LearnerConfig
+    agent: qlearning.AgentParams
+
+
+def seeds(cfg: config_mod.Config) -> list[int]:
+    """The seeds of this job: seed, seed+1, ..., seed+num_seeds-1."""
+    return [cfg.seed + i for i in range(cfg.num_seeds)]
+
+
+def baseline_episodes(cfg: config_mod.Config) -> int:
+    """Total episode budget of the single-resolution baseline (default: same as all levels)."""
+    if cfg.baseline.episodes is not None:
+        return cfg.baseline.episodes
+    return cfg.discretization.M * cfg.agent.episodes_per_level
+
+
+def baseline_num_envs(cfg: config_mod.Config) -> int:
+    """Parallel environments of the single-resolution learner (default: num_envs)."""
+    return cfg.baseline.num_envs if cfg.baseline.num_envs is not None else cfg.num_envs
+
+
+def learner_settings(cfg: config_mod.Config, *, baseline: bool = False) -> LearnerSettings:
+    """The learner of a grid level (or, with `baseline=True`, of the single-resolution grid)."""
+    ag = cfg.agent
+    episodes = baseline_episodes(cfg) if baseline else ag.episodes_per_level
+    num_envs = baseline_num_envs(cfg) if baseline else cfg.num_envs
+    config = qlearning.LearnerConfig(num_envs=num_envs, episodes=episodes,
+                                     record_every=ag.record_every, q_dtype=ag.q_dtype)
+    agent = qlearning.AgentParams(learning_rate=ag.learning_rate, gamma=ag.gamma,
+                                  eps_start=ag.eps_start, eps_end=ag.eps_end)
+    return LearnerSettings(config, agent)
+
+
+def env_params(grid: GridLevel, cfg: config_mod.Config) -> env.EnvParams:
+    """The environment parameters of one grid: goal (Eq. 13), boundary penalty, step cap."""
+    return env.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
+                         max_steps=env.step_cap(grid.shape, cfg.env.step_cap_factor))
+
+
+def eval_settings(cfg: config_mod.Config) -> training.EvalSettings:
+    """The Monte Carlo test of every snapshot (runs, random actions)."""
+    return training.EvalSettings(cfg.evaluation.runs, cfg.evaluation.random_action_prob)
+
+
+def initial_q(tables: env.LevelTables, cfg: config_mod.Config) -> jax.Array | None:
+    """A fresh table, every entry `agent.q_init` (None: the learner's zero table)."""
+    if cfg.agent.q_init == 0:
+        return None
+    return jnp.full(tables.neighbors.shape, cfg.agent.q_init, cfg.agent.q_dtype)
+
+
+def build_levels(cfg: config_mod.Config, cl_fn=None) -> list[multires.Level]:
+    """The configured hierarchy (Sections III-IV): every level's c_l table, pseudo-goals, region.
+
+    `cl_fn(points[K, N]) -> c_l[K]` defaults to the cached panel table (`lift.LiftTable`). A
+    bad setting raises a ConfigError naming the config settings, before any learning.
+    """
+    d = cfg.discretization
+    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, config_mod.level_bands(cfg))
+
+
+def single_resolution_grid(cfg: config_mod.Config, levels) -> GridLevel:
+    """The baseline's grid: the finest spacing h^M over the whole domain (Eqs. 10-11).
+
+    Raises ConfigError when h^M does not divide the domain (possible for non-integer 1/g_f).
+    """
+    a = cfg.airfoil
+    return GridLevel(tuple(a.lower), tuple(a.upper), levels[-1].grid.h)
+
+
+def build_single_resolution(cfg: config_mod.Config, levels, cl_fn) -> multires.Level:
+    """The single-resolution baseline as a one-level hierarchy: finest spacing, final band."""
+    return _hierarchy(cfg, cl_fn, levels[-1].grid.h, 1, [levels[-1].goal_band])[0]
+
+
+def _hierarchy(cfg, cl_fn, h1, M, bands) -> list[multires.Level]:
+    """`multires.build_hierarchy` on the configured domain, errors naming the config settings."""
+    from multires_q.lift import LiftTable
+
+    a, d = cfg.airfoil, cfg.discretization
+    cl_fn = cl_fn if cl_fn is not None else LiftTable(cfg)
+    try:
+        return multires.build_hierarchy(
+            tuple(a.lower), tuple(a.upper), h1, d.g_f, M, cfg.goal.value,
+            bands=bands, cl_fn=cl_fn, rule=d.rule)
+    except ConfigError as err:  # name the config settings behind the function's arguments
+        raise ConfigError(
+            f"{err} [settings: discretization.h={list(d.h)}, discretization.g_f={d.g_f}, "
+            f"discretization.M={d.M}, goal.value={cfg.goal.value}, goal.band/discretization."
+            f"bands -> bands={[float(f'{b:.6g}') for b in config_mod.level_bands(cfg)]}]"
+        ) from None

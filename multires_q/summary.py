@@ -1,0 +1,160 @@
+"""The machine-readable summary of a run: curves, episodes to target, Table IV, timings.
+
+Everything `summary.json` holds is assembled here from the run's results, by pure functions:
+a level and the single-resolution baseline get their learning fields from the same function
+(`learning_fields`), and `build_summary` puts the whole document together.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from multires_q import config as config_mod
+from multires_q import multires, stats
+from multires_q.env import EnvParams
+from multires_q.grid import StateCounts, single_resolution_counts
+from multires_q.training import LevelResult
+
+SUCCESS_TARGET = 0.98
+# The paper's Table IV (g_f = 0.2, M = 3).
+PAPER_TABLE_IV = {"multiresolution": {"states": 8881, "state_action_pairs": 35524},
+                  "single_resolution": {"states": 100651, "state_action_pairs": 402604}}
+
+
+def success_curve(episodes, success) -> list[list[float]]:
+    """[[episodes, mean, lower, upper], ...] over seeds (see stats.summarize_over_seeds)."""
+    mean, lower, upper = stats.summarize_over_seeds(np.asarray(success))
+    return [[int(e), float(m), float(lo), float(hi)]
+            for e, m, lo, hi in zip(episodes, mean, lower, upper, strict=True)]
+
+
+def episodes_to_target(curve, target: float = SUCCESS_TARGET):
+    """First recorded episode count whose mean success reaches `target`, or None."""
+    for e, m, _, _ in curve:
+        if m >= target:
+            return int(e)
+    return None
+
+
+def steps_curve(result: LevelResult) -> list[float]:
+    """Mean (over seeds) cumulative environment transitions of one learner at each snapshot."""
+    return [float(v) for v in np.cumsum(result.chunk_steps, axis=1).mean(axis=0)]
+
+
+def steps_to_target(curve, steps, target: float = SUCCESS_TARGET):
+    """Mean environment transitions per learner when the mean success first reaches target."""
+    for (_, m, _, _), n in zip(curve, steps, strict=True):
+        if m >= target:
+            return n
+    return None
+
+
+def learning_fields(result: LevelResult) -> dict:
+    """The success and experience fields of one trained grid (a level or the baseline)."""
+    curve = success_curve(result.episodes, result.success)
+    steps = steps_curve(result)
+    return {"success_curve": curve, "episodes_to_98": episodes_to_target(curve),
+            "env_steps": result.env_steps, "env_steps_curve": steps,
+            "env_steps_to_98": steps_to_target(curve, steps)}
+
+
+def seed_interval(per_seed) -> dict:
+    """Mean and 95 % t-interval of one number measured per seed (e.g. composite success)."""
+    per_seed = np.asarray(per_seed, np.float64)
+    mean, lower, upper = stats.summarize_over_seeds(per_seed[:, None])
+    return {"mean": float(mean[0]), "lower": float(lower[0]), "upper": float(upper[0]),
+            "per_seed": [float(c) for c in per_seed]}
+
+
+def clean(values) -> list[float]:
+    """Floats rounded to 12 significant digits (0.5 * 0.2**2 prints as 0.02, not 0.0200...04)."""
+    return [float(f"{v:.12g}") for v in values]
+
+
+def counts_fields(c: StateCounts) -> dict:
+    """States and state-action pairs as JSON fields."""
+    return {"states": int(c.states), "state_action_pairs": int(c.state_actions)}
+
+
+def level_row(lv: multires.Level, params: EnvParams, result: LevelResult | None,
+              episodes: int, ceiling: float | None) -> dict:
+    """One entry of `levels` in summary.json."""
+    row = {"level": lv.level, "spacing": clean(lv.grid.h), "lower": clean(lv.grid.lower),
+           "upper": clean(lv.grid.upper), "goal_band": clean([lv.goal_band])[0],
+           "states": lv.n_states, "state_action_pairs": lv.n_states * lv.grid.n_actions,
+           "pseudo_goals": int(lv.pseudo_goals.sum()), "step_cap": int(params.max_steps),
+           "episodes": episodes if result is not None else 0,
+           "success_curve": [], "episodes_to_98": None, "optimal_policy_success": ceiling}
+    if result is not None:
+        row.update(learning_fields(result))
+    return row
+
+
+def resolution_fields(levels, base: LevelResult | None, base_num_envs: int) -> tuple[dict, dict]:
+    """`multiresolution` and `single_resolution`: counts (Eqs. 8-11), the paper's, baseline."""
+    counts = multires.hierarchy_counts(levels)
+    single_counts = single_resolution_counts(levels[0].domain_lower, levels[0].domain_upper,
+                                             levels[-1].grid.h)
+    multi = counts_fields(counts)
+    if all(lv.region.all() for lv in levels):
+        multi["states_eq8"] = int(multires.hierarchy_counts_formula(levels).states)
+    multi["paper"] = PAPER_TABLE_IV["multiresolution"]
+    multi["fraction_of_single"] = counts.states / single_counts.states
+    single = counts_fields(single_counts)
+    single["paper"] = PAPER_TABLE_IV["single_resolution"]
+    single["trained"] = base is not None
+    if base is not None:
+        single["episodes"] = int(base.episodes[-1])
+        single.update(learning_fields(base))
+        single["num_envs"] = base_num_envs
+    return multi, single
+
+
+def timings(panel_s: float, results, base: LevelResult | None, other_eval_s: float) -> dict:
+    """Seconds per part (they overlap when the baseline trains beside the levels)."""
+    trained = [*results, *([base] if base is not None else [])]
+    out = {"panel": panel_s, "learning": sum(r.learn_s for r in trained),
+           "evaluation": other_eval_s + sum(r.eval_s for r in trained),
+           "levels_learning": [r.learn_s for r in results],
+           "levels_evaluation": [r.eval_s for r in results]}
+    if base is not None:
+        out["single_resolution_learning"] = base.learn_s
+    return out
+
+
+def build_summary(cfg: config_mod.Config, *, fingerprint: str, seeds, levels, level_params,
+                  results, base: LevelResult | None, base_num_envs: int, composite, optimal,
+                  timings_s: dict, provenance: dict) -> dict:
+    """The whole `summary.json` document (`complete` is set by the writer, last)."""
+    rows = [level_row(lv, p, results[j] if results else None, cfg.agent.episodes_per_level,
+                      optimal["levels"][j] if optimal else None)
+            for j, (lv, p) in enumerate(zip(levels, level_params, strict=True))]
+    multi, single = resolution_fields(levels, base, base_num_envs)
+    env_steps = sum(r.env_steps for r in [*results, *([base] if base is not None else [])])
+    return {
+        "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
+        "goal": cfg.goal.value, "final_goal_band": levels[-1].goal_band, "levels": rows,
+        "composite_success": composite, "optimal_policy": optimal,
+        "multiresolution": multi, "single_resolution": single, "timings_s": timings_s,
+        # With the baseline beside the levels their timings overlap (total is the wall time).
+        "baseline_concurrent": bool(base is not None and cfg.baseline.concurrent
+                                    and cfg.multiresolution),
+        "throughput": {"env_steps": env_steps, "env_steps_per_s": (
+            env_steps / timings_s["learning"] if timings_s["learning"] else None)},
+        "seeds": list(seeds), "config": config_mod.to_dict(cfg), "provenance": provenance,
+    }
+
+
+def table_iv(summary: dict) -> tuple[str, str]:
+    """Table IV (states and state-action pairs) as Markdown and CSV, ours next to the paper's."""
+    rows = [("Multiresolution (this run)", summary["multiresolution"]),
+            ("Multiresolution (paper)", PAPER_TABLE_IV["multiresolution"]),
+            ("Single-resolution (this run)", summary["single_resolution"]),
+            ("Single-resolution (paper)", PAPER_TABLE_IV["single_resolution"])]
+    rows += [(f"  level {lv['level']} (h = {', '.join(f'{h:g}' for h in lv['spacing'])})",
+              lv) for lv in summary["levels"]]
+    md = ["| | States | State-Action Pairs |", "|---|---:|---:|"]
+    md += [f"| {name} | {r['states']:,} | {r['state_action_pairs']:,} |" for name, r in rows]
+    csv = ["row,states,state_action_pairs"]
+    csv += [f"\"{name.strip()}\",{r['states']},{r['state_action_pairs']}" for name, r in rows]
+    return "\n".join(md) + "\n", "\n".join(csv) + "\n"
