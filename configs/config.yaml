@@ -1,12 +1,25 @@
-# multires_q: the paper's numerical example by default.
-# Schema: multires_q.config.Config (registered as base_config) -> typos and wrong types fail at start-up.
+# multires_q -- the paper's numerical example by default.
+# Schema and every default: multires_q.config.Config (registered as base_config), so typos and
+# wrong types fail at start-up. The group files list their settings as comments and set only
+# what differs from the defaults; the top-level settings are:
+# name: paper                  run directory outputs/<name>/<date>/
+# multiresolution: true        false = train only the single-resolution baseline
+# seed: 0                      seeds seed ... seed + num_seeds - 1, vmapped in one job
+# num_seeds: 5
+# num_envs: 1                  parallel episodes per learner; 1 = the paper's sequential algorithm
+# progress: true               a progress bar per level
+# resume: null                 a run directory to continue
+# compile_cache_dir: .cache/jax  persistent XLA cache (null disables it)
 defaults:
   - base_config
   - airfoil: naca_thickness_camber
   - panel: default
   - discretization: paper
+  - goal: paper
+  - env: default
   - agent: paper
   - evaluation: paper
+  - baseline: default
   - launcher: basic
   - experiment: paper
   - _self_

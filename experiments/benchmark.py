@@ -69,22 +69,26 @@ def bench_learning(num_seeds: int = 5) -> dict:
     import numpy as np
 
     from multires_q import env, qlearning, rng
+    from multires_q import params as params_mod
+    from multires_q.config import Config
     from multires_q.reference import train_reference
 
+    agent = params_mod.learner_settings(Config()).agent  # the paper's Eq. 1 parameters
     levels = {"level 3 size (401 x 21)": ((401, 21), (10.0, 1.3), (18.0, 1.7), 0.002),
               "single resolution (401 x 251)": ((401, 251), (10.0, 0.0), (18.0, 5.0), 0.002)}
     rows = []
     for name, spec in levels.items():
         grid, tables = _synthetic_level(*spec)
-        params = env.EnvParams(goal=0.2, max_steps=3 * sum(n - 1 for n in grid.shape))
+        params = env.EnvParams(goal=0.2, boundary_penalty=0.0,
+                               max_steps=env.step_cap(grid.shape, 3.0))
         for n_envs in (1, 64, 4096):
             cfg = qlearning.LearnerConfig(num_envs=n_envs, episodes=1000 if n_envs == 1 else 2000,
-                                          record_every=200)
+                                          record_every=200, q_dtype="float32")
             keys = rng.seed_keys(range(num_seeds))
             for _attempt in ("compile", "timed"):
                 state = qlearning.init_learner(keys, tables, params, cfg)
                 t0 = time.perf_counter()
-                state, out = qlearning.train_chunks(state, tables, params, qlearning.AgentParams(),
+                state, out = qlearning.train_chunks(state, tables, params, agent,
                                                     cfg, cfg.num_chunks)
                 jax.block_until_ready(out.q)
                 dt = time.perf_counter() - t0
@@ -94,7 +98,7 @@ def bench_learning(num_seeds: int = 5) -> dict:
                          "episodes": cfg.episodes, "env_steps": steps, "seconds": dt,
                          "env_steps_per_s": steps / dt})
         t0 = time.perf_counter()
-        ref = train_reference(tables, params, qlearning.AgentParams(), episodes=200,
+        ref = train_reference(tables, params, agent, episodes=200,
                               record_every=200, seed=0)
         dt = time.perf_counter() - t0
         rows.append({"grid": name, "impl": "numpy loop", "num_envs": 1, "seeds": 1,

@@ -167,14 +167,31 @@ def _positive_int(name: str, value) -> None:
         raise ConfigError(f"{name} must be a positive integer, got {value!r}")
 
 
-def _in_open_unit(name: str, value: float) -> None:
-    if not (0.0 < value < 1.0):
-        raise ConfigError(f"{name} must lie in (0, 1), got {value!r}")
+def _in_range(name: str, value, lo, hi, *, lo_open=False, hi_open=False) -> None:
+    """lo <= value <= hi (or < at an open end), finite; the message names the setting."""
+    ok = math.isfinite(value) and (lo < value if lo_open else lo <= value) and (
+        value < hi if hi_open else value <= hi)
+    if not ok:
+        left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+        raise ConfigError(f"{name} must lie in {left}{lo}, {hi}{right}, got {value}")
 
 
 def validate(cfg: Config) -> None:
-    """Eager checks of everything that does not need a grid or a panel table."""
-    a, d = cfg.airfoil, cfg.discretization
+    """Eager checks of everything that does not need a grid or a panel table.
+
+    These are the checks a user sees (each message names the setting and the value); the
+    library layers keep only type and shape guards, and a check that both need is defined
+    once, in the library, and called here with the config's setting name.
+    """
+    _validate_state(cfg.airfoil, cfg.discretization)
+    _validate_discretization(cfg)
+    _validate_agent(cfg.agent)
+    _validate_run(cfg)
+    _validate_airfoil_box(cfg.airfoil)
+
+
+def _validate_state(a: AirfoilConfig, d: DiscretizationConfig) -> None:
+    """The state variables, their box and their coarsest spacing."""
     n = len(a.axes)
     if n == 0:
         raise ConfigError("airfoil.axes must name at least one state variable, got []")
@@ -195,10 +212,17 @@ def validate(cfg: Config) -> None:
     for axis, h in zip(a.axes, d.h, strict=True):
         if not (h > 0 and math.isfinite(h)):
             raise ConfigError(f"discretization.h for {axis} must be > 0, got {h}")
-    _in_open_unit("discretization.g_f", d.g_f)
-    _positive_int("discretization.M", d.M)
-    if d.rule not in ("box", "band"):
-        raise ConfigError(f"discretization.rule must be 'box' or 'band', got {d.rule!r}")
+
+
+def _validate_discretization(cfg: Config) -> None:
+    """g_f, M, the region rule, the goal and its bands."""
+    from multires_q.multires import RULES, check_g_f, check_M
+
+    d = cfg.discretization
+    check_g_f(d.g_f, name="discretization.g_f")
+    check_M(d.M, name="discretization.M")
+    if d.rule not in RULES:
+        raise ConfigError(f"discretization.rule must be one of {RULES}, got {d.rule!r}")
     if d.bands is not None:
         if len(d.bands) != d.M:
             raise ConfigError(
@@ -211,56 +235,57 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"goal.band must be > 0, got {cfg.goal.band}")
     if not math.isfinite(cfg.goal.value):
         raise ConfigError(f"goal.value must be finite, got {cfg.goal.value}")
-    ag = cfg.agent
+
+
+def _validate_agent(ag: AgentConfig) -> None:
+    """Eq. 1's parameters, the epsilon schedule, the fresh table and the episode budget."""
+    from multires_q.qlearning import check_chunking
+
     _positive_int("agent.episodes_per_level", ag.episodes_per_level)
     _positive_int("agent.record_every", ag.record_every)
-    if ag.episodes_per_level % ag.record_every:
-        raise ConfigError(
-            f"agent.episodes_per_level = {ag.episodes_per_level} must be a multiple of "
-            f"agent.record_every = {ag.record_every}"
-        )
-    if not (0 < ag.learning_rate <= 1):
-        raise ConfigError(f"agent.learning_rate must lie in (0, 1], got {ag.learning_rate}")
-    if not (0 <= ag.gamma < 1):
-        raise ConfigError(f"agent.gamma must lie in [0, 1), got {ag.gamma}")
-    for key, eps in (("agent.eps_start", ag.eps_start), ("agent.eps_end", ag.eps_end)):
-        if not (0 <= eps <= 1):
-            raise ConfigError(f"{key} must lie in [0, 1], got {eps}")
+    check_chunking(ag.episodes_per_level, ag.record_every,
+                   names=("agent.episodes_per_level", "agent.record_every"))
+    _in_range("agent.learning_rate", ag.learning_rate, 0, 1, lo_open=True)
+    _in_range("agent.gamma", ag.gamma, 0, 1, hi_open=True)
+    _in_range("agent.eps_start", ag.eps_start, 0, 1)
+    _in_range("agent.eps_end", ag.eps_end, 0, 1)
     if not math.isfinite(ag.q_init):
         raise ConfigError(f"agent.q_init must be a finite number, got {ag.q_init}")
     if ag.q_dtype not in ("float32", "float64"):
         raise ConfigError(f"agent.q_dtype must be 'float32' or 'float64', got {ag.q_dtype!r}")
+    _positive_int("agent.snapshot_max_states", ag.snapshot_max_states)
+
+
+def _validate_run(cfg: Config) -> None:
+    """Seeds, parallel episodes, evaluation, episode rules, baseline, panel counts."""
+    from multires_q.qlearning import check_chunking
+
     if not isinstance(cfg.seed, int) or cfg.seed < 0:
         raise ConfigError(f"seed must be an integer >= 0, got {cfg.seed!r}")
     _positive_int("num_seeds", cfg.num_seeds)
     _positive_int("num_envs", cfg.num_envs)
-    _positive_int("evaluation.runs", cfg.evaluation.runs)
-    if not isinstance(cfg.evaluation.ceiling_runs, int) or cfg.evaluation.ceiling_runs < 0:
-        raise ConfigError(
-            f"evaluation.ceiling_runs must be an integer >= 0, got {cfg.evaluation.ceiling_runs!r}"
-        )
-    if not (0 <= cfg.evaluation.random_action_prob <= 1):
-        raise ConfigError(
-            f"evaluation.random_action_prob must lie in [0, 1], got "
-            f"{cfg.evaluation.random_action_prob}"
-        )
+    ev, b = cfg.evaluation, cfg.baseline
+    _positive_int("evaluation.runs", ev.runs)
+    if not isinstance(ev.ceiling_runs, int) or ev.ceiling_runs < 0:
+        raise ConfigError(f"evaluation.ceiling_runs must be an integer >= 0, got "
+                          f"{ev.ceiling_runs!r}")
+    _in_range("evaluation.random_action_prob", ev.random_action_prob, 0, 1)
     if not cfg.env.step_cap_factor > 0:
         raise ConfigError(f"env.step_cap_factor must be > 0, got {cfg.env.step_cap_factor}")
-    if cfg.baseline.episodes is not None:
-        _positive_int("baseline.episodes", cfg.baseline.episodes)
-        if cfg.baseline.episodes % ag.record_every:
-            raise ConfigError(
-                f"baseline.episodes = {cfg.baseline.episodes} must be a multiple of "
-                f"agent.record_every = {ag.record_every}"
-            )
-    if cfg.baseline.num_envs is not None:
-        _positive_int("baseline.num_envs", cfg.baseline.num_envs)
+    if not math.isfinite(cfg.env.boundary_penalty):
+        raise ConfigError(f"env.boundary_penalty must be finite, got {cfg.env.boundary_penalty}")
+    if b.episodes is not None:
+        _positive_int("baseline.episodes", b.episodes)
+        check_chunking(b.episodes, cfg.agent.record_every,
+                       names=("baseline.episodes", "agent.record_every"))
+    if b.num_envs is not None:
+        _positive_int("baseline.num_envs", b.num_envs)
+    _positive_int("baseline.max_states", b.max_states)
     if cfg.panel.n_panels is not None:
         from multires_q.airfoil import validate_panel_count
 
         validate_panel_count(cfg.panel.n_panels, name="panel.n_panels")
-    _validate_airfoil_box(cfg.airfoil)
-    if not cfg.multiresolution and not cfg.baseline.enabled:
+    if not cfg.multiresolution and not b.enabled:
         raise ConfigError("multiresolution=false needs baseline.enabled=true: nothing to train")
 
 

@@ -39,11 +39,11 @@ class LevelTables(NamedTuple):
 
 
 class EnvParams(NamedTuple):
-    """Traced environment parameters (safe to vmap over)."""
+    """Traced environment parameters (safe to vmap over); defaults: `params.env_params`."""
 
-    goal: float | jax.Array = 0.2  # g in Eq. 13 (target c_l)
-    boundary_penalty: float | jax.Array = 0.0  # added to the reward of a boundary step
-    max_steps: int | jax.Array = 1000  # step cap per episode (truncation, not terminal)
+    goal: float | jax.Array  # g in Eq. 13 (target c_l)
+    boundary_penalty: float | jax.Array  # added to the reward of a boundary step
+    max_steps: int | jax.Array  # step cap per episode (truncation, not terminal)
 
 
 class EnvState(NamedTuple):

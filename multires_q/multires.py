@@ -46,17 +46,17 @@ class Schedule(NamedTuple):
     bands: tuple[float, ...]
 
 
-def _check_g_f(g_f) -> float:
-    """g_f must be a real number in the open interval (0, 1)."""
+def check_g_f(g_f, name: str = "g_f") -> float:
+    """g_f must be a real number in the open interval (0, 1); `name` is the setting's name."""
     if isinstance(g_f, bool) or not isinstance(g_f, numbers.Real) or not 0.0 < float(g_f) < 1.0:
-        raise ConfigError(f"g_f={g_f!r} must be a number in the open interval (0, 1)")
+        raise ConfigError(f"{name}={g_f!r} must be a number in the open interval (0, 1)")
     return float(g_f)
 
 
-def _check_M(M) -> int:
-    """M must be an integer >= 1."""
+def check_M(M, name: str = "M") -> int:
+    """M must be an integer >= 1; `name` is the setting's name."""
     if isinstance(M, bool) or not isinstance(M, numbers.Integral) or M < 1:
-        raise ConfigError(f"M={M!r} must be an integer >= 1")
+        raise ConfigError(f"{name}={M!r} must be an integer >= 1")
     return int(M)
 
 
@@ -84,8 +84,8 @@ def make_schedule(h1, g_f, M, bands=None, delta1: float = 0.05) -> Schedule:
     Returns:
       Schedule(spacings, bands), each of length M.
     """
-    g_f = _check_g_f(g_f)
-    M = _check_M(M)
+    g_f = check_g_f(g_f)
+    M = check_M(M)
     h1_arr = np.asarray(_float_tuple("h1", h1)) if np.ndim(h1) else None
     if h1_arr is None:
         h1_scalar = _check_positive("h1", h1)

@@ -55,26 +55,33 @@ from multires_q.env import EnvParams, EnvState, LevelTables, start_indices, step
 from multires_q.errors import ConfigError
 
 
+def check_chunking(episodes: int, record_every: int,
+                   names: tuple[str, str] = ("episodes", "record_every")) -> None:
+    """Training runs in whole chunks: `episodes` must be a multiple of `record_every`."""
+    if episodes % record_every:
+        raise ConfigError(f"{names[0]} = {episodes} must be a multiple of "
+                          f"{names[1]} = {record_every}")
+
+
 @dataclasses.dataclass(frozen=True)
 class LearnerConfig:
-    """Static learner settings (they fix shapes or loop bounds; a change recompiles)."""
+    """Static learner settings (they fix shapes or loop bounds; a change recompiles).
 
-    num_envs: int = 1  # parallel episodes updating one table (capped at record_every)
-    episodes: int = 5000  # completed episodes per level (summed over envs)
-    record_every: int = 200  # episodes per chunk = snapshot interval
-    q_dtype: str = "float32"
+    No defaults here: the experiment's live in `multires_q.config` (`params.learner_settings`).
+    """
+
+    num_envs: int  # parallel episodes updating one table (capped at record_every)
+    episodes: int  # completed episodes per level (summed over envs)
+    record_every: int  # episodes per chunk = snapshot interval
+    q_dtype: str  # dtype of the Q table
 
     def __post_init__(self):
-        """Validate eagerly."""
+        """Type and shape guards (the user-facing checks are `config.validate`)."""
         for name in ("num_envs", "episodes", "record_every"):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-        if self.episodes % self.record_every:
-            raise ConfigError(
-                f"episodes ({self.episodes}) must be a multiple of record_every "
-                f"({self.record_every})"
-            )
+        check_chunking(self.episodes, self.record_every)
         if jnp.dtype(self.q_dtype).kind != "f":
             raise ConfigError(f"q_dtype must be a float dtype, got {self.q_dtype!r}")
 
@@ -94,12 +101,15 @@ class LearnerConfig:
 
 
 class AgentParams(NamedTuple):
-    """Traced learning parameters (vmappable); schedules are over completed episodes."""
+    """Traced learning parameters (vmappable); schedules are over completed episodes.
 
-    learning_rate: float | jax.Array = 0.5  # alpha in Eq. 1
-    gamma: float | jax.Array = 0.9
-    eps_start: float | jax.Array = 1.0
-    eps_end: float | jax.Array = 0.05
+    No defaults for the paper's values: they live in `multires_q.config.AgentConfig`.
+    """
+
+    learning_rate: float | jax.Array  # alpha in Eq. 1
+    gamma: float | jax.Array  # discount in Eq. 1
+    eps_start: float | jax.Array  # epsilon of the first episode
+    eps_end: float | jax.Array  # epsilon after the schedule's episodes
     learning_rate_end: float | jax.Array | None = None  # None: constant learning rate
 
 

@@ -62,6 +62,14 @@ def toy():
 
 
 @pytest.fixture(scope="session")
+def paper_agent():
+    """The paper's learning parameters (Eq. 1, epsilon schedule), from the config's defaults."""
+    from multires_q import config, params
+
+    return params.learner_settings(config.Config()).agent
+
+
+@pytest.fixture(scope="session")
 def panel_cache(tmp_path_factory):
     """One lift-table cache for every run a test session starts (tables are keyed exactly)."""
     return tmp_path_factory.mktemp("panel_cache")

@@ -11,6 +11,11 @@ from multires_q.grid import LEAVES_REGION
 UP, DOWN = 2, 3  # actions +h_2, -h_2 (second axis)
 
 
+def cap(max_steps):
+    """EnvParams with a step cap (the evaluator reads no goal value or penalty)."""
+    return E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=max_steps)
+
+
 def toward(ij_y, goal_y, num_states, reverse=False):
     """A Q table preferring the action toward (or, reversed, away from) the goal row."""
     q = np.zeros((num_states, 4), np.float32)
@@ -40,7 +45,7 @@ def two_level_hierarchy(toy, fine_goal_y=2.5):
 def test_composite_agent_climbs_to_the_finest_goal_with_perfect_policies(toy):
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy)
     qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45)]
-    params = [E.EnvParams(max_steps=10), E.EnvParams(max_steps=10)]
+    params = [cap(10), cap(10)]
     rate, steps = C.composite_success(jax.random.key(3), levels, qs, [up0], [down1], params,
                                        runs=200, random_action_prob=0.0, return_steps=True)
     assert float(rate) == 1.0
@@ -51,7 +56,7 @@ def test_composite_agent_climbs_to_the_finest_goal_with_perfect_policies(toy):
 def test_composite_agent_leaving_a_fine_region_drops_to_the_coarse_level_and_can_fail(toy):
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy)
     qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45, reverse=True)]  # fine policy walks away
-    params = [E.EnvParams(max_steps=10), E.EnvParams(max_steps=15)]
+    params = [cap(10), cap(15)]
     rate, steps = C.composite_success(jax.random.key(4), levels, qs, [up0], [down1], params,
                                        runs=100, random_action_prob=0.0, return_steps=True)
     # It bounces between levels (down at the region edge, up at the coarse goal) until the
@@ -63,7 +68,7 @@ def test_composite_agent_chains_up_when_the_promoted_vertex_is_already_a_fine_go
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy, fine_goal_y=2.0)
     qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45, reverse=True)]  # fine policy is bad
     rate = C.composite_success(jax.random.key(5), levels, qs,
-                                [up0], [down1], E.EnvParams(max_steps=20), runs=100,
+                                [up0], [down1], cap(20), runs=100,
                                 random_action_prob=0.0)
     assert float(rate) == 1.0
 
@@ -74,7 +79,7 @@ def test_composite_agent_batches_over_seed_axes(toy):
     bad = [toward(ij0[:, 1], 2, 25, reverse=True), toward(y1, 2.5, 45)]
     qs = [np.stack([good[j], bad[j], good[j]]) for j in range(2)]  # [seeds=3, S_j, A]
     rate = C.composite_success(jax.random.key(6), levels, qs, [up0], [down1],
-                                E.EnvParams(max_steps=20), runs=100, random_action_prob=0.0)
+                                cap(20), runs=100, random_action_prob=0.0)
     np.testing.assert_array_equal(np.asarray(rate), [1.0, 0.0, 1.0])
 
 
@@ -83,9 +88,9 @@ def test_composite_agent_accepts_level_maps_with_one_map_per_level(toy):
     qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45)]
     up = [np.where(np.asarray(levels[0].goal), up0, -1), np.full(45, -1)]  # multires.LevelMaps
     down = [np.full(25, -1), down1]
-    rate = C.composite_success(jax.random.key(3), levels, qs, up, down, E.EnvParams(max_steps=20),
+    rate = C.composite_success(jax.random.key(3), levels, qs, up, down, cap(20),
                                 runs=50, random_action_prob=0.0)
     assert float(rate) == 1.0
     with pytest.raises(ValueError, match="up"):
         C.composite_success(jax.random.key(3), levels, qs, [np.full(25, -1)], [down1],
-                             E.EnvParams(max_steps=20), runs=50)
+                             cap(20), runs=50)

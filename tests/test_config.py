@@ -36,7 +36,8 @@ def test_default_config_is_the_papers_numerical_example():
     assert params.baseline_episodes(cfg) == 15000
 
 
-@pytest.mark.parametrize("group", ["airfoil", "panel", "discretization", "agent", "evaluation",
+@pytest.mark.parametrize("group", ["airfoil", "panel", "discretization", "goal", "env", "agent",
+                                   "evaluation", "baseline",
                                    "experiment", "launcher"])
 def test_every_group_option_composes(group):
     for option in _group_options(group):
@@ -110,3 +111,47 @@ def test_bad_values_raise_a_config_error_naming_the_setting(override, setting):
     assert setting in message
     assert "\n" not in message
     assert value.strip("[]").split(",")[0] in message or "needs" in message
+
+
+GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/default.yaml",
+               "discretization": "discretization/paper.yaml", "goal": "goal/paper.yaml",
+               "env": "env/default.yaml", "agent": "agent/paper.yaml",
+               "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml"}
+
+
+def _documented_settings(path: Path) -> dict:
+    """`# key: value   why` comment lines of a config file, values parsed as YAML."""
+    import re
+
+    import yaml
+
+    found = {}
+    for line in path.read_text().splitlines():
+        m = re.match(r"^#\s+(\w+):\s(.+?)(?:\s{2,}.*)?$", line)
+        if m:
+            found[m.group(1)] = yaml.safe_load(m.group(2))
+    return found
+
+
+@pytest.mark.parametrize("group", sorted(GROUP_FILES))
+def test_every_setting_of_a_group_is_documented_in_its_file_with_its_default(group):
+    """One source of defaults: the dataclass. Each group file names every setting, and the
+    value it shows is the dataclass default (a stale comment fails here)."""
+    import dataclasses
+
+    schema = type(getattr(config_mod.Config(), group))
+    documented = _documented_settings(CONFIGS / GROUP_FILES[group])
+    defaults = {f.name: getattr(schema(), f.name) for f in dataclasses.fields(schema)}
+    assert documented == defaults
+    # Nothing set for real: every value the paper uses is already the default.
+    assert config_mod.from_dictconfig(_compose()) == config_mod.Config()
+
+
+def test_every_top_level_setting_is_documented_in_config_yaml():
+    import dataclasses
+
+    documented = _documented_settings(CONFIGS / "config.yaml")
+    root = config_mod.Config()
+    scalars = {f.name: getattr(root, f.name) for f in dataclasses.fields(root)
+               if f.name not in GROUP_FILES}
+    assert documented == scalars

@@ -8,7 +8,7 @@ from multires_q import env as E
 from multires_q import evaluate as EV
 
 UP, DOWN = 2, 3  # actions +h_2, -h_2 (second axis)
-PARAMS = E.EnvParams(goal=1.0, max_steps=30)
+PARAMS = E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=30)
 
 
 def toward(ij_y, goal_y, num_states, reverse=False):

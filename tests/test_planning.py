@@ -30,11 +30,11 @@ def test_optimal_q_is_the_closed_form_on_a_chain(penalty, toy):
     length, gamma = 6, 0.9
     idx = np.arange(length)
     tables = toy.chain_level(length)
-    q = P.optimal_q(tables, E.EnvParams(goal=1.0, boundary_penalty=penalty), gamma)
+    q = P.optimal_q(tables, E.EnvParams(goal=1.0, boundary_penalty=penalty, max_steps=100), gamma)
     delta, d = 1 / (length - 1), length - 1 - idx
     v = delta * (1 - gamma ** d) / (1 - gamma)
     np.testing.assert_allclose(q[:-1, 0], v[:-1], rtol=1e-6)  # c_l is stored as float32
     np.testing.assert_allclose(q[1:-1, 1], -delta + gamma * v[:-2], rtol=1e-6)
     assert q[0, 1] == penalty  # the step out of the domain: reward only, no bootstrap
     with pytest.raises(ConfigError, match="gamma"):
-        P.optimal_q(tables, E.EnvParams(goal=1.0), 1.0)
+        P.optimal_q(tables, E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=100), 1.0)

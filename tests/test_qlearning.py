@@ -13,6 +13,11 @@ from multires_q.planning import optimal_q
 from multires_q.reference import train_reference
 
 
+def env_params_of(goal, max_steps, boundary_penalty=0.0):
+    """EnvParams of a toy level (every field given: the defaults live in the config)."""
+    return E.EnvParams(goal=goal, boundary_penalty=boundary_penalty, max_steps=max_steps)
+
+
 def test_hand_computed_td_update():
     q = jnp.array([[1.0, 2.0], [3.0, 5.0]], jnp.float32)
     one = lambda x, dt=jnp.int32: jnp.array([x], dt)  # noqa: E731
@@ -74,9 +79,9 @@ def test_argmax_ties_are_broken_at_random_not_by_action_order():
 
 def test_learner_converges_to_value_iteration_q_star_on_a_chain(toy):
     tables = toy.chain_level(6)
-    env_params = E.EnvParams(goal=0.6, max_steps=30)
+    env_params = env_params_of(0.6, 30)
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
-    cfg = QL.LearnerConfig(num_envs=8, episodes=1200, record_every=400)
+    cfg = QL.LearnerConfig(num_envs=8, episodes=1200, record_every=400, q_dtype="float32")
     out = T.train_level([0], tables, env_params, agent, cfg)
     learned = np.asarray(out.q[0, -1])
     expected = optimal_q(tables, env_params, 0.9)
@@ -86,24 +91,24 @@ def test_learner_converges_to_value_iteration_q_star_on_a_chain(toy):
 
 
 @pytest.mark.parametrize("num_envs", [1, 7, 64])
-def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs):
+def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs, paper_agent):
     # One-step episodes: every action from a start reaches a goal or leaves the domain,
     # so the steps of a chunk count its episodes independently of the learner's counters.
     neighbors = np.array([[1, -2], [1, 1], [-2, 1]], np.int32)
     tables = E.make_tables([0.0, 1.0, 0.5], [False, True, False], [True] * 3, neighbors)
-    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=300, record_every=100)
-    env_params = E.EnvParams(goal=1.0, max_steps=5)
-    out = T.train_level([0, 1], tables, env_params, QL.AgentParams(), cfg)
+    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=300, record_every=100, q_dtype="float32")
+    env_params = env_params_of(1.0, 5)
+    out = T.train_level([0, 1], tables, env_params, paper_agent, cfg)
     np.testing.assert_array_equal(out.stats.steps, 100)
     np.testing.assert_array_equal(out.stats.episodes, [[100, 200, 300]] * 2)
     np.testing.assert_array_equal(out.stats.iterations, -(-100 // min(num_envs, 100)))
 
 
 @pytest.mark.parametrize("num_envs", [1, 7, 64])
-def test_episode_count_is_exact_with_episodes_of_random_length(num_envs, toy):
+def test_episode_count_is_exact_with_episodes_of_random_length(num_envs, toy, paper_agent):
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=150, record_every=50)
-    out = T.train_level([3], tables, E.EnvParams(goal=0.5, max_steps=40), QL.AgentParams(), cfg,
+    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=150, record_every=50, q_dtype="float32")
+    out = T.train_level([3], tables, env_params_of(0.5, 40), paper_agent, cfg,
                         per_call=2)
     state = out.state
     np.testing.assert_array_equal(out.stats.episodes[0], [50, 100, 150])
@@ -117,28 +122,28 @@ def small_level(toy):
     return toy.box_level(5, 6, goal_row=3, goal_value=0.5)[0]
 
 
-def _small_run(tables, seeds, num_envs=5):
-    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=60, record_every=20)
-    out = T.train_level(seeds, tables, E.EnvParams(goal=0.5, max_steps=25), QL.AgentParams(), cfg)
+def _small_run(tables, agent, seeds, num_envs=5):
+    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=60, record_every=20, q_dtype="float32")
+    out = T.train_level(seeds, tables, env_params_of(0.5, 25), agent, cfg)
     return out.state, (out.q, out.stats)
 
 
-def test_same_seed_gives_identical_tables_and_curves(small_level):
-    _, a = _small_run(small_level, [4])
-    _, b = _small_run(small_level, [4])
+def test_same_seed_gives_identical_tables_and_curves(small_level, paper_agent):
+    _, a = _small_run(small_level, paper_agent, [4])
+    _, b = _small_run(small_level, paper_agent, [4])
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
         np.testing.assert_array_equal(x, y)
 
 
-def test_seed_inside_a_vmapped_batch_equals_a_single_run_bitwise(small_level):
-    _, batch = _small_run(small_level, [3, 4, 9])
-    _, single = _small_run(small_level, [4])
+def test_seed_inside_a_vmapped_batch_equals_a_single_run_bitwise(small_level, paper_agent):
+    _, batch = _small_run(small_level, paper_agent, [3, 4, 9])
+    _, single = _small_run(small_level, paper_agent, [4])
     for x, y in zip(jax.tree.leaves(batch), jax.tree.leaves(single), strict=True):
         np.testing.assert_array_equal(np.asarray(x)[1], np.asarray(y)[0])
 
 
-def test_different_seeds_give_different_tables(small_level):
-    _, (q, _) = _small_run(small_level, [0, 1])
+def test_different_seeds_give_different_tables(small_level, paper_agent):
+    _, (q, _) = _small_run(small_level, paper_agent, [0, 1])
     assert not np.array_equal(q[0], q[1])
 
 
@@ -147,7 +152,7 @@ def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, toy):
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
     env_params = E.EnvParams(goal=0.5, boundary_penalty=penalty, max_steps=12)
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
-    cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10)
+    cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10, q_dtype="float32")
     q_init = None if q0 is None else np.full(tables.neighbors.shape, q0, np.float32)
     out = T.train_level([11], tables, env_params, agent, cfg, q_init=q_init)
     ref = train_reference(tables, env_params, agent, episodes=40, record_every=10,
@@ -162,41 +167,42 @@ def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, toy):
 
 def test_numpy_reference_with_its_own_generator_learns_the_chain(toy):
     tables = toy.chain_level(5)
-    env_params = E.EnvParams(goal=0.5, max_steps=20)
-    agent = QL.AgentParams(eps_start=1.0, eps_end=1.0)
+    env_params = env_params_of(0.5, 20)
+    agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
     ref = train_reference(tables, env_params, agent, episodes=600, record_every=300, seed=0)
     non_goal = ~np.asarray(tables.goal)
     np.testing.assert_allclose(ref.q[-1][non_goal], optimal_q(tables, env_params, 0.9)[non_goal],
                                atol=1e-5)
 
 
-def test_non_finite_q_is_flagged_and_train_level_raises(toy):
+def test_non_finite_q_is_flagged_and_train_level_raises(toy, paper_agent):
     tables = toy.chain_level(4)
     q_init = np.zeros((4, 2), np.float32)
     q_init[0, 0] = np.nan
-    cfg = QL.LearnerConfig(num_envs=2, episodes=10, record_every=10)
-    state = QL.init_learner([0], tables, E.EnvParams(max_steps=10), cfg, q_init)
-    _, out = QL.train_chunks(state, tables, E.EnvParams(max_steps=10), QL.AgentParams(), cfg, 1)
+    cfg = QL.LearnerConfig(num_envs=2, episodes=10, record_every=10, q_dtype="float32")
+    state = QL.init_learner([0], tables, env_params_of(0.5, 10), cfg, q_init)
+    _, out = QL.train_chunks(state, tables, env_params_of(0.5, 10), paper_agent, cfg, 1)
     assert not bool(out.stats.finite[0, 0])
     with pytest.raises(FloatingPointError):
-        T.train_level([0], tables, E.EnvParams(max_steps=10), QL.AgentParams(), cfg, q_init=q_init)
+        T.train_level([0], tables, env_params_of(0.5, 10), paper_agent, cfg, q_init=q_init)
 
 
-def test_train_chunks_compiles_once_per_level_shape(toy):
+def test_train_chunks_compiles_once_per_level_shape(toy, paper_agent):
     tables, _ = toy.box_level(4, 5, goal_row=2, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=3, episodes=20, record_every=10)
-    env_params = E.EnvParams(goal=0.5, max_steps=10)
+    cfg = QL.LearnerConfig(num_envs=3, episodes=20, record_every=10, q_dtype="float32")
+    env_params = env_params_of(0.5, 10)
     state = QL.init_learner([0, 1], tables, env_params, cfg)
-    state, _ = QL.train_chunks(state, tables, env_params, QL.AgentParams(), cfg, 1)
+    state, _ = QL.train_chunks(state, tables, env_params, paper_agent, cfg, 1)
     before = QL.train_chunks._cache_size()
     # Same shapes, other contents and parameters.
     other, _ = toy.box_level(4, 5, goal_row=3, goal_value=0.5)
-    QL.train_chunks(state, other, env_params._replace(goal=0.7), QL.AgentParams(gamma=0.8), cfg, 1)
+    QL.train_chunks(state, other, env_params._replace(goal=0.7), paper_agent._replace(gamma=0.8),
+                    cfg, 1)
     assert QL.train_chunks._cache_size() == before
 
 
-def test_epsilon_anneals_linearly_over_the_level_episodes():
-    params = QL.AgentParams()
+def test_epsilon_anneals_linearly_over_the_level_episodes(paper_agent):
+    params = paper_agent
     eps = [float(QL.epsilon_at(params, jnp.int32(e), 5000)) for e in (0, 2500, 5000, 9000)]
     np.testing.assert_allclose(eps, [1.0, 0.525, 0.05, 0.05], rtol=1e-6)
     assert float(QL.learning_rate_at(params, jnp.int32(4000), 5000)) == 0.5
@@ -212,21 +218,22 @@ def test_init_from_coarser_gathers_nearest_coarse_rows():
 
 def test_bad_settings_are_rejected_eagerly(toy):
     with pytest.raises(ConfigError, match="record_every"):
-        QL.LearnerConfig(episodes=5000, record_every=300)
+        QL.LearnerConfig(num_envs=1, episodes=5000, record_every=300, q_dtype="float32")
     with pytest.raises(ConfigError, match="num_envs"):
-        QL.LearnerConfig(num_envs=0)
+        QL.LearnerConfig(num_envs=0, episodes=200, record_every=200, q_dtype="float32")
     tables = toy.chain_level(4)
     with pytest.raises(ConfigError, match="q_init"):
-        QL.init_learner([0], tables, E.EnvParams(), QL.LearnerConfig(episodes=200),
-                        np.zeros((3, 2)))
+        QL.init_learner([0], tables, env_params_of(0.5, 10),
+                        QL.LearnerConfig(num_envs=1, episodes=200, record_every=200,
+                                         q_dtype="float32"), np.zeros((3, 2)))
 
 
-def test_padding_a_level_changes_no_learning_result(toy):
+def test_padding_a_level_changes_no_learning_result(toy, paper_agent):
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=4, episodes=40, record_every=20)
-    env_params = E.EnvParams(goal=0.5, max_steps=20)
-    plain = T.train_level([2], tables, env_params, QL.AgentParams(), cfg)
-    padded = T.train_level([2], E.pad_tables(tables, 50), env_params, QL.AgentParams(), cfg)
+    cfg = QL.LearnerConfig(num_envs=4, episodes=40, record_every=20, q_dtype="float32")
+    env_params = env_params_of(0.5, 20)
+    plain = T.train_level([2], tables, env_params, paper_agent, cfg)
+    padded = T.train_level([2], E.pad_tables(tables, 50), env_params, paper_agent, cfg)
     np.testing.assert_array_equal(padded.q[..., :30, :], plain.q)
     np.testing.assert_array_equal(padded.q[..., 30:, :], 0.0)
     np.testing.assert_array_equal(padded.stats.steps, plain.stats.steps)

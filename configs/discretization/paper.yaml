@@ -1,6 +1,6 @@
-# Table I: h^1 = 0.5 % on both axes, g_f = 0.2, M = 3 levels.
-h: [0.5, 0.5]
-g_f: 0.2
-M: 3
-rule: box
-bands: null
+# Table I of the paper (multires_q.config.DiscretizationConfig defaults).
+# h: [0.5, 0.5]                coarsest spacing h^1 per axis (% chord)
+# g_f: 0.2                     refinement factor, h^(j+1) = g_f h^j
+# M: 3                         number of levels
+# rule: box                    next region: bounding box of the pseudo-goals +- one step (box), or the band around them (band)
+# bands: null                  null = delta^j = goal.band g_f^(j-1) (0.05, 0.01, 0.002); or one +-band per level

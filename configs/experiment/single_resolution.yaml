@@ -2,5 +2,3 @@
 # The single-resolution baseline alone: finest spacing over the whole domain, same episode budget.
 name: single_resolution
 multiresolution: false
-baseline:
-  enabled: true

@@ -5,15 +5,12 @@ discretization:
   h: [1.0, 0.5]
   g_f: 0.5
   M: 2
-goal:
-  band: 0.05
 agent:
   episodes_per_level: 200
   record_every: 100
 evaluation:
   runs: 100
 baseline:
-  enabled: true
   episodes: 200
 num_seeds: 2
 num_envs: 8
