@@ -28,12 +28,17 @@ def test_thickness_is_measured_perpendicular_to_the_camber_line():
     lower, upper = nodes[:101][::-1], nodes[100:]
     mid = 0.5 * (lower + upper)  # on the camber line at the same x
     x = mid[:, 0]
-    yc = np.where(
-        x < p,
-        m / 100 / p**2 * (2 * p * x - x**2),
-        m / 100 / (1 - p) ** 2 * (1 - 2 * p + 2 * p * x - x**2),
-    )
+    # The NACA camber line as two parabolas with their vertex at the maximum camber (p, m) =
+    # (0.4, 0.04), through (0, 0) ahead of it and (1, 0) behind it.
+    yc = np.where(x < p, 0.04 * (1 - ((x - 0.4) / 0.4) ** 2), 0.04 * (1 - ((x - 0.4) / 0.6) ** 2))
     np.testing.assert_allclose(mid[:, 1], yc, atol=1e-14)
+    # By hand: y_c(0.2) = 0.04 (1 - 1/4) = 0.03 and y_c(0.7) = 0.04 (1 - 1/4) = 0.03; the highest
+    # station is the one nearest x = 0.4, within 0.016 of it where the slope is 0, so y_c ~ 0.04.
+    np.testing.assert_allclose(
+        np.interp([0.0, 0.2, 0.7, 1.0], x, mid[:, 1]), [0, 0.03, 0.03, 0], atol=2e-5
+    )
+    assert np.max(mid[:, 1]) == pytest.approx(0.04, abs=1e-4)
+    assert abs(x[np.argmax(mid[:, 1])] - 0.4) < 0.016
     half = 0.5 * np.linalg.norm(upper - lower, axis=1)
     assert np.max(half) == pytest.approx(0.5 * t / 100, rel=2e-3)
 

@@ -17,9 +17,13 @@ def test_second_call_is_a_hit_with_identical_numbers(tmp_path):
     second = cache.cached_lift_table_info(POINTS, cache_dir=tmp_path, **SETTINGS)
     assert not first.hit and second.hit and first.path == second.path
     np.testing.assert_array_equal(first.cl, second.cl)
-    np.testing.assert_array_equal(first.cl, panel.lift_table(POINTS, **SETTINGS))
+    # The numbers are the solver's, point by point in order: one direct solve per airfoil at its
+    # own angle (no chunks, workers or cos/sin decomposition as in lift_table).
+    direct = [float(panel.solve_airfoil(*p, n_panels=32).cl) for p in POINTS]
+    np.testing.assert_allclose(second.cl, direct, rtol=1e-12, atol=1e-12)
     plain = cache.cached_lift_table(POINTS, cache_dir=tmp_path, **SETTINGS)
-    assert isinstance(plain, np.ndarray) and plain.shape == (3,)
+    assert isinstance(plain, np.ndarray)
+    np.testing.assert_array_equal(plain, second.cl)
     assert not [f for f in os.listdir(tmp_path) if f.startswith(".tmp")]  # atomic write cleaned up
 
 

@@ -59,12 +59,12 @@ def test_reset_draws_every_start_vertex_and_nothing_else():
 def test_step_reward_is_eq13_and_reaching_a_pseudo_goal_terminates_with_success():
     env = E.make_env(line_level())
     new, tr = env.step(jax.random.key(1), state(2), 0, PARAMS)
-    assert float(tr.reward) == pytest.approx(abs(0.3 - 0.2) - abs(0.3 - 0.3))
+    assert float(tr.reward) == pytest.approx(0.1)  # |0.3 - 0.2| - |0.3 - 0.3| = 0.1 - 0
     assert bool(tr.terminated) and bool(tr.success) and not bool(tr.truncated)
     assert int(tr.next_obs) == 3  # the true next state, for learning
     assert int(new.vertex) in (0, 1, 2) and int(new.t) == 0  # the auto-reset carry
     _, away = env.step(jax.random.key(1), state(1), 1, PARAMS)
-    assert float(away.reward) == pytest.approx(abs(0.3 - 0.1) - abs(0.3 - 0.0))
+    assert float(away.reward) == pytest.approx(-0.1)  # |0.3 - 0.1| - |0.3 - 0.0| = 0.2 - 0.3
     assert not bool(away.terminated)
 
 

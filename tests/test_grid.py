@@ -22,10 +22,11 @@ PAPER_LOWER, PAPER_UPPER = (10.0, 0.0), (18.0, 5.0)
 
 
 @st.composite
-def grids(draw, max_ndim=4, max_steps=6):
-    """Random N-D grids with float spacings that are not exact in binary."""
+def grids_and_steps(draw, max_ndim=4, max_steps=6):
+    """Random N-D grids with float spacings that are not exact in binary, and the steps n_i
+    each axis was drawn with (upper_i = lower_i + n_i h_i), known without asking the grid."""
     ndim = draw(st.integers(1, max_ndim))
-    lower, upper, h = [], [], []
+    lower, upper, h, steps = [], [], [], []
     for _ in range(ndim):
         lo = draw(st.integers(-20, 20)) * 0.1
         hh = draw(st.sampled_from([0.5, 0.1, 0.02, 0.3, 0.045, 1.0 / 3.0]))
@@ -33,7 +34,13 @@ def grids(draw, max_ndim=4, max_steps=6):
         lower.append(lo)
         upper.append(lo + n * hh)
         h.append(hh)
-    return GridLevel(tuple(lower), tuple(upper), tuple(h))
+        steps.append(n)
+    return GridLevel(tuple(lower), tuple(upper), tuple(h)), tuple(steps)
+
+
+def grids(**kwargs):
+    """Random N-D grids with float spacings that are not exact in binary."""
+    return grids_and_steps(**kwargs).map(lambda grid_and_steps: grid_and_steps[0])
 
 
 # ---- sizes --------------------------------------------------------------------------------------
@@ -72,10 +79,17 @@ def test_single_resolution_count_floors_when_spacing_does_not_divide():
 
 # ---- index <-> coordinates ----------------------------------------------------------------------
 @FAST
-@given(grids(), st.data())
-def test_flat_multi_coords_round_trip(g, data):
+@given(grids_and_steps(), st.data())
+def test_flat_multi_coords_round_trip(grid_and_steps, data):
+    g, n = grid_and_steps
+    assert g.steps == n and g.n_vertices == math.prod(k + 1 for k in n)
     flat = np.array(data.draw(st.lists(st.integers(0, g.n_vertices - 1), min_size=1, max_size=20)))
-    multi = g.multi_index(flat)
+    # C order by hand, from the drawn steps: the last axis varies fastest, so axis i's index is
+    # (flat // prod_{j > i} (n_j + 1)) % (n_i + 1).
+    multi = np.stack(
+        [(flat // math.prod(k + 1 for k in n[i + 1 :])) % (n[i] + 1) for i in range(len(n))], -1
+    )
+    assert np.array_equal(g.multi_index(flat), multi)
     assert np.array_equal(g.flat_index(multi), flat)
     x = g.coords(flat)
     np.testing.assert_allclose(x, np.array(g.lower) + multi * np.array(g.h), atol=1e-12)
@@ -89,11 +103,10 @@ def test_nearest_snap_recovers_the_vertex_from_a_perturbed_point(g, data):
     flat = data.draw(st.integers(0, g.n_vertices - 1))
     frac = np.array(data.draw(st.lists(st.floats(-0.49, 0.49), min_size=g.ndim, max_size=g.ndim)))
     x = g.coords(flat) + frac * np.array(g.h)
-    inside = g.contains(x)
-    if inside:
-        assert g.index(x) == flat
-    else:  # clipped onto the box: still the nearest box vertex
-        assert g.index(x) == g.index(np.clip(x, g.lower, g.upper))
+    # Less than half a spacing from the vertex on every axis: that vertex is the nearest one. A
+    # point pushed off the box lies beyond a face the vertex is on, so clipping onto the box also
+    # lands nearest that vertex.
+    assert g.index(x) == flat
 
 
 def test_index_is_vectorised_over_leading_axes():
@@ -119,10 +132,18 @@ def test_out_of_range_flat_index_raises():
 # ---- neighbours (Eq. 12) ------------------------------------------------------------------------
 def test_actions_are_plus_and_minus_one_step_per_axis():
     g = GridLevel((0, 0, 0), (1, 2, 3), (0.5, 0.25, 1.0))
-    a = g.actions()
-    assert a.shape == (6, 3)
-    np.testing.assert_array_equal(np.diag(a[0::2]), [0.5, 0.25, 1.0])
-    np.testing.assert_array_equal(a[1::2], -a[0::2])
+    # Row 2i is +h_i e_i, row 2i+1 is -h_i e_i (Eq. 12), with h = (0.5, 0.25, 1.0).
+    np.testing.assert_array_equal(
+        g.actions(),
+        [
+            [0.5, 0.0, 0.0],
+            [-0.5, 0.0, 0.0],
+            [0.0, 0.25, 0.0],
+            [0.0, -0.25, 0.0],
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, -1.0],
+        ],
+    )
 
 
 @FAST
@@ -153,7 +174,22 @@ def test_neighbours_land_on_the_grid_and_code_leaving_exactly(g, data):
 def test_region_mask_is_an_alias_of_region():
     g = GridLevel((0.0, 0.0), (1.0, 1.0), 0.5)
     region = np.arange(9) % 2 == 0
-    assert np.array_equal(g.neighbors(region_mask=region), g.neighbors(region))
+    # The 3 x 3 grid, flat index 3 k0 + k1, region = the even indices 0, 2, 4, 6, 8. Columns:
+    # +k0 (index + 3), -k0 (index - 3), +k1 (index + 1), -k1 (index - 1); a target off the box is
+    # -2 (no domain given: the box is the domain), an odd target -1, an even one its index.
+    by_hand = [
+        [-1, -2, -1, -2],  # 0 = (0, 0): 3 odd, off, 1 odd, off
+        [4, -2, 2, 0],  # 1 = (0, 1)
+        [-1, -2, -2, -1],  # 2 = (0, 2): 5 odd, off, off, 1 odd
+        [6, 0, 4, -2],  # 3 = (1, 0)
+        [-1, -1, -1, -1],  # 4 = (1, 1): its four neighbours 7, 1, 5, 3 are all odd
+        [8, 2, -2, 4],  # 5 = (1, 2)
+        [-2, -1, -1, -2],  # 6 = (2, 0)
+        [-2, 4, 8, 6],  # 7 = (2, 1)
+        [-2, -1, -2, -1],  # 8 = (2, 2)
+    ]
+    np.testing.assert_array_equal(g.neighbors(region_mask=region), by_hand)
+    np.testing.assert_array_equal(g.neighbors(region), by_hand)
     with pytest.raises(ConfigError, match="not both"):
         g.neighbors(region, region_mask=region)
 
@@ -257,7 +293,8 @@ def test_grid_method_validation_names_the_argument(call, pattern):
 
 
 def test_spacing_not_exact_in_binary_still_divides():
-    for h in (0.1, 0.02, 0.5 * 0.2**2, 0.004, 1 / 3):
+    # 2 / h by hand: 20, 100, 100, 500 and 6 spacings.
+    for h, steps in ((0.1, 20), (0.02, 100), (0.5 * 0.2**2, 100), (0.004, 500), (1 / 3, 6)):
         g = GridLevel((0.0,), (2.0,), h)
-        assert g.steps == (round(2.0 / h),)
+        assert g.steps == (steps,)
         assert math.isclose(g.axis_coords(0)[-1], 2.0, abs_tol=0.0)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 import pytest
@@ -15,9 +14,11 @@ def test_write_json_round_trips_and_leaves_no_temporary(tmp_path):
     write_json(tmp_path / "s.json", {"a": np.float32(0.5), "b": np.arange(3)})
     assert json.loads((tmp_path / "s.json").read_text()) == {"a": 0.5, "b": [0, 1, 2]}
     assert [p.name for p in tmp_path.iterdir()] == ["s.json"]
-    umask = os.umask(0)
-    os.umask(umask)
-    assert (tmp_path / "s.json").stat().st_mode & 0o777 == 0o666 & ~umask
+    # The permissions of a file written the ordinary way, by the OS, with this process's umask
+    # (mkstemp alone would leave 0o600).
+    (tmp_path / "ordinary.json").write_text("{}")
+    ordinary = (tmp_path / "ordinary.json").stat().st_mode & 0o777
+    assert (tmp_path / "s.json").stat().st_mode & 0o777 == ordinary
 
 
 def test_a_failed_write_keeps_the_previous_file_intact(tmp_path):
@@ -39,7 +40,6 @@ def test_save_npz_is_readable(tmp_path, compress):
         np.testing.assert_array_equal(d["q"], q)
     size = (tmp_path / "q.npz").stat().st_size
     assert (size < q.nbytes) == compress  # zeros compress; the default stores them as they are
-
 
 
 def test_remove_temporaries_deletes_only_what_atomic_path_leaves(tmp_path):
