@@ -53,13 +53,19 @@ def test_sweep_file_composes_into_a_multirun_over_g_f_and_M():
     assert params["discretization.M"] == "2,3,4"
 
 
-@pytest.mark.parametrize("override", ["discretization.g_f=0.25", "discretization.M=4",
-                                      "goal.value=0.3", "goal.band=0.1",
-                                      "agent.episodes_per_level=1000", "seed=3", "num_seeds=2",
-                                      "num_envs=64", "discretization.h=[1.0,0.5]",
-                                      "experiment=smoke"])
-def test_documented_override_names_exist(override):
-    config_mod.from_dictconfig(_compose([override]))
+@pytest.mark.parametrize(("override", "setting", "value"), [
+    ("discretization.g_f=0.25", "discretization.g_f", 0.25),
+    ("discretization.M=4", "discretization.M", 4), ("goal.value=0.3", "goal.value", 0.3),
+    ("goal.band=0.1", "goal.band", 0.1),
+    ("agent.episodes_per_level=1000", "agent.episodes_per_level", 1000), ("seed=3", "seed", 3),
+    ("num_seeds=2", "num_seeds", 2), ("num_envs=64", "num_envs", 64),
+    ("discretization.h=[1.0,0.5]", "discretization.h", [1.0, 0.5]),
+    ("experiment=smoke", "name", "smoke")])
+def test_documented_override_names_exist_and_take_effect(override, setting, value):
+    cfg, default = (config_mod.from_dictconfig(_compose(o)) for o in ([override], []))
+    for part in setting.split("."):
+        cfg, default = getattr(cfg, part), getattr(default, part)
+    assert cfg == value != default
 
 
 @pytest.mark.parametrize("override", ["agent.episodes=10", "discretization.gf=0.2", "nmu_seeds=3"])

@@ -34,7 +34,7 @@ def test_there_are_the_three_documented_notebooks():
 def test_notebook_is_stored_clean_with_a_parameters_cell_first(path):
     nb = nbformat.read(path, as_version=4)
     nbformat.validate(nb)
-    assert nb.nbformat == 4
+    assert json.loads(path.read_text())["nbformat"] == 4  # as stored, not as converted
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert all(c.outputs == [] and c.execution_count is None for c in code), "strip outputs"
     first = code[0]
@@ -60,7 +60,8 @@ def test_notebook_executes_at_the_small_size(path, cache_dir, monkeypatch, tmp_p
                             resources={"metadata": {"path": str(NOTEBOOKS)}})
     client.execute()
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
-    assert not [o for o in outputs if o.output_type == "error"]
+    assert not [o for o in outputs if o.output_type == "stream" and o.name == "stderr"
+                and "Error" in o.text]
     images = [o for o in outputs if "image/png" in o.get("data", {})]
     assert images, "a notebook that shows no figure"
     text = json.dumps(outputs)

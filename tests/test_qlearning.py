@@ -108,13 +108,18 @@ def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs, pap
 def test_episode_count_is_exact_with_episodes_of_random_length(num_envs, toy, paper_agent):
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
     cfg = QL.LearnerConfig(num_envs=num_envs, episodes=150, record_every=50, q_dtype="float32")
-    out = T.train_level([3], tables, env_params_of(0.5, 40), paper_agent, cfg,
-                        per_call=2)
-    state = out.state
+    env_params = env_params_of(0.5, 40)
+    out = T.train_level([3], tables, env_params, paper_agent, cfg, per_call=2)
     np.testing.assert_array_equal(out.stats.episodes[0], [50, 100, 150])
-    assert int(state.episodes[0]) == 150
-    assert int(state.env_steps[0]) == int(out.stats.steps.sum())
+    assert int(out.state.episodes[0]) == 150
     assert out.q.shape == (1, 3, 42, 4)
+    # Every episode takes 1 to max_steps steps, so a chunk of 50 takes 50 to 50 x 40.
+    assert np.all((50 <= out.stats.steps[0]) & (out.stats.steps[0] <= 50 * 40))
+    if num_envs == 1:  # an independent count: the NumPy loop replays the same episodes
+        ref = train_reference(tables, env_params, paper_agent, episodes=150, record_every=50,
+                              key=jax.random.key(3))
+        np.testing.assert_array_equal(out.stats.steps[0], ref.steps)
+        assert int(out.state.env_steps[0]) == ref.env_steps
 
 
 @pytest.fixture(scope="module")

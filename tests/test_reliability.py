@@ -23,12 +23,12 @@ RESULT_KEYS = ("levels", "composite_success", "multiresolution", "single_resolut
                "config", "goal", "config_fingerprint")
 
 
-def _cmd(run_dir, cache_dir, *extra):
-    return [*RUN, *SIZE, f"hydra.run.dir={run_dir}", f"panel.cache_dir={cache_dir}", *extra]
+def _cmd(run_dir, panel_cache, *extra):
+    return [*RUN, *SIZE, f"hydra.run.dir={run_dir}", f"panel.cache_dir={panel_cache}", *extra]
 
 
-def _run(run_dir, cache_dir, *extra):
-    proc = subprocess.run(_cmd(run_dir, cache_dir, *extra), cwd=ROOT, capture_output=True,
+def _run(run_dir, panel_cache, *extra):
+    proc = subprocess.run(_cmd(run_dir, panel_cache, *extra), cwd=ROOT, capture_output=True,
                           text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads((run_dir / "summary.json").read_text())
@@ -44,20 +44,15 @@ def _arrays(run_dir: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
-
-
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory, cache_dir):
+def reference(tmp_path_factory, panel_cache):
     run_dir = tmp_path_factory.mktemp("reference") / "run"
-    return run_dir, _run(run_dir, cache_dir)
+    return run_dir, _run(run_dir, panel_cache)
 
 
-def test_same_config_and_seed_give_bit_identical_numbers_and_q_tables(reference, cache_dir,
+def test_same_config_and_seed_give_bit_identical_numbers_and_q_tables(reference, panel_cache,
                                                                       tmp_path):
     ref_dir, ref = reference
-    again = _run(tmp_path / "again", cache_dir)
+    again = _run(tmp_path / "again", panel_cache)
     assert _results(again) == _results(ref)
     a, b = _arrays(ref_dir), _arrays(tmp_path / "again")
     assert a.keys() == b.keys()
@@ -65,12 +60,12 @@ def test_same_config_and_seed_give_bit_identical_numbers_and_q_tables(reference,
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
-def test_baseline_beside_or_after_the_levels_gives_the_same_numbers(reference, cache_dir,
+def test_baseline_beside_or_after_the_levels_gives_the_same_numbers(reference, panel_cache,
                                                                       tmp_path):
     """`baseline.concurrent` only changes the schedule: numbers, tables and fingerprint agree."""
     ref_dir, ref = reference
     assert ref["config"]["baseline"]["concurrent"] is True and ref["single_resolution"]["trained"]
-    seq = _run(tmp_path / "sequential", cache_dir, "baseline.concurrent=false")
+    seq = _run(tmp_path / "sequential", panel_cache, "baseline.concurrent=false")
     assert _results(seq) == {**_results(ref), "config": seq["config"]}
     assert {**seq["config"], "baseline": ref["config"]["baseline"]} == ref["config"]
     a, b = _arrays(ref_dir), _arrays(tmp_path / "sequential")
@@ -78,18 +73,18 @@ def test_baseline_beside_or_after_the_levels_gives_the_same_numbers(reference, c
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
-def test_another_seed_gives_other_numbers(reference, cache_dir, tmp_path):
+def test_another_seed_gives_other_numbers(reference, panel_cache, tmp_path):
     _, ref = reference
-    other = _run(tmp_path / "other", cache_dir, "seed=7")
+    other = _run(tmp_path / "other", panel_cache, "seed=7")
     assert other["levels"][0]["success_curve"] != ref["levels"][0]["success_curve"] or \
         other["composite_success"] != ref["composite_success"]
 
 
 @pytest.mark.slow
-def test_a_run_killed_after_level_1_resumes_bit_identically(reference, cache_dir, tmp_path):
+def test_a_run_killed_after_level_1_resumes_bit_identically(reference, panel_cache, tmp_path):
     ref_dir, ref = reference
     run_dir = tmp_path / "killed"
-    proc = subprocess.Popen(_cmd(run_dir, cache_dir), cwd=ROOT, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen(_cmd(run_dir, panel_cache), cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     level1 = run_dir / "checkpoints" / "level_1.npz"
     deadline = time.monotonic() + 600
@@ -106,7 +101,7 @@ def test_a_run_killed_after_level_1_resumes_bit_identically(reference, cache_dir
         with np.load(path) as d:
             assert d.files, path
 
-    resumed = _run(run_dir, cache_dir)  # the same command in the same directory
+    resumed = _run(run_dir, panel_cache)  # the same command in the same directory
     assert not [p for p in run_dir.rglob(".*") if p.is_file() and ".hydra" not in p.parts]
     log = (run_dir / "run.log").read_text()
     assert "level 1: loaded from checkpoint" in log
@@ -118,14 +113,14 @@ def test_a_run_killed_after_level_1_resumes_bit_identically(reference, cache_dir
 
 
 def test_resume_option_continues_a_directory_and_refuses_a_different_config(reference,
-                                                                            cache_dir):
+                                                                            panel_cache):
     ref_dir, ref = reference
-    proc = subprocess.run([*RUN, *SIZE, f"resume={ref_dir}", f"panel.cache_dir={cache_dir}"],
+    proc = subprocess.run([*RUN, *SIZE, f"resume={ref_dir}", f"panel.cache_dir={panel_cache}"],
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0 and "skipping" in proc.stdout
     before = (ref_dir / "summary.json").read_bytes()
     proc = subprocess.run([*RUN, *SIZE, "seed=3", f"resume={ref_dir}",
-                           f"panel.cache_dir={cache_dir}"],
+                           f"panel.cache_dir={panel_cache}"],
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q: error:")]
@@ -157,9 +152,9 @@ BAD_INPUT = [
 @pytest.mark.slow
 @pytest.mark.parametrize(("override", "needle"), BAD_INPUT)
 def test_bad_input_gives_one_specific_line_before_any_work(override, needle, tmp_path,
-                                                           cache_dir):
+                                                           panel_cache):
     proc = subprocess.run([*RUN, "experiment=smoke", override, f"hydra.run.dir={tmp_path}",
-                           f"panel.cache_dir={cache_dir}"],
+                           f"panel.cache_dir={panel_cache}"],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q: error:")]

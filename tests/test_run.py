@@ -27,14 +27,9 @@ def run_main(run_dir: Path, *overrides: str, cache_dir: Path, check=True):
 
 
 @pytest.fixture(scope="module")
-def cache_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("panel_cache")
-
-
-@pytest.fixture(scope="module")
-def smoke_run(tmp_path_factory, cache_dir):
+def smoke_run(tmp_path_factory, panel_cache):
     run_dir = tmp_path_factory.mktemp("smoke") / "run"
-    run_main(run_dir, cache_dir=cache_dir)
+    run_main(run_dir, cache_dir=panel_cache)
     return run_dir
 
 
@@ -50,7 +45,6 @@ def test_summary_has_the_documented_keys_and_sane_values(smoke_run):
         for key in ("level", "spacing", "lower", "upper", "goal_band", "states",
                     "state_action_pairs", "pseudo_goals", "success_curve", "episodes_to_98"):
             assert key in lvl
-        assert lvl["state_action_pairs"] == 4 * lvl["states"]
         assert 0 < lvl["pseudo_goals"] < lvl["states"]
         curve = np.asarray(lvl["success_curve"])
         assert curve.shape == (2, 4)  # 200 episodes recorded every 100
@@ -63,15 +57,21 @@ def test_summary_has_the_documented_keys_and_sane_values(smoke_run):
     assert [lvl["optimal_policy_success"] for lvl in s["levels"]] == opt["levels"]
     assert all(0.5 < x <= 1 for x in opt["levels"])
     assert opt["composite"]["lower"] <= opt["composite"]["mean"] <= opt["composite"]["upper"]
-    # level 2 lies inside level 1, with half the spacing (g_f = 0.5)
+    # By hand: level 1 is 9 x 11 vertices at h = (1, 0.5) over thickness 10-18, camber 0-5; its
+    # pseudo-goals are the row m = 1.5 (panel c_l 0.191-0.208; m = 1 and 2 give 0.127-0.139
+    # and 0.254-0.277, outside 0.2 +- 0.05), so level 2 is [10, 18] x [1, 2] at (0.5, 0.25).
+    assert [(lv["states"], lv["state_action_pairs"]) for lv in s["levels"]] == [(99, 396),
+                                                                              (85, 340)]
     l1, l2 = s["levels"]
-    assert l2["spacing"] == [0.5 * h for h in l1["spacing"]]
-    assert all(a >= b for a, b in zip(l2["lower"], l1["lower"], strict=True))
+    assert l1["spacing"] == [1.0, 0.5] and l2["spacing"] == [0.5, 0.25]
+    assert l2["lower"] == [10.0, 1.0] and l2["upper"] == [18.0, 2.0] and l1["pseudo_goals"] == 9
     c = s["composite_success"]
     assert 0 <= c["lower"] <= c["mean"] <= c["upper"] <= 1
     assert s["single_resolution"]["trained"] is True
     assert s["single_resolution"]["states"] == 17 * 21  # h = (0.5, 0.25) over 8 x 5
-    assert s["multiresolution"]["states"] <= l1["states"] + l2["states"]
+    # Eq. 8: 99 + 85 - 27 (the 9 x 3 level-1 vertices inside box 2) = 157 states.
+    assert s["multiresolution"]["states"] == s["multiresolution"]["states_eq8"] == 157
+    assert s["multiresolution"]["state_action_pairs"] == 628
     t = s["timings_s"]
     assert t["total"] >= t["learning"] > 0 and t["evaluation"] > 0
 
@@ -87,17 +87,37 @@ def test_figures_tables_and_q_tables_are_written(smoke_run):
         assert q["level1_snapshots"].shape == (2, 2, 99, 4)
         assert np.isfinite(q["level1_q"]).all()
         assert json.loads(str(q["config_json"]))["seed"] == 0
-    assert "8,881" in (smoke_run / "table4.md").read_text()
+    rows = table_rows(smoke_run / "table4.md")
+    assert rows["level 1 (h = 1, 0.5)"] == (9 * 11, 4 * 9 * 11)  # 99, 396
+    assert rows["level 2 (h = 0.5, 0.25)"] == (17 * 5, 4 * 17 * 5)  # 85, 340
+    assert rows["Multiresolution (this run)"] == (99 + 85 - 27, 4 * 157)  # Eq. 8: 157, 628
+    assert rows["Single-resolution (this run)"] == (17 * 21, 4 * 17 * 21)  # Eq. 10: 357, 1428
+    assert rows["Multiresolution (paper)"] == (8881, 35524)  # the paper's Table IV
+    assert rows["Single-resolution (paper)"] == (100651, 402604)
+    csv = (smoke_run / "table4.csv").read_text().splitlines()
+    assert csv[0] == "row,states,state_action_pairs" and len(csv) == 1 + len(rows)
+    for line, (name, (states, pairs)) in zip(csv[1:], rows.items(), strict=True):
+        assert line == f'"{name}",{states},{pairs}'
 
 
-def test_a_complete_job_is_skipped_when_run_again(smoke_run, cache_dir):
-    proc = run_main(smoke_run, cache_dir=cache_dir)
+def table_rows(path):
+    """{row name: (states, state-action pairs)} of a Table IV Markdown file."""
+    rows = {}
+    for line in path.read_text().splitlines()[2:]:
+        name, states, pairs = (cell.strip() for cell in line.strip().strip("|").split("|"))
+        rows[name] = (int(states.replace(",", "")), int(pairs.replace(",", "")))
+    return rows
+
+
+def test_a_complete_job_is_skipped_when_run_again(smoke_run, panel_cache):
+    proc = run_main(smoke_run, cache_dir=panel_cache)
     assert "skipping" in proc.stdout
 
 
-def test_bad_input_gives_one_line_error_and_keeps_the_run_directory(smoke_run, cache_dir):
+def test_bad_input_gives_one_line_error_and_keeps_the_run_directory(smoke_run, panel_cache):
     before = (smoke_run / "summary.json").read_bytes()
-    proc = run_main(smoke_run, "discretization.g_f=1.5", cache_dir=cache_dir, check=False)
+    proc = run_main(smoke_run, "discretization.g_f=1.5", cache_dir=panel_cache,
+                    check=False)
     assert proc.returncode != 0
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q: error:")]
     assert len(lines) == 1 and "discretization.g_f" in lines[0] and "1.5" in lines[0]

@@ -140,11 +140,18 @@ def test_multirun_gives_each_job_its_own_directory_and_complete_summary(sweep):
     for g_f, (path, data) in jobs.items():
         assert data["complete"] is True
         assert "discretization.g_f=" + str(g_f) in path.parent.name
-        assert data["config"]["discretization"]["g_f"] == g_f
-        assert len(data["levels"]) == 2
-        assert data["levels"][1]["spacing"] == [g_f * h for h in data["levels"][0]["spacing"]]
-        assert all(lvl["success_curve"] for lvl in data["levels"])
-        assert data["composite_success"] is not None
+        h2 = {0.5: [0.5, 0.25], 0.25: [0.25, 0.125]}[g_f]
+        assert [lvl["spacing"] for lvl in data["levels"]] == [[1.0, 0.5], h2]
+        # Level 2 is [10, 18] x [1, 2]: 17 x 5 = 85 vertices at g_f = 0.5, 33 x 9 = 297 at
+        # 0.25; Eq. 8 removes the 27 level-1 vertices inside it (99 + n2 - 27).
+        assert data["levels"][1]["states"] == {0.5: 85, 0.25: 297}[g_f]
+        assert data["multiresolution"]["states"] == {0.5: 157, 0.25: 369}[g_f]
+        # Eq. 10: (8/h1 + 1)(5/h2 + 1) = 17 x 21 and 33 x 41.
+        assert data["single_resolution"]["states"] == {0.5: 357, 0.25: 1353}[g_f]
+        for lvl in data["levels"]:
+            assert [row[0] for row in lvl["success_curve"]] == [100, 200]
+        c = data["composite_success"]
+        assert 0 <= c["lower"] <= c["mean"] <= c["upper"] <= 1
         for name in ("fig6_success.png", "fig7_value_policy.png", "q_tables.npz", "table4.md"):
             assert (path.parent / name).is_file(), name
     # A finer second level holds more states.
