@@ -16,18 +16,12 @@ from multires_q.env import EnvParams, LevelTables, make_env, make_tables  # noqa
 from multires_q.errors import ConfigError  # noqa: E402
 from multires_q.evaluate import success_rate  # noqa: E402
 from multires_q.grid import GridLevel, single_resolution_counts  # noqa: E402
-from multires_q.multires import (  # noqa: E402
-    Level,
-    build_hierarchy,
-    hierarchy_counts,
-    level_maps,
-    locate,
-    pseudo_goals,
-    refine,
-)
+from multires_q.maps import level_maps, locate  # noqa: E402
+from multires_q.multires import Level, build_hierarchy, hierarchy_counts, pseudo_goals  # noqa: E402
 from multires_q.panel import lift_coefficient, lift_table, solve_airfoil, solve_airfoils  # noqa: E402
 from multires_q.planning import optimal_q, value_and_policy  # noqa: E402
 from multires_q.qlearning import AgentParams, LearnerConfig, init_learner, train_chunks  # noqa: E402
+from multires_q.refine import refine  # noqa: E402
 from multires_q.stats import summarize_over_seeds  # noqa: E402
 from multires_q.training import train_level  # noqa: E402
 

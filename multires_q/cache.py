@@ -93,7 +93,7 @@ def cached_lift_table_info(points, *, cache_dir, **settings):
     """Like `cached_lift_table`, returning CachedTable(cl, hit, path)."""
     if cache_dir is None or not str(cache_dir):
         raise ConfigError(f"cache_dir must be a directory path, got {cache_dir!r}")
-    pts = panel._validate_points(points)
+    pts = panel.validate_points(points)
     key = cache_key(pts, **settings)
     os.makedirs(cache_dir, exist_ok=True)
     path = os.path.join(os.fspath(cache_dir), f"lift-{key[:32]}.npz")

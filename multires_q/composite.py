@@ -49,6 +49,48 @@ def _stack_q(qs: Sequence[jax.Array], size: int) -> jax.Array:
     return jnp.stack(padded, axis=-3)
 
 
+def _check_maps(levels, up, down) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """M-1 up maps and M-1 down maps (M each, as `maps.LevelMaps` holds them, are accepted)."""
+    num_levels = len(levels)
+    up = [np.asarray(u) for u in up][: num_levels - 1]
+    down = [np.asarray(d) for d in down][-(num_levels - 1):] if num_levels > 1 else []
+    if len(up) != num_levels - 1 or len(down) != num_levels - 1:
+        raise ConfigError(
+            f"up and down must hold M-1 = {num_levels - 1} (or M) maps, got {len(up)} and "
+            f"{len(down)}"
+        )
+    for j in range(num_levels - 1):
+        if np.shape(up[j]) != (levels[j].goal.shape[0],):
+            raise ConfigError(f"up[{j}] must have shape ({levels[j].goal.shape[0]},)")
+        at_goals = up[j][np.asarray(levels[j].goal)]
+        if at_goals.size and (at_goals.min() < 0 or at_goals.max() >= levels[j + 1].goal.shape[0]):
+            raise ConfigError(f"up[{j}] must map every level-{j} pseudo-goal into level {j + 1}")
+        if down[j].size and (down[j].min() < 0 or down[j].max() >= levels[j].goal.shape[0]):
+            raise ConfigError(f"down[{j}] (level {j + 1}) must map into level {j}")
+        if np.shape(down[j]) != (levels[j + 1].goal.shape[0],):
+            raise ConfigError(
+                f"down[{j}] (level {j + 1}) must have shape ({levels[j + 1].goal.shape[0]},)"
+            )
+    return up, down
+
+
+def stack_hierarchy(levels: Sequence[LevelTables], up, down) -> evaluate.Hierarchy:
+    """Pad the M levels to S_max vertices and stack them with their M-1 up and down maps."""
+    size = max(lv.goal.shape[0] for lv in levels)
+    zeros = np.zeros(size, np.int32)
+    return evaluate.Hierarchy(
+        neighbors=jnp.stack([
+            jnp.pad(lv.neighbors, [(0, size - lv.neighbors.shape[0]), (0, 0)],
+                    constant_values=LEAVES_DOMAIN)
+            for lv in levels
+        ]),
+        goal=jnp.stack([_pad_rows(lv.goal, size, False) for lv in levels]),
+        # -1 (unused) entries become 0: they are only gathered under a mask that drops them.
+        up=jnp.stack([_pad_rows(np.maximum(u, 0).astype(np.int32), size, 0) for u in up] + [zeros]),
+        down=jnp.stack([zeros] + [_pad_rows(d.astype(np.int32), size, 0) for d in down]),
+    )
+
+
 def composite_success(
     keys: jax.Array,
     levels: Sequence[LevelTables],
@@ -70,7 +112,7 @@ def composite_success(
       qs: M tables [..., S_j, A] with the same leading axes (e.g. [seeds]).
       up: M-1 arrays int32[S_j]: level-j vertex -> index of the same point on level j+1
         (only read at level-j pseudo-goals; other entries may be -1). M arrays (as in
-        `multires.LevelMaps`, last one unused) are accepted too.
+        `maps.LevelMaps`, last one unused) are accepted too.
       down: M-1 arrays int32[S_j] for j = 1..M-1: level-j vertex -> nearest level j-1 vertex.
         M arrays (first one unused) are accepted too.
       params: per-level `EnvParams` (the cap is the sum of their `max_steps`), or one
@@ -84,51 +126,20 @@ def composite_success(
     num_levels = len(levels)
     if num_levels < 1 or len(qs) != num_levels:
         raise ConfigError(f"need one q per level: {len(qs)} q tables for {num_levels} levels")
-    # Accept M maps each (multires.LevelMaps: up[M-1] and down[0] unused) or M-1 maps each.
-    up = [np.asarray(u) for u in up][: num_levels - 1]
-    down = [np.asarray(d) for d in down][-(num_levels - 1):] if num_levels > 1 else []
-    if len(up) != num_levels - 1 or len(down) != num_levels - 1:
-        raise ConfigError(
-            f"up and down must hold M-1 = {num_levels - 1} (or M) maps, got {len(up)} and "
-            f"{len(down)}"
-        )
     lead = jnp.shape(qs[0])[:-2]
     for j, (lv, q) in enumerate(zip(levels, qs, strict=True)):
         expected = (*lead, *lv.neighbors.shape)
         if tuple(jnp.shape(q)) != expected:
             raise ConfigError(f"qs[{j}] has shape {jnp.shape(q)}, expected {expected}")
-    for j in range(num_levels - 1):
-        if np.shape(up[j]) != (levels[j].goal.shape[0],):
-            raise ConfigError(f"up[{j}] must have shape ({levels[j].goal.shape[0]},)")
-        at_goals = up[j][np.asarray(levels[j].goal)]
-        if at_goals.size and (at_goals.min() < 0 or at_goals.max() >= levels[j + 1].goal.shape[0]):
-            raise ConfigError(f"up[{j}] must map every level-{j} pseudo-goal into level {j + 1}")
-        if down[j].size and (down[j].min() < 0 or down[j].max() >= levels[j].goal.shape[0]):
-            raise ConfigError(f"down[{j}] (level {j + 1}) must map into level {j}")
-        if np.shape(down[j]) != (levels[j + 1].goal.shape[0],):
-            raise ConfigError(
-                f"down[{j}] (level {j + 1}) must have shape ({levels[j + 1].goal.shape[0]},)"
-            )
+    up, down = _check_maps(levels, up, down)
     if isinstance(params, EnvParams):
         cap = int(params.max_steps)
     else:
         if len(params) != num_levels:
             raise ConfigError(f"params: {len(params)} EnvParams for {num_levels} levels")
         cap = int(sum(int(p.max_steps) for p in params))
-
-    size = max(lv.goal.shape[0] for lv in levels)
-    zeros = np.zeros(size, np.int32)
-    h = evaluate.Hierarchy(
-        neighbors=jnp.stack([
-            jnp.pad(lv.neighbors, [(0, size - lv.neighbors.shape[0]), (0, 0)],
-                    constant_values=LEAVES_DOMAIN)
-            for lv in levels
-        ]),
-        goal=jnp.stack([_pad_rows(lv.goal, size, False) for lv in levels]),
-        # -1 (unused) entries become 0: they are only gathered under a mask that drops them.
-        up=jnp.stack([_pad_rows(np.maximum(u, 0).astype(np.int32), size, 0) for u in up] + [zeros]),
-        down=jnp.stack([zeros] + [_pad_rows(d.astype(np.int32), size, 0) for d in down]),
-    )
+    h = stack_hierarchy(levels, up, down)
+    size = h.goal.shape[1]
     q = _stack_q(qs, size)
     rate, steps = evaluate.pool_rates(
         evaluate.per_snapshot_keys(keys, lead), q.reshape(-1, *q.shape[-3:]), h, levels[0],

@@ -216,7 +216,8 @@ def _validate_state(a: AirfoilConfig, d: DiscretizationConfig) -> None:
 
 def _validate_discretization(cfg: Config) -> None:
     """g_f, M, the region rule, the goal and its bands."""
-    from multires_q.multires import RULES, check_g_f, check_M
+    from multires_q.multires import check_g_f, check_M
+    from multires_q.refine import RULES
 
     d = cfg.discretization
     check_g_f(d.g_f, name="discretization.g_f")

@@ -98,7 +98,8 @@ def pool_rates(keys, q, h: Hierarchy, start0: jax.Array, cap, eps, runs: int, po
     Runs are independent (each has its own key), so instead of vmapping a while_loop over
     all B * runs runs (which would step every run until the longest finishes) a pool of
     `pool` slots steps the active runs and refills a slot from the queue when its run ends.
-    Results do not depend on `pool`.
+    Results do not depend on `pool`. (One function of about 60 lines: the loop body closes
+    over the run queue built here, its keys and start vertices.)
     """
     num_tables = keys.shape[0]
     total = num_tables * runs

@@ -42,7 +42,7 @@ class StateCounts(NamedTuple):
     state_actions: int
 
 
-def _float_tuple(name: str, value, ndim: int | None = None) -> tuple[float, ...]:
+def float_tuple(name: str, value, ndim: int | None = None) -> tuple[float, ...]:
     """Coerce a scalar or 1-D sequence to a tuple of finite floats (a scalar broadcasts to ndim)."""
     try:
         arr = np.asarray(value, dtype=np.float64)
@@ -92,9 +92,9 @@ class GridLevel:
     h: tuple[float, ...]
 
     def __post_init__(self):
-        lower = _float_tuple("lower", self.lower)
-        upper = _float_tuple("upper", self.upper, len(lower))
-        h = _float_tuple("h", self.h, len(lower))
+        lower = float_tuple("lower", self.lower)
+        upper = float_tuple("upper", self.upper, len(lower))
+        h = float_tuple("h", self.h, len(lower))
         for i, (lo, hi, step) in enumerate(zip(lower, upper, h, strict=True)):
             if not lo < hi:
                 raise ConfigError(f"lower[{i}]={lo!r} must be < upper[{i}]={hi!r}")
@@ -142,9 +142,9 @@ class GridLevel:
     # ---- index <-> coordinates ---------------------------------------------------------------
     def axis_coords(self, axis: int) -> np.ndarray:
         """Coordinates of the vertices along one axis, float64[n_axis + 1], both ends exact."""
-        return self._coords_from_multi(np.arange(self.shape[axis])[:, None], axes=(axis,))[:, 0]
+        return self.coords_from_multi(np.arange(self.shape[axis])[:, None], axes=(axis,))[:, 0]
 
-    def _coords_from_multi(
+    def coords_from_multi(
         self, multi: np.ndarray, axes: Sequence[int] | None = None
     ) -> np.ndarray:
         """lower + k h on the chosen axes, with k == n giving upper exactly."""
@@ -180,7 +180,7 @@ class GridLevel:
 
     def coords(self, flat_idx) -> np.ndarray:
         """Flat vertex index [...] -> coordinates float64[..., N]."""
-        return self._coords_from_multi(self.multi_index(flat_idx))
+        return self.coords_from_multi(self.multi_index(flat_idx))
 
     def vertices(self) -> np.ndarray:
         """All vertex coordinates, float64[S, N], flat C-order (axis 0 slowest)."""
@@ -236,7 +236,7 @@ class GridLevel:
         return a
 
     def neighbors(
-        self, region=None, domain_lower=None, domain_upper=None, *, region_mask=None
+        self, region=None, domain_lower=None, domain_upper=None
     ) -> np.ndarray:
         """Transition table int32[S, 2N]: the vertex one action away (Eq. 12).
 
@@ -251,22 +251,17 @@ class GridLevel:
           region: optional bool[S] mask of the vertices that belong to the level (None: all).
           domain_lower, domain_upper: the initial domain (None: this grid's own box, so every
             step off the box is -2); it must contain this grid's box.
-          region_mask: the same as ``region`` (the spelling in docs/architecture.md).
         """
-        if region_mask is not None:
-            if region is not None:
-                raise ConfigError("give region or region_mask, not both")
-            region = region_mask
         n = np.array(self.steps)
         dlo = np.array(
             self.lower
             if domain_lower is None
-            else _float_tuple("domain_lower", domain_lower, self.ndim)
+            else float_tuple("domain_lower", domain_lower, self.ndim)
         )
         dhi = np.array(
             self.upper
             if domain_upper is None
-            else _float_tuple("domain_upper", domain_upper, self.ndim)
+            else float_tuple("domain_upper", domain_upper, self.ndim)
         )
         h = np.array(self.h)
         if np.any(dlo > np.array(self.lower) + SNAP_TOL * h) or np.any(
@@ -288,7 +283,7 @@ class GridLevel:
         strides = np.array([math.prod(self.shape[i + 1 :]) for i in range(self.ndim)])
         out = np.empty((self.n_vertices, self.n_actions), dtype=np.int32)
         for i in range(self.ndim):
-            x_i = self._coords_from_multi(multi[:, i : i + 1], axes=(i,))[:, 0]
+            x_i = self.coords_from_multi(multi[:, i : i + 1], axes=(i,))[:, 0]
             for col, step in ((2 * i, 1), (2 * i + 1, -1)):
                 k = multi[:, i] + step
                 on_box = (k >= 0) & (k <= n[i])
@@ -310,9 +305,9 @@ def single_resolution_counts(lower, upper, h) -> StateCounts:
     does not divide a range (possible for non-integer 1/g_f) the lattice ``lower + k h`` inside the
     box is counted, i.e. ``floor(L/h) + 1`` points on that axis.
     """
-    lower = _float_tuple("lower", lower)
-    upper = _float_tuple("upper", upper, len(lower))
-    h = _float_tuple("h", h, len(lower))
+    lower = float_tuple("lower", lower)
+    upper = float_tuple("upper", upper, len(lower))
+    h = float_tuple("h", h, len(lower))
     per_axis = []
     for i, (lo, hi, hh) in enumerate(zip(lower, upper, h, strict=True)):
         if not lo < hi:

@@ -1,9 +1,9 @@
-"""Multiresolution state-space discretization: schedule, pseudo-goals, refinement (paper Sec. IV).
+"""Multiresolution state-space discretization: schedule, pseudo-goals, levels, counts (Sec. IV).
 
 Level j (1-based, the paper's j) has spacing h^j = h^1 g_f^(j-1) and goal band +-delta^j. Its
 pseudo-goals are the region vertices whose c_l lies in the band; the next level re-discretizes the
-area that surrounds and encompasses them at the finer spacing (see :func:`refine` for the two
-region rules). Pure NumPy, run on the host at level boundaries (shapes change per level).
+area that surrounds and encompasses them at the finer spacing (`multires_q.refine`, two region
+rules). Pure NumPy, run on the host at level boundaries (shapes change per level).
 
 Python lists of levels are 0-based: ``levels[0]`` is the paper's level j = 1.
 """
@@ -20,22 +20,19 @@ import numpy as np
 
 from multires_q.errors import ConfigError
 from multires_q.grid import (
-    LATTICE_RTOL,
-    SNAP_TOL,
     GridLevel,
     StateCounts,
-    _float_tuple,
     distinct_counts,
+    float_tuple,
     multiresolution_counts_formula,
     single_resolution_counts,
 )
+from multires_q.refine import RULES, refine
 
-RULES = ("box", "band")
 CL_SCOPES = ("box", "region")
 # Absolute slack on |c_l - goal| <= band, so that band edges such as 0.2 - 0.05 that are not exact
 # in binary still hold the vertices a reader would count in.
 BAND_ATOL = 1e-12
-_CHUNK = 1 << 22  # distance-matrix entries per chunk in nearest-in-region searches
 
 
 # ---- schedule -----------------------------------------------------------------------------------
@@ -86,7 +83,7 @@ def make_schedule(h1, g_f, M, bands=None, delta1: float = 0.05) -> Schedule:
     """
     g_f = check_g_f(g_f)
     M = check_M(M)
-    h1_arr = np.asarray(_float_tuple("h1", h1)) if np.ndim(h1) else None
+    h1_arr = np.asarray(float_tuple("h1", h1)) if np.ndim(h1) else None
     if h1_arr is None:
         h1_scalar = _check_positive("h1", h1)
         spacings = tuple(h1_scalar * g_f ** (j - 1) for j in range(1, M + 1))
@@ -131,165 +128,8 @@ def pseudo_goals(cl, goal: float, band: float, region=None) -> np.ndarray:
     return pg
 
 
-# ---- refinement ---------------------------------------------------------------------------------
-class Refinement(NamedTuple):
-    """The next level's grid and its region mask bool[S] (all True for the box rule)."""
-
-    grid: GridLevel
-    region: np.ndarray
-
-
-def _integral(x: float) -> bool:
-    """x is an integer to within LATTICE_RTOL (relative)."""
-    return abs(x - round(x)) <= LATTICE_RTOL * max(1.0, abs(x))
-
-
-def _fit_axis(
-    lo: float, hi: float, h_f: float, boxes: Sequence[tuple[float, float]]
-) -> tuple[float, float]:
-    """Whole fine steps covering [lo, hi], placed inside the first of boxes that holds them."""
-    ratio = (hi - lo) / h_f
-    if _integral(ratio):
-        return lo, hi
-    m = math.ceil(ratio)
-    length = m * h_f
-    for blo, bhi in boxes:
-        tol = SNAP_TOL * h_f
-        if lo + length <= bhi + tol:
-            return lo, lo + length  # extend upward
-        if bhi - length >= blo - tol:
-            return bhi - length, bhi  # shift back inside
-    # Not even the domain holds m fine steps: take the most that fit, as near [lo, hi] as possible.
-    dlo, dhi = boxes[-1]
-    m = math.floor((dhi - dlo) / h_f + LATTICE_RTOL)
-    length = m * h_f
-    start = min(max(lo, dlo), dhi - length)
-    return start, start + length
-
-
-def _axis_candidates(u: np.ndarray, n: int) -> np.ndarray:
-    """Coarse lattice indices k in [0, n] with |u - k| <= 1, int64[F, 3] padded with n + 1."""
-    k0 = np.ceil(u - 1.0 - SNAP_TOL)
-    cand = k0[:, None] + np.arange(3)
-    ok = (cand <= u[:, None] + 1.0 + SNAP_TOL) & (cand >= 0) & (cand <= n)
-    return np.where(ok, cand, n + 1).astype(np.int64)
-
-
-def _band_mask(coarse: GridLevel, pg: np.ndarray, fine: GridLevel) -> np.ndarray:
-    """bool[S_fine]: fine vertices within one coarse step (inf-norm) of some pseudo-goal.
-
-    Separable: ``exists p: |x - p|_inf <= h`` is an OR over a product of per-axis candidate sets,
-    so it is applied one axis at a time (at most 3 candidates per axis) instead of per stencil.
-    """
-    q = pg.reshape(coarse.shape)
-    for i in range(coarse.ndim):
-        u = (fine.axis_coords(i) - coarse.lower[i]) / coarse.h[i]
-        cand = _axis_candidates(u, coarse.steps[i])
-        pad_shape = list(q.shape)
-        pad_shape[i] = 1
-        padded = np.concatenate([q, np.zeros(pad_shape, dtype=bool)], axis=i)  # index n+1: False
-        q = np.take(padded, cand, axis=i).any(axis=i + 1)
-    return q.reshape(-1)
-
-
-def refine(
-    grid: GridLevel,
-    pseudo_goal_mask,
-    h_fine,
-    *,
-    rule: str = "box",
-    domain_lower=None,
-    domain_upper=None,
-) -> Refinement:
-    """The next level: a finer grid surrounding the pseudo-goals (paper Sec. IV, Fig. 4).
-
-    Box rule (``rule="box"``, default). Take the bounding box of level j's pseudo-goals, widen it
-    by one level-j step h^j_i on each side of every axis, and clip it to level j's box (which lies
-    inside the initial domain, so the levels nest). Its corners are level-j vertices. Level j+1 is
-    this box at spacing h^(j+1) = g_f h^j, and every one of its vertices is in the region. When
-    1/g_f is an integer, h^(j+1) divides the box, so the finer grid contains every level-j vertex
-    it overlaps (the duplicates Eq. 8 removes). When 1/g_f is not an integer, on each axis where
-    h^(j+1) does not divide the box length [lo, hi], the interval is made m = ceil((hi-lo)/h^(j+1))
-    fine steps long by the first placement that works, in this order:
-      1. keep lo (a level-j vertex) and extend hi upward, if that stays inside level j's box;
-      2. else end it on the upper face of level j's box, if it still fits in that box;
-      3. else keep lo and extend upward beyond level j's box, if it stays inside the domain;
-      4. else end it on the upper face of the domain, if it fits in the domain;
-      5. else (the domain itself is shorter than m fine steps) keep the largest whole number of
-         fine steps that fits in the domain, starting as close to lo as possible; pseudo-goals
-         may then fall outside the next box, but by less than one fine step.
-    With a non-integer 1/g_f the levels share only the vertices that happen to coincide, and the
-    duplicate count must come from enumeration, not from Eq. 8.
-
-    Band rule (``rule="band"``). The same grid as the box rule, but the region is a mask: the fine
-    vertices within one level-j step of some pseudo-goal p on every axis, |x_i - p_i| <= h^j_i,
-    i.e. inside the closed union of the boxes p +- h^j (the full 3^N neighbourhood of each
-    pseudo-goal, the 2^N level-j cells that touch it). The band follows the c_l = goal curve or
-    surface, so in 3-D and 4-D it grows like that surface's area instead of its bounding box's
-    volume; it is always a subset of the box rule's region on the same grid. The mask is nested
-    in the previous level's box but not necessarily in the previous level's mask.
-
-    Args:
-      grid: the current level's grid.
-      pseudo_goal_mask: bool[S] pseudo-goals of the current level (at least one).
-      h_fine: spacing of the next level (scalar or per axis), each < the current spacing.
-      rule: ``"box"`` or ``"band"``.
-      domain_lower, domain_upper: the initial domain (None: the current box), used only for the
-        non-integer 1/g_f fallback placement.
-    Returns:
-      Refinement(grid, region) with region bool[S_next].
-    """
-    if rule not in RULES:
-        raise ConfigError(f"rule={rule!r} must be one of {RULES}")
-    pg = np.asarray(pseudo_goal_mask)
-    if pg.shape != (grid.n_vertices,) or pg.dtype != bool:
-        raise ConfigError(
-            f"pseudo_goal_mask must be bool[{grid.n_vertices}], got {pg.dtype}{list(pg.shape)}"
-        )
-    if not pg.any():
-        raise ConfigError(
-            "pseudo_goal_mask holds no pseudo-goal; there is nothing to refine around"
-        )
-    h_f = _float_tuple("h_fine", h_fine, grid.ndim)
-    for i, (hc, hf) in enumerate(zip(grid.h, h_f, strict=True)):
-        if not 0 < hf < hc:
-            raise ConfigError(f"h_fine[{i}]={hf!r} must be in (0, h[{i}]={hc!r})")
-    dlo = (
-        grid.lower
-        if domain_lower is None
-        else _float_tuple("domain_lower", domain_lower, grid.ndim)
-    )
-    dhi = (
-        grid.upper
-        if domain_upper is None
-        else _float_tuple("domain_upper", domain_upper, grid.ndim)
-    )
-
-    multi = grid.multi_index(np.flatnonzero(pg))
-    a = np.maximum(multi.min(axis=0) - 1, 0)  # one current-level step outward, clipped to the box
-    b = np.minimum(multi.max(axis=0) + 1, np.array(grid.steps))
-    corner_lo = grid._coords_from_multi(a)
-    corner_hi = grid._coords_from_multi(b)
-    lower, upper = [], []
-    for i in range(grid.ndim):
-        lo, hi = _fit_axis(
-            float(corner_lo[i]),
-            float(corner_hi[i]),
-            h_f[i],
-            [(grid.lower[i], grid.upper[i]), (dlo[i], dhi[i])],
-        )
-        lower.append(lo)
-        upper.append(hi)
-    fine = GridLevel(tuple(lower), tuple(upper), h_f)
-    if rule == "box":
-        region = np.ones(fine.n_vertices, dtype=bool)
-    else:
-        region = _band_mask(grid, pg, fine)
-    return Refinement(fine, region)
-
-
 # ---- levels -------------------------------------------------------------------------------------
-def _readonly(a: np.ndarray) -> np.ndarray:
+def readonly(a: np.ndarray) -> np.ndarray:
     """A read-only copy, so a frozen Level cannot be changed through its arrays."""
     a = np.array(a)
     a.setflags(write=False)
@@ -323,7 +163,7 @@ class Level:
 
     def __post_init__(self):
         for name in ("region", "cl", "pseudo_goals"):
-            object.__setattr__(self, name, _readonly(getattr(self, name)))
+            object.__setattr__(self, name, readonly(getattr(self, name)))
 
     @property
     def n_states(self) -> int:
@@ -356,6 +196,18 @@ def _evaluate_cl(cl_fn: Callable, grid: GridLevel, where: np.ndarray | None) -> 
     cl = np.full(grid.n_vertices, np.nan)
     cl[where] = vals
     return cl
+
+
+def _empty_band_error(j: int, grid: GridLevel, cl, goal: float, band: float,
+                      setting: str) -> ConfigError:
+    """The error of a level whose goal band holds no vertex: the nearest c_l, and where."""
+    dist = np.abs(cl - goal)
+    k = int(np.nanargmin(dist))
+    return ConfigError(
+        f"level j={j}: the goal band |c_l - {goal!r}| <= {band:.6g} ({setting}) holds no "
+        f"vertex of the region; nearest c_l found is {cl[k]:.6g} (off by {dist[k]:.3g}) at "
+        f"{tuple(np.round(grid.coords(k), 12).tolist())}; widen the band or refine h1"
+    )
 
 
 def build_hierarchy(
@@ -418,18 +270,9 @@ def build_hierarchy(
         band = schedule.bands[j - 1]
         pg = pseudo_goals(cl, goal, band, region)
         if not pg.any():
-            setting = (
-                f"bands[{j - 1}]={band!r}"
-                if bands is not None
-                else f"delta1={delta1!r} (delta^{j}={band:.6g})"
-            )
-            dist = np.abs(cl - goal)
-            k = int(np.nanargmin(dist))
-            raise ConfigError(
-                f"level j={j}: the goal band |c_l - {goal!r}| <= {band:.6g} ({setting}) holds no "
-                f"vertex of the region; nearest c_l found is {cl[k]:.6g} (off by {dist[k]:.3g}) at "
-                f"{tuple(np.round(grid.coords(k), 12).tolist())}; widen the band or refine h1"
-            )
+            setting = f"bands[{j - 1}]={band!r}" if bands is not None else (
+                f"delta1={delta1!r} (delta^{j}={band:.6g})")
+            raise _empty_band_error(j, grid, cl, goal, band, setting)
         levels.append(Level(j, grid, region, cl, float(goal), band, pg, dlo, dhi))
         if j < M:
             grid, region = refine(
@@ -465,83 +308,3 @@ def single_resolution_counts_of(levels: Sequence[Level]) -> StateCounts:
     )
 
 
-# ---- cross-level maps -------------------------------------------------------------------------
-class LevelMaps(NamedTuple):
-    """Cross-level vertex maps, each a tuple of M arrays int32[S_j] (list index = level - 1).
-
-    up[j]: for each pseudo-goal of levels[j], the index in levels[j+1] of its nearest vertex there
-      (inside region j+1 by containment); -1 for other vertices; up[M-1] is all -1.
-    down[j]: for each vertex of levels[j], the index in levels[j-1] of the nearest vertex inside
-      region j-1; down[0] is all -1.
-    """
-
-    up: tuple[np.ndarray, ...]
-    down: tuple[np.ndarray, ...]
-
-
-def _nearest_in_region(grid: GridLevel, region: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """int64[K]: the region vertex nearest each point (Euclidean in lattice units of grid)."""
-    idx = grid.index(points, snap="nearest")
-    miss = ~region[idx]
-    if np.any(miss):
-        cand = np.flatnonzero(region)
-        cand_u = grid.lattice_coords(grid.coords(cand))
-        miss_pos = np.flatnonzero(miss)
-        miss_u = grid.lattice_coords(points[miss_pos])
-        step = max(1, _CHUNK // max(1, len(cand)))
-        for s in range(0, len(miss_pos), step):
-            d2 = ((miss_u[s : s + step, None, :] - cand_u[None, :, :]) ** 2).sum(-1)
-            idx[miss_pos[s : s + step]] = cand[np.argmin(d2, axis=1)]
-    return idx
-
-
-def level_maps(levels: Sequence[Level]) -> LevelMaps:
-    """Up (pseudo-goal -> finer level) and down (vertex -> coarser level) maps, composite agent."""
-    M = len(levels)
-    up, down = [], []
-    for j, lv in enumerate(levels):
-        u = np.full(lv.grid.n_vertices, -1, dtype=np.int32)
-        if j + 1 < M:
-            nxt = levels[j + 1]
-            pg = np.flatnonzero(lv.pseudo_goals)
-            u[pg] = _nearest_in_region(nxt.grid, nxt.region, lv.grid.coords(pg))
-        up.append(_readonly(u))
-        d = np.full(lv.grid.n_vertices, -1, dtype=np.int32)
-        if j > 0:
-            prv = levels[j - 1]
-            d[:] = _nearest_in_region(prv.grid, prv.region, lv.grid.vertices())
-        down.append(_readonly(d))
-    return LevelMaps(tuple(up), tuple(down))
-
-
-def covers(level: Level, points) -> np.ndarray:
-    """bool[K]: the point lies in the level's box and its nearest vertex is in the region."""
-    pts = np.asarray(points, dtype=np.float64)
-    inside = level.grid.contains(pts)
-    return inside & level.region[level.grid.index(pts, snap="nearest")]
-
-
-def locate(levels: Sequence[Level], points) -> tuple[np.ndarray, np.ndarray]:
-    """For each point, the finest level covering it and its nearest vertex there.
-
-    "Covering" is :func:`covers`; level 1 covers everything (points outside the domain snap onto
-    its nearest vertex). Used for value-function plots taken from the finest covering level.
-
-    Args:
-      levels: the hierarchy.
-      points: float[K, N].
-    Returns:
-      (level_idx int32[K], 0-based list index; vertex_idx int32[K] in that level's grid).
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != levels[0].grid.ndim:
-        raise ConfigError(f"points has shape {pts.shape}; expected [K, {levels[0].grid.ndim}]")
-    level_idx = np.zeros(len(pts), dtype=np.int32)
-    for j in range(1, len(levels)):
-        level_idx[covers(levels[j], pts)] = j
-    vertex_idx = np.empty(len(pts), dtype=np.int32)
-    for j, lv in enumerate(levels):
-        sel = level_idx == j
-        if np.any(sel):
-            vertex_idx[sel] = lv.grid.index(pts[sel], snap="nearest")
-    return level_idx, vertex_idx

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from multires_q import config as config_mod
-from multires_q import multires, planning, plots, summary
+from multires_q import maps, planning, plots, summary
 from multires_q.io import save_npz, write_text
 
 AXIS_LABELS = {"thickness": "thickness (% chord)", "camber": "camber (% chord)",
@@ -38,7 +38,7 @@ def display_grid(cfg: config_mod.Config, levels):
         axes.append(np.linspace(a.lower[i], a.upper[i], min(n, 401)))
     x, y = axes
     pts = np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1).reshape(-1, 2)
-    level_idx, vertex_idx = multires.locate(levels, pts)
+    level_idx, vertex_idx = maps.locate(levels, pts)
     cl = np.empty(len(pts))
     for j, lv in enumerate(levels):
         sel = level_idx == j
@@ -49,7 +49,7 @@ def display_grid(cfg: config_mod.Config, levels):
 def value_policy_grid(levels, results, x, y):
     """V (Eq. 14) and greedy policy (Eq. 15) of seed 0, each point from its finest level."""
     pts = np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1).reshape(-1, 2)
-    level_idx, vertex_idx = multires.locate(levels, pts)
+    level_idx, vertex_idx = maps.locate(levels, pts)
     value, pol = planning.assemble_value_policy([r.q_final[0] for r in results], level_idx,
                                                 vertex_idx)
     policy = pol.astype(float)
@@ -81,7 +81,7 @@ def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results) 
                                 action_names=action_names(cfg))
 
 
-def q_table_arrays(levels, results, base, maps) -> dict:
+def q_table_arrays(levels, results, base, level_maps) -> dict:
     """Final Q, snapshots, success, regions, pseudo-goals and maps per level; the baseline's."""
     arrays = {}
     for lv, res in zip(levels, results, strict=False):
@@ -92,8 +92,8 @@ def q_table_arrays(levels, results, base, maps) -> dict:
         arrays[f"level{lv.level}_success"] = res.success
         arrays[f"level{lv.level}_region"] = lv.region
         arrays[f"level{lv.level}_pseudo_goals"] = lv.pseudo_goals
-        arrays[f"level{lv.level}_up"] = maps.up[lv.level - 1]
-        arrays[f"level{lv.level}_down"] = maps.down[lv.level - 1]
+        arrays[f"level{lv.level}_up"] = level_maps.up[lv.level - 1]
+        arrays[f"level{lv.level}_down"] = level_maps.down[lv.level - 1]
     if base is not None:
         arrays["single_q"] = base.q_final
         arrays["single_success"] = base.success
@@ -103,13 +103,13 @@ def q_table_arrays(levels, results, base, maps) -> dict:
     return arrays
 
 
-def write_outputs(run_dir: Path, doc: dict, levels, results, base, maps) -> None:
+def write_outputs(run_dir: Path, doc: dict, levels, results, base, level_maps) -> None:
     """Table IV, Fig. 6 and the Q tables."""
     md, csv = summary.table_iv(doc)
     write_text(run_dir / "table4.md", md)
     write_text(run_dir / "table4.csv", csv)
     plots.plot_success(doc, run_dir / "fig6_success.png")
-    arrays = q_table_arrays(levels, results, base, maps)
+    arrays = q_table_arrays(levels, results, base, level_maps)
     if arrays:
         save_npz(run_dir / "q_tables.npz", config_json=np.str_(json.dumps(doc["config"])),
                  seeds=np.asarray(doc["seeds"]), **arrays)

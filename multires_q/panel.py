@@ -311,7 +311,7 @@ def _validate_order(order):
     return value
 
 
-def _validate_points(points):
+def validate_points(points):
     """Points array [K, 4] of (t, m, p, alpha_deg), validated; returns a float64 copy."""
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 4:
@@ -325,7 +325,7 @@ def _validate_points(points):
     return pts
 
 
-def _check_results(pts, cl, pivot_ratio, backward_error):
+def check_results(pts, cl, pivot_ratio, backward_error):
     """Raise ConfigError naming the shapes whose c_l is non-finite or whose system is unusable."""
     bad = (
         ~np.isfinite(cl)
@@ -388,7 +388,7 @@ _WORKER_ENV = {
 }
 
 
-def _worker_main(in_path, out_path, n_panels, order, closed_te, chunk):
+def worker_main(in_path, out_path, n_panels, order, closed_te, chunk):
     """Entry point of a worker process: solve the slab in `in_path`, write results to `out_path`."""
     pts = np.load(in_path)
     cl, piv, berr = _lift_chunks(pts, tuple(n_panels), order, closed_te, chunk)
@@ -448,8 +448,8 @@ def _lift_pool(pts, n_panels, order, closed_te, chunk, workers):
             out_path = os.path.join(tmp, f"out{w}.npz")
             np.save(in_path, pts[rows])
             code = (
-                "from multires_q.panel import _worker_main; "
-                f"_worker_main({in_path!r}, {out_path!r}, {list(n_panels)!r}, {order!r}, "
+                "from multires_q.panel import worker_main; "
+                f"worker_main({in_path!r}, {out_path!r}, {list(n_panels)!r}, {order!r}, "
                 f"{closed_te!r}, {chunk!r})"
             )
             procs.append(
@@ -504,7 +504,7 @@ def lift_table(
     order = _validate_order(order)
     if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
         raise ConfigError(f"chunk must be a positive int, got {chunk!r}")
-    pts = _validate_points(points)
+    pts = validate_points(points)
     if workers is None:
         workers = 2 if len(pts) >= 8 * chunk else 1
     if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
@@ -515,7 +515,7 @@ def lift_table(
         cl, piv, berr = _lift_chunks(pts, n_panels, order, bool(closed_te), int(chunk))
     else:
         cl, piv, berr = _lift_pool(pts, n_panels, order, bool(closed_te), int(chunk), workers)
-    _check_results(pts, cl, piv, berr)
+    check_results(pts, cl, piv, berr)
     return cl
 
 

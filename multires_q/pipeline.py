@@ -18,8 +18,9 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import baseline, ceiling, composite, multires, outputs, params, qlearning, training
+from multires_q import baseline, ceiling, composite, outputs, params, qlearning, training
 from multires_q import config as config_mod
+from multires_q import maps as maps_mod
 from multires_q import summary as summary_mod
 from multires_q.env import level_tables
 from multires_q.io import write_json
@@ -41,7 +42,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
 
     # 1. Discretization: every level's c_l table, pseudo-goals and region (Sections III-IV).
     levels = params.build_levels(cfg, lift)
-    maps = multires.level_maps(levels)
+    maps = maps_mod.level_maps(levels)
     write_json(run_dir / "run_config.json",  # the directory now belongs to this config
                {"fingerprint": fingerprint, "config": result_config(cfg)})
     for lv in levels:

@@ -276,6 +276,40 @@ def _begin_chunk(learner: LearnerState, cfg: LearnerConfig) -> _ChunkCarry:
     )
 
 
+def _act(
+    learner: LearnerState,
+    step_bits: jax.Array,
+    valid: jax.Array,
+    starts: tuple[jax.Array, jax.Array],
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: AgentParams,
+    cfg: LearnerConfig,
+):
+    """Every environment's epsilon-greedy action and step, and the batch's Eq. 1 update.
+
+    Returns:
+      (new Q [S, A], stepped EnvState [n] with auto-reset, Transition [n]).
+    """
+    n = cfg.envs
+    start_index, n_start = starts
+    draws = rng.draws_from_bits(step_bits, tables.neighbors.shape[1], n_start)
+    eps = epsilon_at(agent_params, learner.episodes, cfg.episodes)
+    lr = learning_rate_at(agent_params, learner.episodes, cfg.episodes, learner.q.dtype)
+    s = learner.env_state.vertex
+    a = jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
+        learner.q[s], draws.explore_u, draws.random_action, draws.tie_bits, eps
+    )
+    fresh = EnvState(vertex=start_index[draws.reset_rank], t=jnp.zeros((n,), jnp.int32))
+    stepped, tr = jax.vmap(step_to, in_axes=(None, 0, 0, None, 0))(
+        tables, learner.env_state, a, env_params, fresh
+    )
+    q = td_update(
+        learner.q, s, a, tr.reward, tr.next_obs, tr.terminated, valid, lr, agent_params.gamma
+    )
+    return q, stepped, tr
+
+
 def _agent_step(
     carry: _ChunkCarry,
     starts: tuple[jax.Array, jax.Array],
@@ -287,27 +321,10 @@ def _agent_step(
     """One batched step of one learner; an exact no-op once its chunk is complete."""
     learner = carry.learner
     n, quota = cfg.envs, cfg.record_every
-    num_actions = tables.neighbors.shape[1]
     running = carry.completed < quota
-
-    start_index, n_start = starts
-    draws = rng.draws_from_bits(carry.step_bits, num_actions, n_start)
-    eps = epsilon_at(agent_params, learner.episodes, cfg.episodes)
-    lr = learning_rate_at(agent_params, learner.episodes, cfg.episodes, learner.q.dtype)
-
-    s = learner.env_state.vertex
-    q_s = learner.q[s]  # [n, A]
-    a = jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
-        q_s, draws.explore_u, draws.random_action, draws.tie_bits, eps
-    )
-    fresh = EnvState(vertex=start_index[draws.reset_rank], t=jnp.zeros((n,), jnp.int32))
-    stepped, tr = jax.vmap(step_to, in_axes=(None, 0, 0, None, 0))(
-        tables, learner.env_state, a, env_params, fresh
-    )
     valid = carry.active
-    q = td_update(
-        learner.q, s, a, tr.reward, tr.next_obs, tr.terminated, valid, lr, agent_params.gamma
-    )
+    q, stepped, tr = _act(learner, carry.step_bits, valid, starts, tables, env_params,
+                          agent_params, cfg)
 
     done = valid & (tr.terminated | tr.truncated)
     keep_old = lambda new, old: jnp.where(valid, new, old)  # noqa: E731  idle envs do nothing

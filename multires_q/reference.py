@@ -59,6 +59,89 @@ def _jax_first_rank(key, n_start):
     return key, rng.first_ranks(reset_key, 1, n_start)[0]
 
 
+class _Stream:
+    """The reference's random numbers and schedules: a replay of the JAX learner's keys
+    (`key`), or a NumPy generator of its own (`seed`)."""
+
+    def __init__(self, key, seed, agent_params: AgentParams, episodes: int, num_actions: int,
+                 n_start: int, lr_type):
+        self.key, self.replay = key, key is not None
+        self.gen = None if self.replay else np.random.default_rng(seed)
+        self.agent, self.episodes, self.lr_type = agent_params, episodes, lr_type
+        self.num_actions, self.n_start = num_actions, n_start
+
+    def first_rank(self) -> int:
+        """Start rank of the first episode."""
+        if self.replay:
+            self.key, rank = _jax_first_rank(self.key, jnp.int32(self.n_start))
+            return int(rank)
+        return int(self.gen.integers(self.n_start))
+
+    def step(self) -> tuple:
+        """(explore_u, random_action, tie_bits, reset_rank or None) of one step."""
+        if self.replay:
+            self.key, explore_u, random_action, tie_bits, reset_rank = _jax_step_draws(
+                self.key, self.num_actions, jnp.int32(self.n_start))
+            return np.float32(explore_u), int(random_action), int(tie_bits), int(reset_rank)
+        return (np.float32(self.gen.random()), int(self.gen.integers(self.num_actions)),
+                int(self.gen.integers(2**32)), None)
+
+    def reset_rank(self, drawn) -> int:
+        """The start rank of the next episode (generator mode draws it only when needed)."""
+        return int(self.gen.integers(self.n_start)) if drawn is None else drawn
+
+    def schedules(self, count: int):
+        """(epsilon, learning rate) after `count` completed episodes."""
+        f, a = self.lr_type, self.agent
+        if self.replay:
+            eps, lr = _jax_schedules(a, jnp.int32(count), self.episodes)
+            return np.float32(eps), f(lr)
+        frac = 1.0 - min(count, self.episodes) / self.episodes
+        eps = a.eps_end + (a.eps_start - a.eps_end) * frac
+        if a.learning_rate_end is None:
+            lr = a.learning_rate
+        else:
+            lr = a.learning_rate_end + (a.learning_rate - a.learning_rate_end) * frac
+        return np.float32(eps), f(lr)
+
+
+def _episode(q, vertex, stream: _Stream, level: dict, eps, lr) -> tuple[int, int, float, bool]:
+    """One episode from `vertex`, updating q in place (Eq. 1, Eq. 13).
+
+    Returns:
+      (the next episode's start vertex, steps, undiscounted return, reached a goal).
+    """
+    f, c = q.dtype.type, level["cl"].dtype.type
+    cl, g, gamma = level["cl"], level["goal_value"], level["gamma"]
+    t, ep_return = 0, 0.0
+    while True:
+        explore_u, random_action, tie_bits, reset_rank = stream.step()
+        q_s = q[vertex]
+        if explore_u < eps:
+            action = random_action
+        else:
+            tied = np.flatnonzero(q_s == q_s.max())
+            action = int(tied[tie_bits % len(tied)]) if len(tied) else 0
+        target_vertex = level["neighbors"][vertex, action]
+        blocked = target_vertex < 0
+        nxt = vertex if blocked else int(target_vertex)
+        if blocked:
+            reward = c(0) + level["penalty"]
+        else:
+            reward = np.abs(g - cl[vertex]) - np.abs(g - cl[nxt])  # Eq. 13
+        reached = (not blocked) and bool(level["goal"][nxt])
+        terminated = blocked or reached
+        t += 1
+        truncated = (not terminated) and t >= level["max_steps"]
+        bootstrap = f(0) if terminated else q[nxt].max()
+        delta = (f(reward) + gamma * bootstrap) - q[vertex, action]  # Eq. 1
+        q[vertex, action] = q[vertex, action] + lr * delta
+        ep_return += float(np.float32(reward))
+        if terminated or truncated:
+            return int(level["start_index"][stream.reset_rank(reset_rank)]), t, ep_return, reached
+        vertex = nxt
+
+
 def train_reference(
     tables: LevelTables,
     env_params: EnvParams,
@@ -90,91 +173,25 @@ def train_reference(
             f"episodes ({episodes}) must be a positive multiple of record_every ({record_every})"
         )
     cl = np.asarray(tables.cl)
-    goal = np.asarray(tables.goal, bool)
     neighbors = np.asarray(tables.neighbors, np.int64)
     start_index = np.flatnonzero(np.asarray(tables.start))
-    n_start = len(start_index)
-    num_states, num_actions = neighbors.shape
-    if q_init is None:
-        q = np.zeros((num_states, num_actions), q_dtype)
-    else:
-        q = np.array(q_init, q_dtype)
-    f = np.dtype(q_dtype).type
-    c = cl.dtype.type
-    g = c(env_params.goal)
-    penalty = c(env_params.boundary_penalty)
-    gamma = f(agent_params.gamma)
-    max_steps = int(env_params.max_steps)
-    replay = key is not None
-    gen = None if replay else np.random.default_rng(seed)
-
-    def schedules(count):
-        """(epsilon, learning rate) after `count` completed episodes."""
-        if replay:
-            eps, lr = _jax_schedules(agent_params, jnp.int32(count), episodes)
-            return np.float32(eps), f(lr)
-        frac = 1.0 - min(count, episodes) / episodes
-        eps = agent_params.eps_end + (agent_params.eps_start - agent_params.eps_end) * frac
-        if agent_params.learning_rate_end is None:
-            lr = agent_params.learning_rate
-        else:
-            lr = agent_params.learning_rate_end + (
-                agent_params.learning_rate - agent_params.learning_rate_end) * frac
-        return np.float32(eps), f(lr)
-
-    if replay:
-        key, rank = _jax_first_rank(key, jnp.int32(n_start))
-        vertex = int(start_index[int(rank)])
-    else:
-        vertex = int(start_index[gen.integers(n_start)])
-
+    q = (np.zeros(neighbors.shape, q_dtype) if q_init is None else np.array(q_init, q_dtype))
+    f, c = np.dtype(q_dtype).type, cl.dtype.type
+    level = {"cl": cl, "goal": np.asarray(tables.goal, bool), "neighbors": neighbors,
+             "start_index": start_index, "goal_value": c(env_params.goal),
+             "penalty": c(env_params.boundary_penalty), "gamma": f(agent_params.gamma),
+             "max_steps": int(env_params.max_steps)}
+    stream = _Stream(key, seed, agent_params, episodes, neighbors.shape[1], len(start_index), f)
+    vertex = int(start_index[stream.first_rank()])
     snapshots, chunk_steps, chunk_return, chunk_success = [], [], [], []
-    done_episodes, total_steps = 0, 0
+    done_episodes = 0
     while done_episodes < episodes:
         steps = successes = 0
         return_sum = 0.0
         for _ in range(record_every):
-            eps, lr = schedules(done_episodes)
-            t, ep_return = 0, 0.0
-            while True:
-                if replay:
-                    key, explore_u, random_action, tie_bits, reset_rank = _jax_step_draws(
-                        key, num_actions, jnp.int32(n_start))
-                    explore_u, random_action = np.float32(explore_u), int(random_action)
-                    tie_bits, reset_rank = int(tie_bits), int(reset_rank)
-                else:
-                    explore_u = np.float32(gen.random())
-                    random_action = int(gen.integers(num_actions))
-                    tie_bits = int(gen.integers(2**32))
-                    reset_rank = None
-                q_s = q[vertex]
-                if explore_u < eps:
-                    action = random_action
-                else:
-                    tied = np.flatnonzero(q_s == q_s.max())
-                    action = int(tied[tie_bits % len(tied)]) if len(tied) else 0
-                target_vertex = neighbors[vertex, action]
-                blocked = target_vertex < 0
-                nxt = vertex if blocked else int(target_vertex)
-                if blocked:
-                    reward = c(0) + penalty
-                else:
-                    reward = np.abs(g - cl[vertex]) - np.abs(g - cl[nxt])  # Eq. 13
-                reached = (not blocked) and bool(goal[nxt])
-                terminated = blocked or reached
-                t += 1
-                truncated = (not terminated) and t >= max_steps
-                bootstrap = f(0) if terminated else q[nxt].max()
-                delta = (f(reward) + gamma * bootstrap) - q[vertex, action]  # Eq. 1
-                q[vertex, action] = q[vertex, action] + lr * delta
-                ep_return += float(np.float32(reward))
-                steps += 1
-                if terminated or truncated:
-                    if reset_rank is None:
-                        reset_rank = int(gen.integers(n_start))
-                    vertex = int(start_index[reset_rank])
-                    break
-                vertex = nxt
+            eps, lr = stream.schedules(done_episodes)
+            vertex, t, ep_return, reached = _episode(q, vertex, stream, level, eps, lr)
+            steps += t
             done_episodes += 1
             successes += int(reached)
             return_sum += ep_return
@@ -182,11 +199,10 @@ def train_reference(
         chunk_steps.append(steps)
         chunk_return.append(return_sum / record_every)
         chunk_success.append(successes / record_every)
-        total_steps += steps
     return ReferenceResult(
         q=np.stack(snapshots),
         steps=np.asarray(chunk_steps, np.int64),
         mean_return=np.asarray(chunk_return),
         success_fraction=np.asarray(chunk_success),
-        env_steps=total_steps,
+        env_steps=int(sum(chunk_steps)),
     )

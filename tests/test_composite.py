@@ -86,7 +86,7 @@ def test_composite_agent_batches_over_seed_axes(toy):
 def test_composite_agent_accepts_level_maps_with_one_map_per_level(toy):
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy)
     qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45)]
-    up = [np.where(np.asarray(levels[0].goal), up0, -1), np.full(45, -1)]  # multires.LevelMaps
+    up = [np.where(np.asarray(levels[0].goal), up0, -1), np.full(45, -1)]  # maps.LevelMaps
     down = [np.full(25, -1), down1]
     rate = C.composite_success(jax.random.key(3), levels, qs, up, down, cap(20),
                                 runs=50, random_action_prob=0.0)

@@ -171,7 +171,7 @@ def test_neighbours_land_on_the_grid_and_code_leaving_exactly(g, data):
     np.testing.assert_allclose(g.coords(nb[ok]), target[ok], atol=1e-9)
 
 
-def test_region_mask_is_an_alias_of_region():
+def test_a_region_mask_turns_steps_onto_masked_vertices_into_region_exits():
     g = GridLevel((0.0, 0.0), (1.0, 1.0), 0.5)
     region = np.arange(9) % 2 == 0
     # The 3 x 3 grid, flat index 3 k0 + k1, region = the even indices 0, 2, 4, 6, 8. Columns:
@@ -188,10 +188,7 @@ def test_region_mask_is_an_alias_of_region():
         [-2, 4, 8, 6],  # 7 = (2, 1)
         [-2, -1, -2, -1],  # 8 = (2, 2)
     ]
-    np.testing.assert_array_equal(g.neighbors(region_mask=region), by_hand)
     np.testing.assert_array_equal(g.neighbors(region), by_hand)
-    with pytest.raises(ConfigError, match="not both"):
-        g.neighbors(region, region_mask=region)
 
 
 def test_without_a_domain_every_step_off_the_box_leaves_the_domain():

@@ -9,20 +9,18 @@ from hypothesis import strategies as st
 
 from multires_q.errors import ConfigError
 from multires_q.grid import LEAVES_DOMAIN, LEAVES_REGION, GridLevel
+from multires_q.maps import covers, level_maps, locate
 from multires_q.multires import (
     Level,
     build_hierarchy,
-    covers,
     hierarchy_counts,
     hierarchy_counts_formula,
     level_counts,
-    level_maps,
-    locate,
     make_schedule,
     pseudo_goals,
-    refine,
     single_resolution_counts_of,
 )
+from multires_q.refine import refine
 
 FAST = settings(max_examples=40, deadline=None)
 LOWER, UPPER = (10.0, 0.0), (18.0, 5.0)  # Table III: thickness, camber (% chord)

@@ -232,10 +232,10 @@ def test_unusable_results_are_reported_with_their_shape_parameters():
     pts = np.array([[12.0, 2.0, 0.4, 0.0], [13.0, 3.0, 0.5, 1.0]])
     cl = np.array([0.25, np.nan])
     with pytest.raises(ConfigError, match=r"t=13, m=3, p=0.5, alpha=1"):
-        panel._check_results(pts, cl, np.array([10.0, 10.0]), np.array([1e-16, 1e-16]))
+        panel.check_results(pts, cl, np.array([10.0, 10.0]), np.array([1e-16, 1e-16]))
     with pytest.raises(ConfigError, match=r"t=12"):
-        panel._check_results(pts, np.array([0.2, 0.3]), np.array([1e12, 10.0]), np.zeros(2))
-    panel._check_results(pts, np.array([0.2, 0.3]), np.array([1e3, 1e3]), np.zeros(2))
+        panel.check_results(pts, np.array([0.2, 0.3]), np.array([1e12, 10.0]), np.zeros(2))
+    panel.check_results(pts, np.array([0.2, 0.3]), np.array([1e3, 1e3]), np.zeros(2))
 
 
 def test_diagnostics_of_a_normal_solve_are_healthy():
