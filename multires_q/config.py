@@ -250,8 +250,10 @@ def _validate_agent(ag: AgentConfig) -> None:
     _in_range("agent.gamma", ag.gamma, 0, 1, hi_open=True)
     _in_range("agent.eps_start", ag.eps_start, 0, 1)
     _in_range("agent.eps_end", ag.eps_end, 0, 1)
-    if not math.isfinite(ag.q_init):
-        raise ConfigError(f"agent.q_init must be a finite number, got {ag.q_init}")
+    if not (math.isfinite(ag.q_init) and ag.q_init >= 0):
+        # Negative would rank an untried action below a learned exit (Q = 0 with the default
+        # boundary penalty): the opposite of what q_init is for (README, "Initial Q").
+        raise ConfigError(f"agent.q_init must be a finite number >= 0, got {ag.q_init}")
     if ag.q_dtype not in ("float32", "float64"):
         raise ConfigError(f"agent.q_dtype must be 'float32' or 'float64', got {ag.q_dtype!r}")
     _positive_int("agent.snapshot_max_states", ag.snapshot_max_states)
