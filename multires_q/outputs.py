@@ -46,23 +46,39 @@ def display_grid(cfg: config_mod.Config, levels):
     return x, y, cl.reshape(len(x), len(y))
 
 
-def value_policy_grid(levels, results, x, y):
-    """V (Eq. 14) and greedy policy (Eq. 15) of seed 0, each point from its finest level."""
+def value_policy_grid(levels, q_final, q_initial, x, y):
+    """V (Eq. 14) and greedy policy (Eq. 15) on a plotting grid, each point from its finest level.
+
+    Args:
+      levels: the hierarchy; q_final, q_initial: per level [S_j, A] (one seed), the learned
+        table and the table it started from.
+      x, y: the plotting grid's axes.
+
+    Returns:
+      (V float64[len(x), len(y)], policy int[len(x), len(y)]): the greedy action, or
+      plots.POLICY_GOAL at the level's pseudo-goals (episodes end there, so their rows are
+      never updated) and plots.POLICY_UNVISITED where the row still equals its initial values.
+    """
     pts = np.stack(np.meshgrid(x, y, indexing="ij"), axis=-1).reshape(-1, 2)
     level_idx, vertex_idx = maps.locate(levels, pts)
-    value, pol = planning.assemble_value_policy([r.q_final[0] for r in results], level_idx,
-                                                vertex_idx)
-    policy = pol.astype(float)
-    for j, res in enumerate(results):
-        sel = level_idx == j
-        q = res.q_final[0][vertex_idx[sel]]
-        policy[np.flatnonzero(sel)[np.all(q == 0, axis=-1)]] = np.nan  # never updated
+    value, policy = planning.assemble_value_policy(q_final, level_idx, vertex_idx)
+    policy = policy.astype(np.int64)
+    for j, lv in enumerate(levels):
+        sel = np.flatnonzero(level_idx == j)
+        v = vertex_idx[sel]
+        untouched = np.all(np.asarray(q_final[j])[v] == np.asarray(q_initial[j])[v], axis=-1)
+        policy[sel[untouched]] = plots.POLICY_UNVISITED
+        policy[sel[lv.pseudo_goals[v]]] = plots.POLICY_GOAL
     shape = (len(x), len(y))
     return value.astype(np.float64).reshape(shape), policy.reshape(shape)
 
 
-def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results) -> None:
-    """The outputs that need only the levels (written while the baseline may still train)."""
+def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results,
+                        q_initial) -> None:
+    """The outputs that need only the levels (written while the baseline may still train).
+
+    `q_initial[j]` is level j's initial table, [S_j, A] or [seeds, S_j, A] (None: zeros).
+    """
     lv1 = levels[0]
     pts = lv1.grid.vertices()
     header = ",".join(cfg.airfoil.axes) + ",cl"
@@ -75,7 +91,9 @@ def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results) 
     x, y, cl = display_grid(cfg, levels)
     plots.plot_cl_map(x, y, cl, cfg.goal.value, run_dir / "cl_map.png", labels=labels)
     if results:
-        value, policy = value_policy_grid(levels, results, x, y)
+        first = [np.zeros_like(r.q_final[0]) if q is None else np.asarray(q).reshape(
+            (-1, *r.q_final.shape[1:]))[0] for r, q in zip(results, q_initial, strict=True)]
+        value, policy = value_policy_grid(levels, [r.q_final[0] for r in results], first, x, y)
         plots.plot_value_policy(x, y, value, policy, cl, cfg.goal.value,
                                 run_dir / "fig7_value_policy.png", labels=labels,
                                 action_names=action_names(cfg))

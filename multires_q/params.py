@@ -66,8 +66,13 @@ def eval_settings(cfg: config_mod.Config) -> training.EvalSettings:
     return training.EvalSettings(cfg.evaluation.runs, cfg.evaluation.random_action_prob)
 
 
-def initial_q(tables: env.LevelTables, cfg: config_mod.Config) -> jax.Array | None:
-    """A fresh table, every entry `agent.q_init` (None: the learner's zero table)."""
+def initial_q(tables: env.LevelTables, cfg: config_mod.Config, coarse_q=None,
+              down=None) -> jax.Array | None:
+    """A level's initial table: [S, A] every entry `agent.q_init` (None: the learner's zero
+    table), or with `agent.init_from_coarser` and the coarser level's final Q [seeds, S_c, A]
+    its rows at each vertex's nearest coarse vertex `down` [S] ([seeds, S, A])."""
+    if cfg.agent.init_from_coarser and coarse_q is not None:
+        return qlearning.init_from_coarser(jnp.asarray(coarse_q), jnp.asarray(down))
     if cfg.agent.q_init == 0:
         return None
     return jnp.full(tables.neighbors.shape, cfg.agent.q_init, cfg.agent.q_dtype)

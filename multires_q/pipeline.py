@@ -18,7 +18,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import baseline, ceiling, composite, outputs, params, qlearning, training
+from multires_q import baseline, ceiling, composite, outputs, params, training
 from multires_q import config as config_mod
 from multires_q import maps as maps_mod
 from multires_q import summary as summary_mod
@@ -68,7 +68,9 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
                 q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,
                 random_action_prob=ev.random_action_prob, seed=cfg.seed)
         other_eval_s = time.perf_counter() - t0
-        outputs.write_level_outputs(run_dir, cfg, levels, results)
+        outputs.write_level_outputs(run_dir, cfg, levels, results, [
+            params.initial_q(t, cfg, results[j - 1].q_final if j else None, maps.down[j])
+            for j, t in enumerate(tables[:len(results)])])
     except Exception:
         if base_job is not None:  # its checkpoint is kept for a rerun: nothing is lost
             base_job.join()
@@ -102,10 +104,8 @@ def train_levels(cfg, run_dir: Path, fingerprint: str, seeds, levels, tables, en
         if res is not None:
             log.info("level %d: loaded from checkpoint %s", lv.level, path)
         else:
-            q_init = params.initial_q(tables[j], cfg)
-            if cfg.agent.init_from_coarser and results:
-                q_init = qlearning.init_from_coarser(jnp.asarray(results[-1].q_final),
-                                                     jnp.asarray(maps.down[j]))
+            q_init = params.initial_q(tables[j], cfg, results[-1].q_final if results else None,
+                                      maps.down[j])
             train_keys = purpose_keys(seeds, Purpose.TRAIN, lv.level)
             res = training.train_and_evaluate(
                 tables[j], env_params[j], settings.agent, settings.config,

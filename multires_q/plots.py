@@ -83,22 +83,32 @@ def plot_success(summary: dict, path) -> None:
     plt.close(fig)
 
 
+# Policy codes of cells without a greedy action to show (outputs.value_policy_grid).
+POLICY_GOAL = -1  # a pseudo-goal of the level the point is read from: the episode ends there
+POLICY_UNVISITED = -2  # a row the learner never updated (still its initial values)
+
+
 def plot_value_policy(x, y, value, policy, cl, goal, path, *, labels=("thickness (%)",
-                      "camber (%)"), action_names=None) -> None:
-    """Fig. 7 analogue: V(s) = max_a Q (Eq. 14) and the greedy policy (Eq. 15) with c_l = g."""
-    n_actions = int(np.nanmax(policy)) + 1 if np.isfinite(policy).any() else 4
-    action_names = action_names or [f"a{i}" for i in range(n_actions)]
+                      "camber (%)"), action_names) -> None:
+    """Fig. 7 analogue: V(s) = max_a Q (Eq. 14) and the greedy policy (Eq. 15) with c_l = g.
+
+    `policy` holds the greedy action index, or POLICY_GOAL / POLICY_UNVISITED, which get
+    their own colours (black, light grey) instead of the colour of an action.
+    """
     fig, (ax_v, ax_p) = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
     extent = (x[0], x[-1], y[0], y[-1])
     im = ax_v.imshow(value.T, origin="lower", extent=extent, aspect="auto", cmap="viridis")
     fig.colorbar(im, ax=ax_v, label="V(s) = max_a Q(s, a)")
-    cmap = ListedColormap(plt.get_cmap("tab10").colors[: len(action_names)])
-    ax_p.imshow(policy.T, origin="lower", extent=extent, aspect="auto", cmap=cmap,
-                vmin=-0.5, vmax=len(action_names) - 0.5, interpolation="nearest")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(len(action_names))]
-    ax_p.legend(handles, action_names, loc="upper right", fontsize=8, framealpha=0.9)
+    names = ["not updated (unvisited)", "pseudo-goal", *action_names]
+    colours = ["0.85", "k", *plt.get_cmap("tab10").colors[: len(action_names)]]
+    cmap = ListedColormap(colours)
+    ax_p.imshow(np.asarray(policy).T - POLICY_UNVISITED, origin="lower", extent=extent,
+                aspect="auto", cmap=cmap, vmin=-0.5, vmax=len(names) - 0.5,
+                interpolation="nearest")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(len(names))]
+    ax_p.legend(handles, names, loc="upper right", fontsize=7, framealpha=0.9)
     for ax, title in ((ax_v, "(a) value function"), (ax_p, "(b) greedy policy")):
-        cs = ax.contour(x, y, cl.T, levels=[goal], colors="w" if ax is ax_v else "k",
+        cs = ax.contour(x, y, cl.T, levels=[goal], colors="w" if ax is ax_v else "tab:red",
                         linewidths=1.2)
         ax.clabel(cs, fmt=lambda v: f"c_l = {v:g}", fontsize=8)
         ax.set_xlabel(labels[0])
