@@ -1,17 +1,19 @@
-"""Intervals over seeds: the 95 % band of a success curve."""
+"""Intervals: the 95 % band of a curve over seeds, and of a Monte Carlo success fraction.
+
+Quantiles are exact (scipy.stats), not tabled: a 40-seed band uses t_{0.975, 39} = 2.0227,
+not the normal 1.96.
+"""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+from scipy import stats as _scipy_stats
 
 from multires_q.errors import ConfigError
 
-# Two-sided 95 % Student-t quantiles t_{0.975, df}, df = 1..30 (beyond: normal 1.96).
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
-         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
-         2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+LEVEL = 0.95  # two-sided coverage of every interval reported
 
 
 def summarize_over_seeds(success, method: str = "t"):
@@ -35,12 +37,12 @@ def summarize_over_seeds(success, method: str = "t"):
     n = x.shape[0]
     if n == 1:
         return mean, mean.copy(), mean.copy()
-    t = _T975[n - 2] if n - 1 <= len(_T975) else 1.96
+    t = float(_scipy_stats.t.ppf(0.5 + LEVEL / 2, n - 1))
     half = t * x.std(axis=0, ddof=1) / math.sqrt(n)
     return mean, np.clip(mean - half, 0.0, 1.0), np.clip(mean + half, 0.0, 1.0)
 
 
 def binomial_interval(p: float, n: int) -> tuple[float, float]:
     """95 % interval of a success fraction p from n independent runs (normal approximation)."""
-    half = 1.96 * math.sqrt(p * (1 - p) / n)
+    half = float(_scipy_stats.norm.ppf(0.5 + LEVEL / 2)) * math.sqrt(p * (1 - p) / n)
     return max(0.0, p - half), min(1.0, p + half)
