@@ -110,9 +110,11 @@ class BaselineConfig:
     episodes: int | None = None  # None = M x agent.episodes_per_level (same total budget)
     save_snapshots: bool = False  # its snapshots are large (R x 100,651 x 4)
     max_states: int = 250_000  # larger single-resolution grids are counted, not trained
-    # Parallel episodes of the baseline learner (None = num_envs). Its 15,000 episodes on
-    # 100,651 states are ~20M transitions: sequentially that alone would take ~70 s here.
-    num_envs: int | None = 64
+    # The same learner as the levels by default: their num_envs, and epsilon annealed over
+    # agent.episodes_per_level episodes like each level's (then held at eps_end). The fast
+    # setting of earlier runs is num_envs=64 eps_decay_episodes=15000 (README, "Baseline").
+    num_envs: int | None = None  # None = num_envs
+    eps_decay_episodes: int | None = None  # None = agent.episodes_per_level
     # Train it on a second thread beside the levels (numbers are identical either way).
     concurrent: bool = True
 
@@ -283,6 +285,8 @@ def _validate_run(cfg: Config) -> None:
                        names=("baseline.episodes", "agent.record_every"))
     if b.num_envs is not None:
         _positive_int("baseline.num_envs", b.num_envs)
+    if b.eps_decay_episodes is not None:
+        _positive_int("baseline.eps_decay_episodes", b.eps_decay_episodes)
     _positive_int("baseline.max_states", b.max_states)
     if cfg.panel.n_panels is not None:
         from multires_q.airfoil import validate_panel_count

@@ -80,7 +80,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     # 5. Summary, Table IV, Fig. 6, Q tables; summary.json last (its presence = complete).
     doc = summary_mod.build_summary(
         cfg, fingerprint=fingerprint, seeds=seeds, levels=levels, level_params=env_params,
-        results=results, base=base, base_num_envs=params.baseline_num_envs(cfg),
+        results=results, base=base,
+        base_learner=params.learner_settings(cfg, baseline=True).config,
         composite=comp, optimal=optimal, provenance=provenance(),
         timings_s=summary_mod.timings(lift.seconds, results, base, other_eval_s))
     outputs.write_outputs(run_dir, doc, levels, results, base, maps)

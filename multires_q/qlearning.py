@@ -20,7 +20,8 @@ Rules (documented here because they define what "an episode" and "an update" mea
   `num_envs > record_every` only `record_every` environments are allocated (`cfg.envs`).
 - Epsilon (and the learning rate) follow optax schedules of the learner's completed-episode
   count at the start of each batched step: epsilon linear from `eps_start` to `eps_end`
-  over the level's `episodes`.
+  over `cfg.horizon` episodes (the level's `episodes` unless `schedule_episodes` is set),
+  then constant.
 - Terminated transitions (pseudo-goal, boundary) do not bootstrap; truncated ones
   (step cap) do.
 
@@ -74,6 +75,8 @@ class LearnerConfig:
     episodes: int  # completed episodes per level (summed over envs)
     record_every: int  # episodes per chunk = snapshot interval
     q_dtype: str  # dtype of the Q table
+    # Episodes over which epsilon (and the learning rate) anneal; None: all `episodes`.
+    schedule_episodes: int | None = None
 
     def __post_init__(self):
         """Type and shape guards (the user-facing checks are `config.validate`)."""
@@ -82,6 +85,11 @@ class LearnerConfig:
             if not isinstance(value, (int, np.integer)) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
         check_chunking(self.episodes, self.record_every)
+        if self.schedule_episodes is not None and (
+                not isinstance(self.schedule_episodes, (int, np.integer))
+                or self.schedule_episodes < 1):
+            raise ConfigError(f"schedule_episodes must be a positive integer or None, got "
+                              f"{self.schedule_episodes!r}")
         if jnp.dtype(self.q_dtype).kind != "f":
             raise ConfigError(f"q_dtype must be a float dtype, got {self.q_dtype!r}")
 
@@ -93,6 +101,11 @@ class LearnerConfig:
         environments can ever be busy at once; larger `num_envs` would only add idle work.
         """
         return min(self.num_envs, self.record_every)
+
+    @property
+    def horizon(self) -> int:
+        """Episodes of the epsilon and learning-rate schedules."""
+        return self.episodes if self.schedule_episodes is None else self.schedule_episodes
 
     @property
     def num_chunks(self) -> int:
@@ -294,8 +307,8 @@ def _act(
     n = cfg.envs
     start_index, n_start = starts
     draws = rng.draws_from_bits(step_bits, tables.neighbors.shape[1], n_start)
-    eps = epsilon_at(agent_params, learner.episodes, cfg.episodes)
-    lr = learning_rate_at(agent_params, learner.episodes, cfg.episodes, learner.q.dtype)
+    eps = epsilon_at(agent_params, learner.episodes, cfg.horizon)
+    lr = learning_rate_at(agent_params, learner.episodes, cfg.horizon, learner.q.dtype)
     s = learner.env_state.vertex
     a = jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
         learner.q[s], draws.explore_u, draws.random_action, draws.tie_bits, eps

@@ -63,11 +63,11 @@ class _Stream:
     """The reference's random numbers and schedules: a replay of the JAX learner's keys
     (`key`), or a NumPy generator of its own (`seed`)."""
 
-    def __init__(self, key, seed, agent_params: AgentParams, episodes: int, num_actions: int,
+    def __init__(self, key, seed, agent_params: AgentParams, horizon: int, num_actions: int,
                  n_start: int, lr_type):
         self.key, self.replay = key, key is not None
         self.gen = None if self.replay else np.random.default_rng(seed)
-        self.agent, self.episodes, self.lr_type = agent_params, episodes, lr_type
+        self.agent, self.episodes, self.lr_type = agent_params, horizon, lr_type
         self.num_actions, self.n_start = num_actions, n_start
 
     def first_rank(self) -> int:
@@ -153,6 +153,7 @@ def train_reference(
     key: jax.Array | None = None,
     q_init: np.ndarray | None = None,
     q_dtype=np.float32,
+    schedule_episodes: int | None = None,
 ) -> ReferenceResult:
     """Train one Q table for `episodes` episodes with a plain Python/NumPy loop.
 
@@ -164,6 +165,7 @@ def train_reference(
       key: a JAX key to replay the JAX learner's random stream (num_envs = 1) instead.
       q_init: optional initial table [S, A].
       q_dtype: the table's dtype (float32 like the JAX default).
+      schedule_episodes: episodes of the epsilon/learning-rate schedules (None: `episodes`).
 
     Returns:
       ReferenceResult.
@@ -181,7 +183,8 @@ def train_reference(
              "start_index": start_index, "goal_value": c(env_params.goal),
              "penalty": c(env_params.boundary_penalty), "gamma": f(agent_params.gamma),
              "max_steps": int(env_params.max_steps)}
-    stream = _Stream(key, seed, agent_params, episodes, neighbors.shape[1], len(start_index), f)
+    horizon = episodes if schedule_episodes is None else schedule_episodes
+    stream = _Stream(key, seed, agent_params, horizon, neighbors.shape[1], len(start_index), f)
     vertex = int(start_index[stream.first_rank()])
     snapshots, chunk_steps, chunk_return, chunk_success = [], [], [], []
     done_episodes = 0

@@ -90,8 +90,12 @@ def level_row(lv: multires.Level, params: EnvParams, result: LevelResult | None,
     return row
 
 
-def resolution_fields(levels, base: LevelResult | None, base_num_envs: int) -> tuple[dict, dict]:
-    """`multiresolution` and `single_resolution`: counts (Eqs. 8-11), the paper's, baseline."""
+def resolution_fields(levels, base: LevelResult | None, base_learner) -> tuple[dict, dict]:
+    """`multiresolution` and `single_resolution`: counts (Eqs. 8-11), the paper's, baseline.
+
+    `base_learner` is the baseline's `qlearning.LearnerConfig` (its num_envs and epsilon
+    schedule are reported beside its curve).
+    """
     counts = multires.hierarchy_counts(levels)
     single_counts = single_resolution_counts(levels[0].domain_lower, levels[0].domain_upper,
                                              levels[-1].grid.h)
@@ -106,7 +110,8 @@ def resolution_fields(levels, base: LevelResult | None, base_num_envs: int) -> t
     if base is not None:
         single["episodes"] = int(base.episodes[-1])
         single.update(learning_fields(base))
-        single["num_envs"] = base_num_envs
+        single["num_envs"] = base_learner.num_envs
+        single["eps_decay_episodes"] = base_learner.horizon
     return multi, single
 
 
@@ -123,13 +128,13 @@ def timings(panel_s: float, results, base: LevelResult | None, other_eval_s: flo
 
 
 def build_summary(cfg: config_mod.Config, *, fingerprint: str, seeds, levels, level_params,
-                  results, base: LevelResult | None, base_num_envs: int, composite, optimal,
+                  results, base: LevelResult | None, base_learner, composite, optimal,
                   timings_s: dict, provenance: dict) -> dict:
     """The whole `summary.json` document (`complete` is set by the writer, last)."""
     rows = [level_row(lv, p, results[j] if results else None, cfg.agent.episodes_per_level,
                       optimal["levels"][j] if optimal else None)
             for j, (lv, p) in enumerate(zip(levels, level_params, strict=True))]
-    multi, single = resolution_fields(levels, base, base_num_envs)
+    multi, single = resolution_fields(levels, base, base_learner)
     env_steps = sum(r.env_steps for r in [*results, *([base] if base is not None else [])])
     return {
         "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,

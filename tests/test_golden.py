@@ -32,7 +32,7 @@ LEVEL_KEYS = ("level", "spacing", "lower", "upper", "goal_band", "states", "stat
               "pseudo_goals", "step_cap", "success_curve", "episodes_to_98", "env_steps",
               "env_steps_curve", "optimal_policy_success")
 SINGLE_KEYS = ("states", "state_action_pairs", "trained", "episodes", "success_curve",
-               "episodes_to_98", "env_steps", "env_steps_curve", "num_envs")
+               "episodes_to_98", "env_steps", "env_steps_curve", "num_envs", "eps_decay_episodes")
 
 
 def golden_numbers(run_dir: Path) -> dict:

@@ -152,16 +152,18 @@ def test_different_seeds_give_different_tables(small_level, paper_agent):
     assert not np.array_equal(q[0], q[1])
 
 
-@pytest.mark.parametrize(("penalty", "q0"), [(-0.25, None), (0.0, 1e-7)])
-def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, toy):
+@pytest.mark.parametrize(("penalty", "q0", "horizon"), [(-0.25, None, None), (0.0, 1e-7, None),
+                                                       (0.0, 1e-7, 15)])
+def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, horizon, toy):
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
     env_params = E.EnvParams(goal=0.5, boundary_penalty=penalty, max_steps=12)
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
-    cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10, q_dtype="float32")
+    cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10, q_dtype="float32",
+                           schedule_episodes=horizon)
     q_init = None if q0 is None else np.full(tables.neighbors.shape, q0, np.float32)
     out = T.train_level([11], tables, env_params, agent, cfg, q_init=q_init)
     ref = train_reference(tables, env_params, agent, episodes=40, record_every=10,
-                          key=jax.random.key(11), q_init=q_init)
+                          key=jax.random.key(11), q_init=q_init, schedule_episodes=horizon)
     # Same trajectories (step counts, successes) and the same tables up to float32 rounding:
     # XLA may fuse a multiply-add (one rounding) where NumPy rounds twice.
     np.testing.assert_array_equal(np.asarray(out.stats.steps[0]), ref.steps)
@@ -204,6 +206,15 @@ def test_train_chunks_compiles_once_per_level_shape(toy, paper_agent):
     QL.train_chunks(state, other, env_params._replace(goal=0.7), paper_agent._replace(gamma=0.8),
                     cfg, 1)
     assert QL.train_chunks._cache_size() == before
+
+
+def test_epsilon_anneals_over_the_schedule_horizon_then_stays_at_its_end():
+    cfg = QL.LearnerConfig(num_envs=1, episodes=15000, record_every=200, q_dtype="float32",
+                           schedule_episodes=5000)
+    assert cfg.horizon == 5000 and cfg.num_chunks == 75
+    assert QL.LearnerConfig(1, 15000, 200, "float32").horizon == 15000
+    with pytest.raises(ConfigError, match="schedule_episodes"):
+        QL.LearnerConfig(1, 200, 200, "float32", schedule_episodes=0)
 
 
 def test_epsilon_anneals_linearly_over_the_level_episodes(paper_agent):
