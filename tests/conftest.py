@@ -46,6 +46,18 @@ def box_level(nx: int, ny: int, goal_row: int, goal_value: float = 1.0):
     return E.make_tables(cl, ij[:, 1] == goal_row, np.ones(nx * ny, bool), nb), ij
 
 
+def toward(ij_y, goal_y, num_states: int, reverse: bool = False):
+    """A Q table [S, 4] preferring the step along y toward (reversed: away from) goal_y."""
+    up, down = 2, 3  # actions +h_2, -h_2 (the second axis)
+    q = np.zeros((num_states, 4), np.float32)
+    below = ij_y < goal_y
+    if reverse:
+        below = ~below
+    q[below, up] = 1.0
+    q[~below, down] = 1.0
+    return q
+
+
 def chain_level(length: int):
     """1-D chain 0..L-1 (action 0 = +1, action 1 = -1), goal at the right end, c_l = i / (L-1)."""
     idx = np.arange(length)
@@ -58,7 +70,7 @@ def chain_level(length: int):
 def toy():
     """Builders of small hand-made levels: `toy.box_level(...)`, `toy.chain_level(...)`, ..."""
     return types.SimpleNamespace(grid_neighbors=grid_neighbors, box_level=box_level,
-                                 chain_level=chain_level)
+                                 chain_level=chain_level, toward=toward)
 
 
 @pytest.fixture(scope="session")

@@ -8,23 +8,10 @@ from multires_q import composite as C
 from multires_q import env as E
 from multires_q.grid import LEAVES_REGION
 
-UP, DOWN = 2, 3  # actions +h_2, -h_2 (second axis)
-
 
 def cap(max_steps):
     """EnvParams with a step cap (the evaluator reads no goal value or penalty)."""
     return E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=max_steps)
-
-
-def toward(ij_y, goal_y, num_states, reverse=False):
-    """A Q table preferring the action toward (or, reversed, away from) the goal row."""
-    q = np.zeros((num_states, 4), np.float32)
-    below = ij_y < goal_y
-    if reverse:
-        below = ~below
-    q[below, UP] = 1.0
-    q[~below, DOWN] = 1.0
-    return q
 
 
 def two_level_hierarchy(toy, fine_goal_y=2.5):
@@ -44,7 +31,7 @@ def two_level_hierarchy(toy, fine_goal_y=2.5):
 
 def test_composite_agent_climbs_to_the_finest_goal_with_perfect_policies(toy):
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy)
-    qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45)]
+    qs = [toy.toward(ij0[:, 1], 2, 25), toy.toward(y1, 2.5, 45)]
     params = [cap(10), cap(10)]
     rate, steps = C.composite_success(jax.random.key(3), levels, qs, [up0], [down1], params,
                                        runs=200, random_action_prob=0.0, return_steps=True)
@@ -55,7 +42,8 @@ def test_composite_agent_climbs_to_the_finest_goal_with_perfect_policies(toy):
 
 def test_composite_agent_leaving_a_fine_region_drops_to_the_coarse_level_and_can_fail(toy):
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy)
-    qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45, reverse=True)]  # fine policy walks away
+    # The fine policy walks away from its goal.
+    qs = [toy.toward(ij0[:, 1], 2, 25), toy.toward(y1, 2.5, 45, reverse=True)]
     params = [cap(10), cap(15)]
     rate, steps = C.composite_success(jax.random.key(4), levels, qs, [up0], [down1], params,
                                        runs=100, random_action_prob=0.0, return_steps=True)
@@ -66,7 +54,7 @@ def test_composite_agent_leaving_a_fine_region_drops_to_the_coarse_level_and_can
 
 def test_composite_agent_chains_up_when_the_promoted_vertex_is_already_a_fine_goal(toy):
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy, fine_goal_y=2.0)
-    qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45, reverse=True)]  # fine policy is bad
+    qs = [toy.toward(ij0[:, 1], 2, 25), toy.toward(y1, 2.5, 45, reverse=True)]  # fine policy is bad
     rate = C.composite_success(jax.random.key(5), levels, qs,
                                 [up0], [down1], cap(20), runs=100,
                                 random_action_prob=0.0)
@@ -75,8 +63,8 @@ def test_composite_agent_chains_up_when_the_promoted_vertex_is_already_a_fine_go
 
 def test_composite_agent_batches_over_seed_axes(toy):
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy)
-    good = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45)]
-    bad = [toward(ij0[:, 1], 2, 25, reverse=True), toward(y1, 2.5, 45)]
+    good = [toy.toward(ij0[:, 1], 2, 25), toy.toward(y1, 2.5, 45)]
+    bad = [toy.toward(ij0[:, 1], 2, 25, reverse=True), toy.toward(y1, 2.5, 45)]
     qs = [np.stack([good[j], bad[j], good[j]]) for j in range(2)]  # [seeds=3, S_j, A]
     rate = C.composite_success(jax.random.key(6), levels, qs, [up0], [down1],
                                 cap(20), runs=100, random_action_prob=0.0)
@@ -85,7 +73,7 @@ def test_composite_agent_batches_over_seed_axes(toy):
 
 def test_composite_agent_accepts_level_maps_with_one_map_per_level(toy):
     levels, (ij0, ij1), up0, down1, y1 = two_level_hierarchy(toy)
-    qs = [toward(ij0[:, 1], 2, 25), toward(y1, 2.5, 45)]
+    qs = [toy.toward(ij0[:, 1], 2, 25), toy.toward(y1, 2.5, 45)]
     up = [np.where(np.asarray(levels[0].goal), up0, -1), np.full(45, -1)]  # maps.LevelMaps
     down = [np.full(25, -1), down1]
     rate = C.composite_success(jax.random.key(3), levels, qs, up, down, cap(20),

@@ -7,25 +7,13 @@ import pytest
 from multires_q import env as E
 from multires_q import evaluate as EV
 
-UP, DOWN = 2, 3  # actions +h_2, -h_2 (second axis)
 PARAMS = E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=30)
-
-
-def toward(ij_y, goal_y, num_states, reverse=False):
-    """A Q table preferring the action toward (or, reversed, away from) the goal row."""
-    q = np.zeros((num_states, 4), np.float32)
-    below = ij_y < goal_y
-    if reverse:
-        below = ~below
-    q[below, UP] = 1.0
-    q[~below, DOWN] = 1.0
-    return q
 
 
 def test_perfect_q_always_succeeds_and_adversarial_q_never_does(toy):
     tables, ij = toy.box_level(5, 6, goal_row=3)
-    perfect = toward(ij[:, 1], 3, len(ij))
-    adversarial = toward(ij[:, 1], 3, len(ij), reverse=True)
+    perfect = toy.toward(ij[:, 1], 3, len(ij))
+    adversarial = toy.toward(ij[:, 1], 3, len(ij), reverse=True)
     # [2, 2, S, A] snapshot axes
     q = np.stack([np.stack([perfect, adversarial]), np.stack([adversarial, perfect])])
     rate = EV.success_rate(jax.random.key(0), tables, q, PARAMS, runs=200, random_action_prob=0.0)
@@ -37,7 +25,7 @@ def test_random_actions_and_random_ties_make_an_untrained_q_succeed_sometimes(to
     rate, steps = EV.success_rate(jax.random.key(1), tables, np.zeros((len(ij), 4), np.float32),
                                   PARAMS, runs=500, return_steps=True)
     assert 0.1 < float(rate) < 0.9 and float(steps) >= 1.0
-    good = toward(ij[:, 1], 3, len(ij))
+    good = toy.toward(ij[:, 1], 3, len(ij))
     noisy = EV.success_rate(jax.random.key(1), tables, good, PARAMS, runs=500)
     assert 0.8 < float(noisy) <= 1.0
 
@@ -63,7 +51,7 @@ def test_bad_evaluation_settings_are_rejected(toy):
 def test_batched_success_rate_of_a_seed_does_not_depend_on_the_other_seeds(toy):
     tables, ij = toy.box_level(5, 6, goal_row=3)
     zero = np.zeros((len(ij), 4), np.float32)
-    q = np.stack([np.stack([zero, toward(ij[:, 1], 3, len(ij))])] * 3)  # [seeds=3, R=2, S, A]
+    q = np.stack([np.stack([zero, toy.toward(ij[:, 1], 3, len(ij))])] * 3)  # [seeds=3, R=2, S, A]
     keys = jax.random.split(jax.random.key(7), 3)
     both = EV.success_rate(keys, tables, q, PARAMS, runs=100)
     alone = EV.success_rate(keys[2:], tables, q[2:], PARAMS, runs=100)
@@ -74,7 +62,7 @@ def test_batched_success_rate_of_a_seed_does_not_depend_on_the_other_seeds(toy):
 
 def test_results_do_not_depend_on_the_pool_size(toy):
     tables, ij = toy.box_level(5, 6, goal_row=3)
-    q = np.stack([np.zeros((len(ij), 4), np.float32), toward(ij[:, 1], 3, len(ij))])
+    q = np.stack([np.zeros((len(ij), 4), np.float32), toy.toward(ij[:, 1], 3, len(ij))])
     big = EV.success_rate(jax.random.key(8), tables, q, PARAMS, runs=64, return_steps=True)
     small = EV.success_rate(jax.random.key(8), tables, q, PARAMS, runs=64, return_steps=True,
                             pool=7)
