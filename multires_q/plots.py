@@ -108,8 +108,8 @@ def plot_value_policy(x, y, value, policy, cl, goal, path, *, labels=("thickness
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(len(names))]
     ax_p.legend(handles, names, loc="upper right", fontsize=7, framealpha=0.9)
     for ax, title in ((ax_v, "(a) value function"), (ax_p, "(b) greedy policy")):
-        cs = ax.contour(x, y, cl.T, levels=[goal], colors="w" if ax is ax_v else "tab:red",
-                        linewidths=1.2)
+        cs = ax.contour(x, y, cl.T, levels=[goal], colors="w", linewidths=1.2,
+                        linestyles="-" if ax is ax_v else "--")
         ax.clabel(cs, fmt=lambda v: f"c_l = {v:g}", fontsize=8)
         ax.set_xlabel(labels[0])
         ax.set_title(title)
