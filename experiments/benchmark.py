@@ -125,21 +125,31 @@ def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str) -> d
             "timings_s": summary["timings_s"], "throughput": summary["throughput"],
             "composite_success": summary["composite_success"],
             "episodes_to_98": [lv["episodes_to_98"] for lv in summary["levels"]],
-            "single_episodes_to_98": summary["single_resolution"].get("episodes_to_98")}
+            "single_episodes_to_98": summary["single_resolution"].get("episodes_to_98"),
+            "single_env_steps_to_98": summary["single_resolution"].get("env_steps_to_98"),
+            "single_final_success": (summary["single_resolution"].get("success_curve")
+                                     or [[None, None]])[-1][1]}
+
+
+FAST_BASELINE = ("baseline.num_envs=64", "baseline.eps_decay_episodes=15000")
 
 
 def bench_run() -> dict:
-    """The default run (paper reproduction + baseline) cold, then warm (caches present)."""
+    """The default run (paper reproduction + baseline) cold, then warm (caches present), then
+    warm with the fast baseline of earlier versions (64 parallel episodes, epsilon over
+    15,000 episodes) for the README's comparison."""
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cold = _run_main(tmp / "cold", tmp / "panel", tmp / "jax")
         warm = _run_main(tmp / "warm", tmp / "panel", tmp / "jax")
-    for name, r in (("cold", cold), ("warm", warm)):
+        fast = _run_main(tmp / "fast", tmp / "panel", tmp / "jax", *FAST_BASELINE)
+    fast["overrides"] = list(FAST_BASELINE)
+    for name, r in (("cold", cold), ("warm", warm), ("warm, fast baseline", fast)):
         t = r["timings_s"]
         print(f"default run {name}: {r['wall_s']:.1f} s wall (inside: {t['total']:.1f} s; "
               f"panel {t['panel']:.1f}, learning {t['learning']:.1f}, "
               f"evaluation {t['evaluation']:.1f}), peak RSS {r['peak_rss_mib']:.0f} MiB")
-    return {"cold": cold, "warm": warm}
+    return {"cold": cold, "warm": warm, "warm_fast_baseline": fast}
 
 
 def bench_sweep(num_seeds: int = 5) -> dict:
