@@ -31,13 +31,6 @@ import numpy as np
 from multires_q import evaluate
 from multires_q.env import EnvParams, LevelTables
 from multires_q.errors import ConfigError
-from multires_q.grid import LEAVES_DOMAIN
-
-
-def _pad_rows(x: np.ndarray | jax.Array, size: int, fill) -> jax.Array:
-    """Pad axis -1 (for 1-D) or the vertex axis of [..., S, A] to `size`."""
-    x = jnp.asarray(x)
-    return jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, size - x.shape[-1])], constant_values=fill)
 
 
 def _stack_q(qs: Sequence[jax.Array], size: int) -> jax.Array:
@@ -72,23 +65,6 @@ def _check_maps(levels, up, down) -> tuple[list[np.ndarray], list[np.ndarray]]:
                 f"down[{j}] (level {j + 1}) must have shape ({levels[j + 1].goal.shape[0]},)"
             )
     return up, down
-
-
-def stack_hierarchy(levels: Sequence[LevelTables], up, down) -> evaluate.Hierarchy:
-    """Pad the M levels to S_max vertices and stack them with their M-1 up and down maps."""
-    size = max(lv.goal.shape[0] for lv in levels)
-    zeros = np.zeros(size, np.int32)
-    return evaluate.Hierarchy(
-        neighbors=jnp.stack([
-            jnp.pad(lv.neighbors, [(0, size - lv.neighbors.shape[0]), (0, 0)],
-                    constant_values=LEAVES_DOMAIN)
-            for lv in levels
-        ]),
-        goal=jnp.stack([_pad_rows(lv.goal, size, False) for lv in levels]),
-        # -1 (unused) entries become 0: they are only gathered under a mask that drops them.
-        up=jnp.stack([_pad_rows(np.maximum(u, 0).astype(np.int32), size, 0) for u in up] + [zeros]),
-        down=jnp.stack([zeros] + [_pad_rows(d.astype(np.int32), size, 0) for d in down]),
-    )
 
 
 def composite_success(
@@ -138,7 +114,7 @@ def composite_success(
         if len(params) != num_levels:
             raise ConfigError(f"params: {len(params)} EnvParams for {num_levels} levels")
         cap = int(sum(int(p.max_steps) for p in params))
-    h = stack_hierarchy(levels, up, down)
+    h = evaluate.stack_hierarchy(levels, up, down)
     size = h.goal.shape[1]
     q = _stack_q(qs, size)
     rate, steps = evaluate.pool_rates(

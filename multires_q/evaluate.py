@@ -19,6 +19,7 @@ step), so results depend on neither the pool size nor the other snapshots or see
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from functools import partial
 from typing import NamedTuple
 
@@ -159,10 +160,30 @@ def pool_rates(keys, q, h: Hierarchy, start0: jax.Array, cap, eps, runs: int, po
     return jnp.mean(success, axis=1, dtype=jnp.float32), jnp.mean(steps, axis=1, dtype=jnp.float32)
 
 
-def single_level_hierarchy(tables: LevelTables) -> Hierarchy:
-    """A plain level as a one-level hierarchy (a -1 step is then a failure, like -2)."""
-    zeros = jnp.zeros((1, tables.goal.shape[0]), jnp.int32)
-    return Hierarchy(tables.neighbors[None], tables.goal[None], zeros, zeros)
+def _pad_rows(x: np.ndarray | jax.Array, size: int, fill) -> jax.Array:
+    """Pad axis -1 (for 1-D) or the vertex axis of [..., S, A] to `size`."""
+    x = jnp.asarray(x)
+    return jnp.pad(x, [(0, 0)] * (x.ndim - 1) + [(0, size - x.shape[-1])], constant_values=fill)
+
+
+def stack_hierarchy(levels: Sequence[LevelTables], up, down) -> Hierarchy:
+    """Pad the M levels to S_max vertices and stack them with their M-1 up and down maps.
+
+    A single level is `stack_hierarchy([tables], [], [])`: a -1 step is then a failure, like -2.
+    """
+    size = max(lv.goal.shape[0] for lv in levels)
+    zeros = np.zeros(size, np.int32)
+    return Hierarchy(
+        neighbors=jnp.stack([
+            jnp.pad(lv.neighbors, [(0, size - lv.neighbors.shape[0]), (0, 0)],
+                    constant_values=LEAVES_DOMAIN)
+            for lv in levels
+        ]),
+        goal=jnp.stack([_pad_rows(lv.goal, size, False) for lv in levels]),
+        # -1 (unused) entries become 0: they are only gathered under a mask that drops them.
+        up=jnp.stack([_pad_rows(np.maximum(u, 0).astype(np.int32), size, 0) for u in up] + [zeros]),
+        down=jnp.stack([zeros] + [_pad_rows(d.astype(np.int32), size, 0) for d in down]),
+    )
 
 
 def check_runs(runs, random_action_prob, pool=DEFAULT_POOL):
@@ -219,7 +240,7 @@ def success_rate(
     lead = q.shape[:-2]
     flat_keys = per_snapshot_keys(keys, lead)
     rate, steps = pool_rates(
-        flat_keys, q.reshape(-1, 1, *q.shape[-2:]), single_level_hierarchy(tables), tables,
+        flat_keys, q.reshape(-1, 1, *q.shape[-2:]), stack_hierarchy([tables], [], []), tables,
         jnp.asarray(params.max_steps, jnp.int32), jnp.float32(random_action_prob), int(runs),
         int(pool),
     )

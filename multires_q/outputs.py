@@ -91,8 +91,8 @@ def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results,
     x, y, cl = display_grid(cfg, levels)
     plots.plot_cl_map(x, y, cl, cfg.goal.value, run_dir / "cl_map.png", labels=labels)
     if results:
-        first = [np.zeros_like(r.q_final[0]) if q is None else np.asarray(q).reshape(
-            (-1, *r.q_final.shape[1:]))[0] for r, q in zip(results, q_initial, strict=True)]
+        first = [np.broadcast_to(0.0 if q is None else np.asarray(q), r.q_final.shape)[0]
+                 for r, q in zip(results, q_initial, strict=True)]
         value, policy = value_policy_grid(levels, [r.q_final[0] for r in results], first, x, y)
         plots.plot_value_policy(x, y, value, policy, cl, cfg.goal.value,
                                 run_dir / "fig7_value_policy.png", labels=labels,

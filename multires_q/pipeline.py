@@ -69,8 +69,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
                 random_action_prob=ev.random_action_prob, seed=cfg.seed)
         other_eval_s = time.perf_counter() - t0
         outputs.write_level_outputs(run_dir, cfg, levels, results, [
-            params.initial_q(t, cfg, results[j - 1].q_final if j else None, maps.down[j])
-            for j, t in enumerate(tables[:len(results)])])
+            initial_q(cfg, j, tables, results, maps) for j in range(len(results))])
     except Exception:
         if base_job is not None:  # its checkpoint is kept for a rerun: nothing is lost
             base_job.join()
@@ -105,8 +104,7 @@ def train_levels(cfg, run_dir: Path, fingerprint: str, seeds, levels, tables, en
         if res is not None:
             log.info("level %d: loaded from checkpoint %s", lv.level, path)
         else:
-            q_init = params.initial_q(tables[j], cfg, results[-1].q_final if results else None,
-                                      maps.down[j])
+            q_init = initial_q(cfg, j, tables, results, maps)
             train_keys = purpose_keys(seeds, Purpose.TRAIN, lv.level)
             res = training.train_and_evaluate(
                 tables[j], env_params[j], settings.agent, settings.config,
@@ -121,6 +119,12 @@ def train_levels(cfg, run_dir: Path, fingerprint: str, seeds, levels, tables, en
                  summary_mod.episodes_to_target(curve), res.learn_s, res.eval_s)
         results.append(res)
     return results
+
+
+def initial_q(cfg, j: int, tables, results, maps):
+    """Level j's initial table (`params.initial_q`), given the levels before it in `results`."""
+    coarse = results[j - 1].q_final if j else None
+    return params.initial_q(tables[j], cfg, coarse, maps.down[j])
 
 
 def composite_summary(cfg, seeds, tables, results, maps, env_params) -> dict | None:
