@@ -89,6 +89,12 @@ class AgentConfig:
     # Levels with more states keep only their final Q: every snapshot is still evaluated, but
     # R x seeds x S x A snapshots of a multi-million-state level would not fit in memory.
     snapshot_max_states: int = 250_000
+    # The TD target (multires_q.td): q_learning (Eq. 1, the paper's), sarsa, expected_sarsa
+    # or double_q; every other setting means the same for all four (README, "Learners").
+    algorithm: str = "q_learning"
+    # The last eps_hold_episodes of each level keep epsilon at eps_end (the evaluation's 5 %
+    # by default): epsilon anneals over the episodes before them. 0 = the paper's schedule.
+    eps_hold_episodes: int = 0
 
 
 @dataclass
@@ -243,6 +249,7 @@ def _validate_discretization(cfg: Config) -> None:
 def _validate_agent(ag: AgentConfig) -> None:
     """Eq. 1's parameters, the epsilon schedule, the fresh table and the episode budget."""
     from multires_q.qlearning import check_chunking
+    from multires_q.td import check_algorithm
 
     _positive_int("agent.episodes_per_level", ag.episodes_per_level)
     _positive_int("agent.record_every", ag.record_every)
@@ -259,6 +266,11 @@ def _validate_agent(ag: AgentConfig) -> None:
     if ag.q_dtype not in ("float32", "float64"):
         raise ConfigError(f"agent.q_dtype must be 'float32' or 'float64', got {ag.q_dtype!r}")
     _positive_int("agent.snapshot_max_states", ag.snapshot_max_states)
+    check_algorithm(ag.algorithm, name="agent.algorithm")
+    hold = ag.eps_hold_episodes
+    if not isinstance(hold, int) or isinstance(hold, bool) or not 0 <= hold < ag.episodes_per_level:
+        raise ConfigError(f"agent.eps_hold_episodes must be an integer in [0, "
+                          f"agent.episodes_per_level = {ag.episodes_per_level}), got {hold!r}")
 
 
 def _validate_run(cfg: Config) -> None:

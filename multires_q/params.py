@@ -48,13 +48,15 @@ def learner_settings(cfg: config_mod.Config, *, baseline: bool = False) -> Learn
     ag = cfg.agent
     episodes = baseline_episodes(cfg) if baseline else ag.episodes_per_level
     num_envs = baseline_num_envs(cfg) if baseline else cfg.num_envs
-    # Epsilon anneals over a level's episodes; the baseline's the same way by default.
-    horizon = ag.episodes_per_level
+    # Epsilon anneals over a level's episodes (less its last eps_hold_episodes, held at
+    # eps_end); the baseline's over a level's episodes by default.
+    horizon = ag.episodes_per_level - (0 if baseline else ag.eps_hold_episodes)
     if baseline and cfg.baseline.eps_decay_episodes is not None:
         horizon = cfg.baseline.eps_decay_episodes
     config = qlearning.LearnerConfig(num_envs=num_envs, episodes=episodes,
                                      record_every=ag.record_every, q_dtype=ag.q_dtype,
-                                     schedule_episodes=None if horizon == episodes else horizon)
+                                     schedule_episodes=None if horizon == episodes else horizon,
+                                     algorithm=ag.algorithm)
     agent = qlearning.AgentParams(learning_rate=ag.learning_rate, gamma=ag.gamma,
                                   eps_start=ag.eps_start, eps_end=ag.eps_end)
     return LearnerSettings(config, agent)

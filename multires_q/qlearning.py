@@ -1,4 +1,4 @@
-"""Batched 1-step tabular Q-learning (Eq. 1) on one grid level, vmapped over seeds.
+"""Batched 1-step tabular TD learning (Eq. 1) on one grid level, vmapped over seeds.
 
 One learner = one Q table [S, A] trained by `num_envs` episodes running side by side.
 Every batched step each active environment picks an epsilon-greedy action (argmax ties
@@ -24,6 +24,23 @@ Rules (documented here because they define what "an episode" and "an update" mea
   then constant.
 - Terminated transitions (pseudo-goal, boundary) do not bootstrap; truncated ones
   (step cap) do.
+
+Learners (static `LearnerConfig.algorithm`; TD targets in `multires_q.td`): `q_learning`
+(the paper's Eq. 1, the default), `expected_sarsa` (the expectation under the
+epsilon-greedy policy at the current epsilon), `sarsa` and `double_q`. All four share this
+kernel: the same draws, schedules, batching and episode counting. Their own rules:
+
+- `sarsa` bootstraps on the action it will take next, so every action is chosen one step
+  ahead: at the end of a batched step, from the table before that step's update, with the
+  next step's draws and the epsilon of the next step's episode count (at a chunk's first
+  step: from the table at the chunk's start). The action of an environment that was reset
+  is chosen at its fresh start vertex. A truncated step (step cap) bootstraps on
+  Q(s', a') with a' drawn at the true next vertex s' from the same next-step draws, since
+  the environment itself moves on to a fresh start.
+- `double_q` keeps two tables QA, QB (`LearnerState.q`, `LearnerState.q_b`); it acts on,
+  and its snapshots, final table and the evaluator see, their mean (QA + QB) / 2. Each
+  transition updates one table, QB when the low bit of the step's first word is set
+  (`rng.StepDraws.update_second`; epsilon uses only the top 24 bits of that word).
 
 Randomness: each learner carries one key; every batched step splits it once
 (`key, step_key = split(key)`) and turns `step_key` into all of the step's random numbers
@@ -51,8 +68,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from multires_q import rng
-from multires_q.env import EnvParams, EnvState, LevelTables, start_indices, step_to
+from multires_q import rng, td
+from multires_q.env import EnvParams, EnvState, LevelTables, Transition, start_indices, step_to
 from multires_q.errors import ConfigError
 
 
@@ -77,6 +94,7 @@ class LearnerConfig:
     q_dtype: str  # dtype of the Q table
     # Episodes over which epsilon (and the learning rate) anneal; None: all `episodes`.
     schedule_episodes: int | None = None
+    algorithm: str = "q_learning"  # TD target (`td.ALGORITHMS`); it changes the traced program
 
     def __post_init__(self):
         """Type and shape guards (the user-facing checks are `config.validate`)."""
@@ -92,6 +110,7 @@ class LearnerConfig:
                               f"{self.schedule_episodes!r}")
         if jnp.dtype(self.q_dtype).kind != "f":
             raise ConfigError(f"q_dtype must be a float dtype, got {self.q_dtype!r}")
+        td.check_algorithm(self.algorithm)
 
     @property
     def envs(self) -> int:
@@ -134,6 +153,7 @@ class LearnerState(NamedTuple):
     env_state: EnvState  # leaves [num_envs]
     episodes: jax.Array  # int32[] completed episodes so far
     env_steps: jax.Array  # int32[] environment transitions so far
+    q_b: jax.Array | None = None  # [S, A] double_q's second table (None for the others)
 
 
 class ChunkStats(NamedTuple):
@@ -172,6 +192,8 @@ class _ChunkCarry(NamedTuple):
     # hash into every consumer fusion (once per element of the [K, K] pair compare).
     next_key: jax.Array
     step_bits: jax.Array  # uint32[num_envs, 4]
+    # sarsa: the action each environment takes at its next step (None for the others).
+    pending: jax.Array | None = None
 
 
 # ----------------------------------------------------------------------------- policy
@@ -233,11 +255,21 @@ def td_update(q, s, a, reward, next_s, terminated, valid, lr, gamma):
     Returns:
       The new table [S, A].
     """
+    target = td.target(reward, td.q_learning_value(q[next_s]), terminated, gamma)  # Eq. 1
+    return apply_td(q, s, a, target, valid, lr)
+
+
+def apply_td(q, s, a, target, valid, lr):
+    """Move Q[s, a] toward K targets by lr * mean TD error per (s, a) pair (`td_update`'s rule).
+
+    Args:
+      q: [S, A] table; s, a: int32[K]; target: [K] in q's dtype; valid: bool[K]; lr: scalar.
+
+    Returns:
+      The new table [S, A].
+    """
     num_states, num_actions = q.shape
-    gamma = jnp.asarray(gamma, q.dtype)
     lr = jnp.asarray(lr, q.dtype)
-    next_value = jnp.max(q[next_s], axis=-1)
-    target = reward.astype(q.dtype) + gamma * jnp.where(terminated, 0, next_value)  # Eq. 1
     delta = target - q[s, a]
     rows = jnp.where(valid, s, num_states)  # out of range: dropped by the scatter
     if s.shape[0] == 1:
@@ -252,6 +284,13 @@ def td_update(q, s, a, reward, next_s, terminated, valid, lr, gamma):
 # ----------------------------------------------------------------------------- one learner
 
 
+def policy_q(learner: LearnerState) -> jax.Array:
+    """The table the learner acts on and the evaluator sees: Q, or (QA + QB) / 2 for double_q."""
+    if learner.q_b is None:
+        return learner.q
+    return (learner.q + learner.q_b) * jnp.asarray(0.5, learner.q.dtype)
+
+
 def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerConfig, q_init):
     """Initial `LearnerState` of one learner: every environment reset, Q = q_init or 0."""
     del env_params
@@ -260,20 +299,34 @@ def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerCon
     vertex = index[rng.first_ranks(reset_key, cfg.envs, n_start)]
     env_state = EnvState(vertex=vertex, t=jnp.zeros((cfg.envs,), jnp.int32))
     q = jnp.zeros(tables.neighbors.shape, cfg.q_dtype) if q_init is None else q_init
+    q = jnp.asarray(q, cfg.q_dtype)
     return LearnerState(
         key=key,
-        q=jnp.asarray(q, cfg.q_dtype),
+        q=q,
         env_state=env_state,
         episodes=jnp.zeros((), jnp.int32),
         env_steps=jnp.zeros((), jnp.int32),
+        q_b=q if cfg.algorithm == "double_q" else None,  # both tables start alike
     )
 
 
-def _begin_chunk(learner: LearnerState, cfg: LearnerConfig) -> _ChunkCarry:
+def _choose(q, vertex, step_bits, tables: LevelTables, n_start, epsilon) -> jax.Array:
+    """Every environment's epsilon-greedy action at `vertex` [n] from one step's words."""
+    draws = rng.draws_from_bits(step_bits, tables.neighbors.shape[1], n_start)
+    return jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
+        q[vertex], draws.explore_u, draws.random_action, draws.tie_bits, epsilon)
+
+
+def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, agent_params: AgentParams,
+                 cfg: LearnerConfig) -> _ChunkCarry:
     """Activate the first min(num_envs, record_every) environments for a new chunk."""
     n, quota = cfg.envs, cfg.record_every
     zero_i = jnp.zeros((), jnp.int32)
     next_key, step_bits = rng.next_step_words(learner.key, n)
+    pending = None
+    if cfg.algorithm == "sarsa":  # the first step's actions, from its own draws
+        eps = epsilon_at(agent_params, learner.episodes, cfg.horizon)
+        pending = _choose(learner.q, learner.env_state.vertex, step_bits, tables, starts[1], eps)
     return _ChunkCarry(
         learner=learner,
         active=jnp.arange(n, dtype=jnp.int32) < quota,
@@ -286,41 +339,73 @@ def _begin_chunk(learner: LearnerState, cfg: LearnerConfig) -> _ChunkCarry:
         successes=zero_i,
         next_key=next_key,
         step_bits=step_bits,
+        pending=pending,
     )
+
+
+class _Acted(NamedTuple):
+    """What one batched step did to one learner (before the idle environments are masked)."""
+
+    q: jax.Array  # [S, A] updated table (QA for double_q)
+    q_b: jax.Array | None  # double_q's updated QB
+    stepped: EnvState  # [n] with auto-reset
+    tr: Transition  # [n]
+    pending: jax.Array | None  # sarsa: the actions of the next step
 
 
 def _act(
     learner: LearnerState,
-    step_bits: jax.Array,
-    valid: jax.Array,
+    carry: _ChunkCarry,
+    next_bits: jax.Array,
     starts: tuple[jax.Array, jax.Array],
     tables: LevelTables,
     env_params: EnvParams,
     agent_params: AgentParams,
     cfg: LearnerConfig,
-):
-    """Every environment's epsilon-greedy action and step, and the batch's Eq. 1 update.
+) -> _Acted:
+    """Every environment's epsilon-greedy action and step, and the batch's TD update.
 
-    Returns:
-      (new Q [S, A], stepped EnvState [n] with auto-reset, Transition [n]).
+    `next_bits` are the next batched step's words (sarsa chooses its next actions with them).
     """
     n = cfg.envs
     start_index, n_start = starts
-    draws = rng.draws_from_bits(step_bits, tables.neighbors.shape[1], n_start)
+    valid = carry.active
+    draws = rng.draws_from_bits(carry.step_bits, tables.neighbors.shape[1], n_start)
     eps = epsilon_at(agent_params, learner.episodes, cfg.horizon)
     lr = learning_rate_at(agent_params, learner.episodes, cfg.horizon, learner.q.dtype)
     s = learner.env_state.vertex
-    a = jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
-        learner.q[s], draws.explore_u, draws.random_action, draws.tie_bits, eps
-    )
+    if cfg.algorithm == "sarsa":
+        a = carry.pending
+    else:
+        a = jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
+            policy_q(learner)[s], draws.explore_u, draws.random_action, draws.tie_bits, eps
+        )
     fresh = EnvState(vertex=start_index[draws.reset_rank], t=jnp.zeros((n,), jnp.int32))
     stepped, tr = jax.vmap(step_to, in_axes=(None, 0, 0, None, 0))(
         tables, learner.env_state, a, env_params, fresh
     )
-    q = td_update(
-        learner.q, s, a, tr.reward, tr.next_obs, tr.terminated, valid, lr, agent_params.gamma
-    )
-    return q, stepped, tr
+    gamma, q, q_b, pending = agent_params.gamma, learner.q, None, None
+    if cfg.algorithm == "q_learning":
+        q = td_update(q, s, a, tr.reward, tr.next_obs, tr.terminated, valid, lr, gamma)
+    elif cfg.algorithm == "expected_sarsa":
+        value = td.expected_sarsa_value(q[tr.next_obs], eps)
+        q = apply_td(q, s, a, td.target(tr.reward, value, tr.terminated, gamma), valid, lr)
+    elif cfg.algorithm == "double_q":
+        second = draws.update_second[:, None]  # this transition updates QB
+        qa_next, qb_next = q[tr.next_obs], learner.q_b[tr.next_obs]
+        value = td.double_q_value(jnp.where(second, qb_next, qa_next),
+                                  jnp.where(second, qa_next, qb_next))
+        target = td.target(tr.reward, value, tr.terminated, gamma)
+        q = apply_td(q, s, a, target, valid & ~draws.update_second, lr)
+        q_b = apply_td(learner.q_b, s, a, target, valid & draws.update_second, lr)
+    else:  # sarsa: the next actions first, from the pre-update table (module docstring)
+        n_done = jnp.sum(valid & (tr.terminated | tr.truncated), dtype=jnp.int32)
+        eps_next = epsilon_at(agent_params, learner.episodes + n_done, cfg.horizon)
+        pending = _choose(q, stepped.vertex, next_bits, tables, n_start, eps_next)
+        at_cap = _choose(q, tr.next_obs, next_bits, tables, n_start, eps_next)
+        value = td.sarsa_value(q[tr.next_obs], jnp.where(tr.truncated, at_cap, pending))
+        q = apply_td(q, s, a, td.target(tr.reward, value, tr.terminated, gamma), valid, lr)
+    return _Acted(q, q_b, stepped, tr, pending)
 
 
 def _agent_step(
@@ -336,8 +421,10 @@ def _agent_step(
     n, quota = cfg.envs, cfg.record_every
     running = carry.completed < quota
     valid = carry.active
-    q, stepped, tr = _act(learner, carry.step_bits, valid, starts, tables, env_params,
-                          agent_params, cfg)
+    key = jnp.where(running, carry.next_key, learner.key)
+    next_key, step_bits = rng.next_step_words(key, n)
+    acted = _act(learner, carry, step_bits, starts, tables, env_params, agent_params, cfg)
+    stepped, tr = acted.stepped, acted.tr
 
     done = valid & (tr.terminated | tr.truncated)
     keep_old = lambda new, old: jnp.where(valid, new, old)  # noqa: E731  idle envs do nothing
@@ -353,14 +440,13 @@ def _agent_step(
     # Integer counts in one reduction (each reduction is a couple of CPU kernels).
     n_valid, n_success = jnp.sum(jnp.stack([valid, done & tr.success]), axis=-1, dtype=jnp.int32)
 
-    key = jnp.where(running, carry.next_key, learner.key)
-    next_key, step_bits = rng.next_step_words(key, n)
     learner = LearnerState(
         key=key,
-        q=q,
+        q=acted.q,
         env_state=env_state,
         episodes=learner.episodes + n_done,
         env_steps=learner.env_steps + n_valid,
+        q_b=acted.q_b,
     )
     return _ChunkCarry(
         learner=learner,
@@ -374,20 +460,25 @@ def _agent_step(
         successes=carry.successes + n_success,
         next_key=next_key,
         step_bits=step_bits,
+        pending=acted.pending,
     )
 
 
 def _end_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> tuple[LearnerState, ChunkOutput]:
-    """Snapshot Q and the chunk's statistics."""
+    """Snapshot the table the evaluator sees (`policy_q`) and the chunk's statistics."""
     quota = jnp.float32(cfg.record_every)
-    q = carry.learner.q
+    learner = carry.learner
+    q = policy_q(learner)
+    finite = jnp.all(jnp.isfinite(learner.q))
+    if learner.q_b is not None:
+        finite = finite & jnp.all(jnp.isfinite(learner.q_b))
     stats = ChunkStats(
         episodes=carry.learner.episodes,
         steps=carry.steps,
         iterations=carry.iterations,
         mean_return=carry.return_sum / quota,
         success_fraction=carry.successes.astype(jnp.float32) / quota,
-        finite=jnp.all(jnp.isfinite(q)),
+        finite=finite,
     )
     return carry.learner, ChunkOutput(q=q, stats=stats)
 
@@ -462,13 +553,15 @@ def train_chunks(
     Returns:
       (new state, ChunkOutput with q [seeds, n_chunks, S, A] and stats [seeds, n_chunks]).
     """
+    starts = start_indices(tables)
     agent_step = jax.vmap(
-        partial(_agent_step, starts=start_indices(tables), tables=tables, env_params=env_params,
+        partial(_agent_step, starts=starts, tables=tables, env_params=env_params,
                 agent_params=agent_params, cfg=cfg)
     )
 
     def chunk(learners: LearnerState, _):
-        carry = jax.vmap(partial(_begin_chunk, cfg=cfg))(learners)
+        carry = jax.vmap(partial(_begin_chunk, starts=starts, tables=tables,
+                                 agent_params=agent_params, cfg=cfg))(learners)
         carry = jax.lax.while_loop(
             lambda c: jnp.any(c.completed < cfg.record_every), agent_step, carry
         )

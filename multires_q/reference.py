@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import rng
+from multires_q import rng, td
 from multires_q.env import EnvParams, LevelTables
 from multires_q.errors import ConfigError
 from multires_q.qlearning import AgentParams, epsilon_at, learning_rate_at
@@ -43,7 +43,8 @@ def _jax_step_draws(key, num_actions, n_start):
     """Jitted `rng.step_draws` for one environment (replay mode)."""
     key, step_key = jax.random.split(key)
     d = rng.step_draws(step_key, (1,), num_actions, n_start)
-    return key, d.explore_u[0], d.random_action[0], d.tie_bits[0], d.reset_rank[0]
+    return (key, d.explore_u[0], d.random_action[0], d.tie_bits[0], d.reset_rank[0],
+            d.update_second[0])
 
 
 @partial(jax.jit, static_argnames=("episodes",))
@@ -78,13 +79,18 @@ class _Stream:
         return int(self.gen.integers(self.n_start))
 
     def step(self) -> tuple:
-        """(explore_u, random_action, tie_bits, reset_rank or None) of one step."""
+        """(explore_u, random_action, tie_bits, reset_rank or None, update_second or None)."""
         if self.replay:
-            self.key, explore_u, random_action, tie_bits, reset_rank = _jax_step_draws(
+            self.key, explore_u, random_action, tie_bits, reset_rank, second = _jax_step_draws(
                 self.key, self.num_actions, jnp.int32(self.n_start))
-            return np.float32(explore_u), int(random_action), int(tie_bits), int(reset_rank)
+            return (np.float32(explore_u), int(random_action), int(tie_bits), int(reset_rank),
+                    bool(second))
         return (np.float32(self.gen.random()), int(self.gen.integers(self.num_actions)),
-                int(self.gen.integers(2**32)), None)
+                int(self.gen.integers(2**32)), None, None)
+
+    def update_second(self, drawn) -> bool:
+        """double_q's coin (generator mode draws it only when needed)."""
+        return bool(self.gen.integers(2)) if drawn is None else drawn
 
     def reset_rank(self, drawn) -> int:
         """The start rank of the next episode (generator mode draws it only when needed)."""
@@ -105,23 +111,49 @@ class _Stream:
         return np.float32(eps), f(lr)
 
 
-def _episode(q, vertex, stream: _Stream, level: dict, eps, lr) -> tuple[int, int, float, bool]:
-    """One episode from `vertex`, updating q in place (Eq. 1, Eq. 13).
+def _choose(q_s, draws, eps) -> int:
+    """Epsilon-greedy action from one row and one step's draws (random argmax ties)."""
+    explore_u, random_action, tie_bits = draws[:3]
+    if explore_u < eps:
+        return random_action
+    tied = np.flatnonzero(q_s == q_s.max())
+    return int(tied[tie_bits % len(tied)]) if len(tied) else 0
+
+
+class _Learner:
+    """The tables and the one-step-ahead state of one learner (`algorithm` as in qlearning)."""
+
+    def __init__(self, q, algorithm: str):
+        self.algorithm, self.q = algorithm, q
+        self.q_b = q.copy() if algorithm == "double_q" else None
+        self.draws = None  # the next step's draws when already drawn (sarsa looks ahead)
+        self.pending = None  # sarsa: the action of the next step (None: choose it then)
+
+    def policy(self):
+        """The table it acts on and the evaluator sees ((QA + QB) / 2 for double_q)."""
+        return self.q if self.q_b is None else (self.q + self.q_b) * self.q.dtype.type(0.5)
+
+
+def _episode(learner: _Learner, vertex, stream: _Stream, level: dict, eps, lr,
+             eps_after) -> tuple[int, int, float, bool]:
+    """One episode from `vertex`, updating the learner's tables in place (Eq. 1, Eq. 13).
+
+    `eps_after` is the epsilon of the next episode (sarsa chooses its first action now).
 
     Returns:
       (the next episode's start vertex, steps, undiscounted return, reached a goal).
     """
+    q, algorithm = learner.q, learner.algorithm
     f, c = q.dtype.type, level["cl"].dtype.type
     cl, g, gamma = level["cl"], level["goal_value"], level["gamma"]
     t, ep_return = 0, 0.0
     while True:
-        explore_u, random_action, tie_bits, reset_rank = stream.step()
-        q_s = q[vertex]
-        if explore_u < eps:
-            action = random_action
+        draws = learner.draws if learner.draws is not None else stream.step()
+        learner.draws = None
+        if learner.pending is not None:
+            action, learner.pending = learner.pending, None
         else:
-            tied = np.flatnonzero(q_s == q_s.max())
-            action = int(tied[tie_bits % len(tied)]) if len(tied) else 0
+            action = _choose(learner.policy()[vertex], draws, eps)
         target_vertex = level["neighbors"][vertex, action]
         blocked = target_vertex < 0
         nxt = vertex if blocked else int(target_vertex)
@@ -133,12 +165,29 @@ def _episode(q, vertex, stream: _Stream, level: dict, eps, lr) -> tuple[int, int
         terminated = blocked or reached
         t += 1
         truncated = (not terminated) and t >= level["max_steps"]
-        bootstrap = f(0) if terminated else q[nxt].max()
-        delta = (f(reward) + gamma * bootstrap) - q[vertex, action]  # Eq. 1
-        q[vertex, action] = q[vertex, action] + lr * delta
+        done = terminated or truncated
+        fresh = int(level["start_index"][stream.reset_rank(draws[3])]) if done else None
+        table = q
+        if algorithm == "q_learning":
+            value = q[nxt].max()
+        elif algorithm == "expected_sarsa":
+            value = (f(1) - eps) * q[nxt].max() + eps * q[nxt].mean(dtype=q.dtype)
+        elif algorithm == "double_q":
+            second = stream.update_second(draws[4])
+            table, other = (learner.q_b, q) if second else (q, learner.q_b)
+            value = other[nxt, int(np.argmax(table[nxt]))]
+        else:  # sarsa: the next step's action now, from the table before this update
+            learner.draws = stream.step()
+            eps_next = eps_after if done else eps
+            learner.pending = _choose(q[fresh if done else nxt], learner.draws, eps_next)
+            boot = _choose(q[nxt], learner.draws, eps_next) if truncated else learner.pending
+            value = q[nxt, boot]
+        bootstrap = f(0) if terminated else value
+        delta = (f(reward) + gamma * bootstrap) - table[vertex, action]  # Eq. 1
+        table[vertex, action] = table[vertex, action] + lr * delta
         ep_return += float(np.float32(reward))
-        if terminated or truncated:
-            return int(level["start_index"][stream.reset_rank(reset_rank)]), t, ep_return, reached
+        if done:
+            return fresh, t, ep_return, reached
         vertex = nxt
 
 
@@ -154,6 +203,7 @@ def train_reference(
     q_init: np.ndarray | None = None,
     q_dtype=np.float32,
     schedule_episodes: int | None = None,
+    algorithm: str = "q_learning",
 ) -> ReferenceResult:
     """Train one Q table for `episodes` episodes with a plain Python/NumPy loop.
 
@@ -166,6 +216,7 @@ def train_reference(
       q_init: optional initial table [S, A].
       q_dtype: the table's dtype (float32 like the JAX default).
       schedule_episodes: episodes of the epsilon/learning-rate schedules (None: `episodes`).
+      algorithm: the TD target (`td.ALGORITHMS`), with the kernel's rules (`qlearning` doc).
 
     Returns:
       ReferenceResult.
@@ -174,6 +225,7 @@ def train_reference(
         raise ConfigError(
             f"episodes ({episodes}) must be a positive multiple of record_every ({record_every})"
         )
+    td.check_algorithm(algorithm)
     cl = np.asarray(tables.cl)
     neighbors = np.asarray(tables.neighbors, np.int64)
     start_index = np.flatnonzero(np.asarray(tables.start))
@@ -186,6 +238,7 @@ def train_reference(
     horizon = episodes if schedule_episodes is None else schedule_episodes
     stream = _Stream(key, seed, agent_params, horizon, neighbors.shape[1], len(start_index), f)
     vertex = int(start_index[stream.first_rank()])
+    learner = _Learner(q, algorithm)
     snapshots, chunk_steps, chunk_return, chunk_success = [], [], [], []
     done_episodes = 0
     while done_episodes < episodes:
@@ -193,12 +246,15 @@ def train_reference(
         return_sum = 0.0
         for _ in range(record_every):
             eps, lr = stream.schedules(done_episodes)
-            vertex, t, ep_return, reached = _episode(q, vertex, stream, level, eps, lr)
+            eps_after = stream.schedules(done_episodes + 1)[0]
+            vertex, t, ep_return, reached = _episode(learner, vertex, stream, level, eps, lr,
+                                                     eps_after)
             steps += t
             done_episodes += 1
             successes += int(reached)
             return_sum += ep_return
-        snapshots.append(q.copy())
+        learner.pending = None  # a chunk's first action is chosen from the current table
+        snapshots.append(learner.policy().copy())
         chunk_steps.append(steps)
         chunk_return.append(return_sum / record_every)
         chunk_success.append(successes / record_every)

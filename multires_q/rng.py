@@ -140,6 +140,9 @@ class StepDraws(NamedTuple):
     random_action: jax.Array  # int32 in [0, A): the action taken when exploring (any of the A)
     tie_bits: jax.Array  # uint32: picks uniformly among tied greedy actions
     reset_rank: jax.Array  # int32 in [0, n_start): which start vertex an auto-reset picks
+    # bool: double Q-learning updates its second table; the low bit of word 0, which
+    # explore_u (its top 24 bits) does not use, so it is independent of exploring.
+    update_second: jax.Array
 
 
 def step_draws(key: jax.Array, shape: tuple[int, ...], num_actions: int, n_start) -> StepDraws:
@@ -158,6 +161,7 @@ def draws_from_bits(words: jax.Array, num_actions: int, n_start) -> StepDraws:
         random_action=rank_from_bits(words[..., 1], num_actions),
         tie_bits=words[..., 2],
         reset_rank=rank_from_bits(words[..., 3], n_start),
+        update_second=(words[..., 0] & jnp.uint32(1)) == 1,
     )
 
 

@@ -211,7 +211,7 @@ def train_and_evaluate(
     bar.close()
     chunk_steps = np.asarray(run.stats.steps, dtype=np.int64)
     return LevelResult(
-        q_final=np.asarray(run.state.q),
+        q_final=np.asarray(qlearning.policy_q(run.state)),
         snapshots=None if run.q is None else np.asarray(run.q),
         episodes=np.asarray(run.stats.episodes[0]), success=np.concatenate(success, axis=1),
         env_steps=int(chunk_steps.sum()), learn_s=run.learn_s, eval_s=eval_s,
