@@ -14,7 +14,7 @@ import logging
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import composite, evaluate, planning, rng, stats
+from multires_q import composite, evaluate, limits, planning, rng, stats
 
 log = logging.getLogger("multires_q")
 
@@ -36,7 +36,14 @@ def optimal_policy_success(levels, tables, params, maps, *, gamma: float, q_dtyp
         return None
     qs = [jnp.asarray(planning.optimal_q(t, p, gamma), q_dtype)
           for t, p in zip(tables, params, strict=True)]
-    keys = rng.ceiling_keys(seed, len(levels))
+    return tables_success(tables, qs, params, maps, runs=runs,
+                          random_action_prob=random_action_prob, seed=seed, name="optimal")
+
+
+def tables_success(tables, qs, params, maps, *, runs: int, random_action_prob: float,
+                   seed: int, name: str) -> dict:
+    """The ceiling's Monte Carlo test (its keys) of one table per level, and of the composite."""
+    keys = rng.ceiling_keys(seed, len(tables))
     per_level = [
         float(np.asarray(evaluate.success_rate(
             keys[j][None], t, q[None, None], p, runs=runs,
@@ -47,7 +54,49 @@ def optimal_policy_success(levels, tables, params, maps, *, gamma: float, q_dtyp
         keys[-1][None], tables, [q[None] for q in qs], maps.up, maps.down, params,
         runs=runs, random_action_prob=random_action_prob))[0])
     lower, upper = stats.binomial_interval(comp, runs)
-    log.info("optimal policies: level success %s, composite %.4f (%d runs)",
+    log.info("%s policies: level success %s, composite %.4f (%d runs)", name,
              ", ".join(f"{x:.4f}" for x in per_level), comp, runs)
     return {"runs": runs, "levels": per_level,
             "composite": {"mean": comp, "lower": lower, "upper": upper}}
+
+
+def learner_ceilings(tables, params, maps, *, gamma: float, q_dtype: str, runs: int,
+                     random_action_prob: float, seed: int) -> dict:
+    """Every learner's limit under the test, per level and for the composite agent.
+
+    - `q_learning`: Q*; `sarsa`/`expected_sarsa`: the best epsilon-soft table at the test's
+      epsilon (`limits.soft_optimal_q`). For each: the Monte Carlo test with the ceiling's
+      keys (`runs` runs, binomial interval) and the exact probability (`limits.policy_success`).
+    - `max_success`: the most any policy can reach under the test (`limits.max_success`).
+
+    Returns:
+      {"runs", "epsilon", "q_star": {...}, "epsilon_soft": {...}, "max_success": {...}}.
+    """
+    eps = float(random_action_prob)
+    caps = [int(p.max_steps) for p in params]
+    out = {"runs": runs, "epsilon": eps}
+    h_all = evaluate.stack_hierarchy(tables, maps.up[:-1], maps.down[1:])
+    composite_model = limits.failure_model(h_all)
+    level_models = [limits.failure_model(evaluate.stack_hierarchy([t], [], [])) for t in tables]
+    starts = [np.asarray(t.start) for t in tables]
+    for name, make in (("q_star", lambda t, p: planning.optimal_q(t, p, gamma)),
+                       ("epsilon_soft", lambda t, p: limits.soft_optimal_q(t, p, gamma, eps))):
+        qs = [jnp.asarray(make(t, p), q_dtype) for t, p in zip(tables, params, strict=True)]
+        mc = tables_success(tables, qs, params, maps, runs=runs, random_action_prob=eps,
+                            seed=seed, name=name)
+        size = composite_model.size
+        stacked = np.stack([np.pad(np.asarray(q), ((0, size - q.shape[0]), (0, 0))) for q in qs])
+        mc["exact_levels"] = [limits.policy_success(m, np.asarray(q), s, eps, c)
+                              for m, q, s, c in zip(level_models, qs, starts, caps, strict=True)]
+        mc["exact_composite"] = limits.policy_success(composite_model, stacked, starts[0], eps,
+                                                      sum(caps))
+        out[name] = mc
+    out["max_success"] = {
+        "levels": [limits.max_success(m, s, eps, c)
+                   for m, s, c in zip(level_models, starts, caps, strict=True)],
+        "composite": limits.max_success(composite_model, starts[0], eps, sum(caps)),
+    }
+    log.info("best success of any policy under the test: levels %s, composite %.4f",
+             ", ".join(f"{x:.4f}" for x in out["max_success"]["levels"]),
+             out["max_success"]["composite"])
+    return out

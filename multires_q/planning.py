@@ -33,6 +33,25 @@ def optimal_q(tables: LevelTables, params: EnvParams, gamma: float, *, tol: floa
     """
     if not 0 <= gamma < 1:
         raise ConfigError(f"gamma must lie in [0, 1), got {gamma}")
+    reward, nxt, bootstrap = level_model(tables, params)
+    q = np.where(bootstrap, 0.0, reward)
+    for _ in range(max_iter):
+        new = reward + gamma * np.where(bootstrap, q.max(axis=1)[nxt], 0.0)
+        if np.max(np.abs(new - q), initial=0.0) <= tol:
+            return new
+        q = new
+    raise FloatingPointError(f"value iteration did not converge in {max_iter} sweeps")
+
+
+def level_model(tables: LevelTables, params: EnvParams):
+    """The level as a deterministic MDP: Eq. 13 rewards, next vertices, where to bootstrap.
+
+    A step out of the region keeps the state, earns `boundary_penalty` and ends the episode;
+    a step onto a pseudo-goal ends it too. No step cap (it truncates, it is not terminal).
+
+    Returns:
+      (reward float64[S, A], next vertex int[S, A], bootstrap bool[S, A]).
+    """
     cl = np.asarray(tables.cl, np.float64)
     nb = np.asarray(tables.neighbors)
     goal = np.asarray(tables.goal, bool)
@@ -41,14 +60,7 @@ def optimal_q(tables: LevelTables, params: EnvParams, gamma: float, *, tol: floa
     g = float(params.goal)
     reward = np.where(blocked, float(params.boundary_penalty),
                       np.abs(g - cl)[:, None] - np.abs(g - cl[nxt]))  # Eq. 13
-    bootstrap = ~(blocked | goal[nxt])
-    q = np.where(bootstrap, 0.0, reward)
-    for _ in range(max_iter):
-        new = reward + gamma * np.where(bootstrap, q.max(axis=1)[nxt], 0.0)
-        if np.max(np.abs(new - q), initial=0.0) <= tol:
-            return new
-        q = new
-    raise FloatingPointError(f"value iteration did not converge in {max_iter} sweeps")
+    return reward, nxt, ~(blocked | goal[nxt])
 
 
 def value_and_policy(q: jax.Array) -> tuple[jax.Array, jax.Array]:
