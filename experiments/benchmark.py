@@ -5,6 +5,7 @@
     python experiments/benchmark.py run        # the default run cold (no caches) and warm
     python experiments/benchmark.py sweep      # the paper sweep: 12 jobs x 5 seeds, wall, memory
     python experiments/benchmark.py seeds      # episodes to 98 % over many seeds (--seeds 40)
+    python experiments/benchmark.py learners   # the four learners over 40 seeds, their ceilings
     python experiments/benchmark.py all        # panel, learning, run
 
 Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-readable).
@@ -229,11 +230,128 @@ def bench_seeds(num_seeds: int = 40, group: int = 5, overrides=()) -> dict:
             "composite_success": summary["composite_success"], "levels": levels}
 
 
+# The learners of issue 15 (name -> Hydra overrides), measured on the default hierarchy.
+LEARNERS = {
+    "q_learning": (),
+    "sarsa": ("agent.algorithm=sarsa",),
+    "expected_sarsa": ("agent.algorithm=expected_sarsa",),
+    "double_q": ("agent.algorithm=double_q",),
+    "q_learning, gamma 0.99": ("agent.gamma=0.99",),
+    "sarsa, gamma 0.99": ("agent.algorithm=sarsa", "agent.gamma=0.99"),
+    "expected_sarsa, gamma 0.99": ("agent.algorithm=expected_sarsa", "agent.gamma=0.99"),
+    # epsilon at the evaluation's 5 % for the last 2,000 episodes of each level
+    "q_learning, gamma 0.99, eps held": ("agent.gamma=0.99", "agent.eps_hold_episodes=2000"),
+    "sarsa, gamma 0.99, eps held": ("agent.algorithm=sarsa", "agent.gamma=0.99",
+                                    "agent.eps_hold_episodes=2000"),
+    "expected_sarsa, gamma 0.99, eps held": ("agent.algorithm=expected_sarsa", "agent.gamma=0.99",
+                                             "agent.eps_hold_episodes=2000"),
+}
+ON_POLICY = ("sarsa", "expected_sarsa")  # their fixed point is the best epsilon-soft table
+
+
+def _learner_ceilings(gammas, overrides) -> dict:
+    """`ceiling.learner_ceilings` of the default hierarchy for each discount in `gammas`."""
+    from hydra import compose, initialize_config_dir
+
+    from multires_q import ceiling, config, params
+    from multires_q import maps as maps_mod
+    from multires_q.env import level_tables
+
+    config.register_configs()
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base=None):
+        cfg = config.from_dictconfig(compose("config", overrides=list(overrides)))
+    levels = params.build_levels(cfg)
+    maps = maps_mod.level_maps(levels)
+    tables = [level_tables(lv) for lv in levels]
+    env = [params.env_params(lv.grid, cfg) for lv in levels]
+    ev = cfg.evaluation
+    return {str(g): ceiling.learner_ceilings(
+                tables, env, maps, gamma=g, q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,
+                random_action_prob=ev.random_action_prob, seed=cfg.seed)
+            for g in gammas}
+
+
+def bench_learners(num_seeds: int = 40, overrides=()) -> dict:
+    """Every learner of `LEARNERS` on the default levels with `num_seeds` seeds (baseline off):
+    composite success with its t-interval over seeds, episodes to 98 % per level, and its
+    ceiling under the same test (Q* for q_learning/double_q, the best epsilon-soft table for
+    sarsa/expected_sarsa: Monte Carlo with the ceiling's 10,000 runs and exact), beside the
+    best success any policy has under the test. Writes benchmarks/learners.png too."""
+    rows = []
+    gammas = sorted({0.99 if "agent.gamma=0.99" in o else 0.9 for o in LEARNERS.values()})
+    ceilings = _learner_ceilings(gammas, overrides)
+    for name, extra in LEARNERS.items():
+        with tempfile.TemporaryDirectory() as tmp:
+            run_dir = Path(tmp) / "run"
+            cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "progress=false",
+                   f"num_seeds={num_seeds}", "baseline.enabled=false",
+                   "evaluation.ceiling_runs=0", f"hydra.run.dir={run_dir}", *overrides, *extra]
+            t0 = time.perf_counter()
+            subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            summary = json.loads((run_dir / "summary.json").read_text())
+        algorithm = summary["config"]["agent"]["algorithm"]
+        gamma = summary["config"]["agent"]["gamma"]
+        limit = ceilings[str(gamma)]["epsilon_soft" if algorithm in ON_POLICY else "q_star"]
+        row = {"name": name, "overrides": list(extra), "algorithm": algorithm, "gamma": gamma,
+               "num_seeds": num_seeds, "wall_s": wall,
+               "composite_success": summary["composite_success"],
+               "episodes_to_98": [lv["episodes_to_98"] for lv in summary["levels"]],
+               "final_success": [lv["success_curve"][-1][1] for lv in summary["levels"]],
+               "ceiling": {"table": "epsilon_soft" if algorithm in ON_POLICY else "q_star",
+                           "levels_monte_carlo": limit["levels"],
+                           "composite_monte_carlo": limit["composite"],
+                           "levels_exact": limit["exact_levels"],
+                           "composite_exact": limit["exact_composite"]},
+               "levels": [{k: lv[k] for k in ("level", "episodes", "success_curve")}
+                          for lv in summary["levels"]]}
+        rows.append(row)
+        c = row["composite_success"]
+        print(f"{name:28s} composite {c['mean']:.4f} [{c['lower']:.4f}, {c['upper']:.4f}]  "
+              f"level 3 to 98 %: {row['episodes_to_98'][-1]}  ceiling (exact) "
+              f"{row['ceiling']['composite_exact']:.4f}  ({wall:.0f} s)", flush=True)
+    best = max(rows, key=lambda r: r["composite_success"]["mean"])
+    top = max(ceilings.values(), key=lambda c: c["max_success"]["composite"])
+    reached = best["composite_success"]["mean"] >= 0.99
+    outcome = {
+        "best_learner": best["name"],
+        "best_composite_success": best["composite_success"],
+        "target": 0.99,
+        "target_reached_on_average": reached,
+        "max_success_any_policy": top["max_success"]["composite"],
+        "test_can_reach_target": top["max_success"]["composite"] >= 0.99,
+    }
+    print(f"best learner: {best['name']} {best['composite_success']['mean']:.4f}; best success "
+          f"of any policy under the test {outcome['max_success_any_policy']:.4f}")
+    result = {"num_seeds": num_seeds, "overrides": list(overrides), "rows": rows,
+              "ceilings": ceilings, "outcome": outcome}
+    learners_figure(result)
+    return result
+
+
+def learners_figure(result: dict) -> None:
+    """benchmarks/learners.png from a `bench_learners` result (Fig. 6 with the best learner)."""
+    from multires_q import plots
+
+    rows, ceilings, outcome = result["rows"], result["ceilings"], result["outcome"]
+    best = next(r for r in rows if r["name"] == outcome["best_learner"])
+    g, default = ceilings[str(best["gamma"])], ceilings[str(rows[0]["gamma"])]
+    lines = [(default["q_star"]["exact_composite"], (0, (2, 2)),
+              f"Q* composite (gamma {rows[0]['gamma']}), exact"),
+             (g["q_star"]["exact_composite"], "--", f"Q* composite (gamma {best['gamma']}), exact"),
+             (g["epsilon_soft"]["exact_composite"], "-.",
+              f"best eps-soft composite (gamma {best['gamma']}), exact"),
+             (outcome["max_success_any_policy"], ":", "best of any policy under the test"),
+             (0.99, "-", "99 % (the paper)")]
+    plots.plot_learners(rows, {"lines": lines}, OUT / "learners.png", best=best["name"])
+
+
 def main(argv=None) -> int:
     """Run the chosen benchmarks and write their JSON next to the repo."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "seeds", "all"])
+    parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "seeds",
+                                         "learners", "all"])
     parser.add_argument("overrides", nargs="*",
                         help="seeds: Hydra overrides of the default config (written to "
                              "benchmarks/seeds_<overrides>.json)")
@@ -256,6 +374,8 @@ def main(argv=None) -> int:
             if args.overrides:
                 name = "seeds_" + "_".join(re.sub(r"[^A-Za-z0-9.=-]", "", o).replace("=", "-")
                                            for o in args.overrides)
+        elif name == "learners":
+            result = bench_learners(num_seeds=args.seeds or 40, overrides=args.overrides)
         else:
             result = bench_sweep(num_seeds=args.seeds or 5)
         result["machine"] = _machine()

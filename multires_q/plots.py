@@ -152,3 +152,36 @@ def plot_levels(levels, path, *, labels=("thickness (%)", "camber (%)")) -> None
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)
+
+
+def plot_learners(rows: list[dict], ceilings: dict, path, *, best: str) -> None:
+    """Fig. 6 with a second learner: the levels' mean curves over seeds of Q-learning and of
+    `best` end to end, each composite as a star, and the test's limits as lines (Q*'s
+    exact composite success, the best epsilon-soft table's, the best of any policy, 99 %)."""
+    fig, ax = plt.subplots(figsize=(10, 4.8))
+    for row, style, marker in ((rows[0], "-", "o"), (next(r for r in rows if r["name"] == best),
+                                                      "--", "s")):
+        offset = 0
+        for lvl in row["levels"]:
+            colour = _LEVEL_COLOURS[(lvl["level"] - 1) % len(_LEVEL_COLOURS)]
+            curve = np.asarray(lvl["success_curve"], float)
+            ax.plot(curve[:, 0] + offset, curve[:, 1], style, marker=marker, ms=2.5,
+                    color=colour, label=f"level {lvl['level']}, {row['name']}")
+            ax.fill_between(curve[:, 0] + offset, curve[:, 2], curve[:, 3], color=colour,
+                            alpha=0.12, lw=0)
+            offset += lvl["episodes"]
+        comp = row["composite_success"]
+        err = [[comp["mean"] - comp["lower"]], [comp["upper"] - comp["mean"]]]
+        ax.errorbar([offset + (0 if style == "-" else 150)], [comp["mean"]], yerr=err,
+                    fmt="*", ms=13, color="gold" if style == "-" else "violet", mec="k",
+                    label=f"composite, {row['name']} ({comp['mean']:.2%})")
+    for value, ls, label in ceilings["lines"]:
+        ax.axhline(value, color="k", ls=ls, lw=0.8, label=label)
+    ax.set_ylim(0.95, 1.002)
+    ax.set_xlabel("episodes (levels end to end)")
+    ax.set_ylabel("Monte Carlo success rate")
+    ax.set_title(f"Success vs episodes, mean and 95 % band over {rows[0]['num_seeds']} seeds")
+    ax.legend(loc="lower right", fontsize=7, ncol=2)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
