@@ -1,4 +1,4 @@
-"""Plain NumPy loop of the learner in `qlearning.py` with `num_envs = 1` (the paper's algorithm).
+"""Plain NumPy loop of the learners in `qlearning.py` with `num_envs = 1` (the paper's algorithm).
 
 Two uses:
 - speed baseline for the benchmark, with its own NumPy random generator (`seed=`);
@@ -10,7 +10,9 @@ Same rules as the JAX learner: epsilon-greedy with random argmax ties, Eq. 1 upd
 Q dtype, Eq. 13 reward in the c_l dtype, a boundary step terminal with reward
 0 + boundary_penalty and the state kept, the step cap truncating (bootstrapped), epsilon and
 the learning rate scheduled on the completed-episode count, a snapshot every
-`record_every` completed episodes.
+`record_every` completed episodes. All four `td.ALGORITHMS`, with the kernel's own rules
+(sarsa's action chosen one step ahead, and at a chunk's start from the current table;
+double_q's coin and mean table; see the `qlearning` docstring).
 """
 
 from __future__ import annotations
