@@ -14,7 +14,7 @@ import logging
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import composite, evaluate, limits, planning, rng, stats
+from multires_q import bounds, composite, evaluate, planning, rng, stats
 
 log = logging.getLogger("multires_q")
 
@@ -65,9 +65,9 @@ def learner_ceilings(tables, params, maps, *, gamma: float, q_dtype: str, runs: 
     """Every learner's limit under the test, per level and for the composite agent.
 
     - `q_learning`: Q*; `sarsa`/`expected_sarsa`: the best epsilon-soft table at the test's
-      epsilon (`limits.soft_optimal_q`). For each: the Monte Carlo test with the ceiling's
-      keys (`runs` runs, binomial interval) and the exact probability (`limits.policy_success`).
-    - `max_success`: the most any policy can reach under the test (`limits.max_success`).
+      epsilon (`bounds.soft_optimal_q`). For each: the Monte Carlo test with the ceiling's
+      keys (`runs` runs, binomial interval) and the exact probability (`bounds.policy_success`).
+    - `max_success`: the most any policy can reach under the test (`bounds.max_success`).
 
     Returns:
       {"runs", "epsilon", "q_star": {...}, "epsilon_soft": {...}, "max_success": {...}}.
@@ -76,25 +76,25 @@ def learner_ceilings(tables, params, maps, *, gamma: float, q_dtype: str, runs: 
     caps = [int(p.max_steps) for p in params]
     out = {"runs": runs, "epsilon": eps}
     h_all = evaluate.stack_hierarchy(tables, maps.up[:-1], maps.down[1:])
-    composite_model = limits.failure_model(h_all)
-    level_models = [limits.failure_model(evaluate.stack_hierarchy([t], [], [])) for t in tables]
+    composite_model = bounds.failure_model(h_all)
+    level_models = [bounds.failure_model(evaluate.stack_hierarchy([t], [], [])) for t in tables]
     starts = [np.asarray(t.start) for t in tables]
     for name, make in (("q_star", lambda t, p: planning.optimal_q(t, p, gamma)),
-                       ("epsilon_soft", lambda t, p: limits.soft_optimal_q(t, p, gamma, eps))):
+                       ("epsilon_soft", lambda t, p: bounds.soft_optimal_q(t, p, gamma, eps))):
         qs = [jnp.asarray(make(t, p), q_dtype) for t, p in zip(tables, params, strict=True)]
         mc = tables_success(tables, qs, params, maps, runs=runs, random_action_prob=eps,
                             seed=seed, name=name)
         size = composite_model.size
         stacked = np.stack([np.pad(np.asarray(q), ((0, size - q.shape[0]), (0, 0))) for q in qs])
-        mc["exact_levels"] = [limits.policy_success(m, np.asarray(q), s, eps, c)
+        mc["exact_levels"] = [bounds.policy_success(m, np.asarray(q), s, eps, c)
                               for m, q, s, c in zip(level_models, qs, starts, caps, strict=True)]
-        mc["exact_composite"] = limits.policy_success(composite_model, stacked, starts[0], eps,
+        mc["exact_composite"] = bounds.policy_success(composite_model, stacked, starts[0], eps,
                                                       sum(caps))
         out[name] = mc
     out["max_success"] = {
-        "levels": [limits.max_success(m, s, eps, c)
+        "levels": [bounds.max_success(m, s, eps, c)
                    for m, s, c in zip(level_models, starts, caps, strict=True)],
-        "composite": limits.max_success(composite_model, starts[0], eps, sum(caps)),
+        "composite": bounds.max_success(composite_model, starts[0], eps, sum(caps)),
     }
     log.info("best success of any policy under the test: levels %s, composite %.4f",
              ", ".join(f"{x:.4f}" for x in out["max_success"]["levels"]),

@@ -4,8 +4,8 @@ import jax
 import numpy as np
 import pytest
 
+from multires_q import bounds, evaluate, planning, stats
 from multires_q import env as E
-from multires_q import evaluate, limits, planning, stats
 
 EPS = 0.05
 
@@ -19,7 +19,7 @@ def test_soft_policy_iteration_on_a_three_vertex_chain_has_the_closed_form_answe
     gamma, p, eps = 0.9, -0.3, 0.2
     tables = toy.chain_level(3)
     params = E.EnvParams(goal=1.0, boundary_penalty=p, max_steps=10)
-    q = limits.soft_optimal_q(tables, params, gamma, eps)
+    q = bounds.soft_optimal_q(tables, params, gamma, eps)
     u, a, b = 0.5, 1 - eps / 2, eps / 2
     v0 = (a * u + a * gamma * (a - b) * u + b * p) / (1 - a * b * gamma**2)
     v1 = a * u + b * (-u + gamma * v0)
@@ -30,7 +30,7 @@ def test_soft_policy_iteration_on_a_three_vertex_chain_has_the_closed_form_answe
 def test_soft_policy_iteration_with_epsilon_zero_is_value_iteration(toy):
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
     params = E.EnvParams(goal=0.5, boundary_penalty=-0.1, max_steps=12)
-    np.testing.assert_allclose(limits.soft_optimal_q(tables, params, 0.9, 0.0),
+    np.testing.assert_allclose(bounds.soft_optimal_q(tables, params, 0.9, 0.0),
                                planning.optimal_q(tables, params, 0.9), atol=1e-11)
 
 
@@ -47,7 +47,7 @@ def test_the_epsilon_soft_policy_keeps_off_the_cliff_that_q_star_walks_along(toy
     row0 = np.flatnonzero((ij[:, 1] == 0) & (ij[:, 0] > 0) & (ij[:, 0] < 3))  # 3+ steps to go
     right, up = 0, 2
     q_star = planning.optimal_q(tables, params, 0.9)
-    soft = limits.soft_optimal_q(tables, params, 0.9, 0.5)
+    soft = bounds.soft_optimal_q(tables, params, 0.9, 0.5)
     assert np.all(q_star[row0].argmax(1) == right)
     assert np.all(soft[row0].argmax(1) == up)
 
@@ -58,10 +58,10 @@ def test_best_success_is_reproduced_by_the_monte_carlo_test_within_its_interval(
     tables = toy.chain_level(12)
     params = E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=13)
     eps = 0.6  # many failures (left end, step cap), so the check has power
-    model = limits.failure_model(evaluate.stack_hierarchy([tables], [], []))
-    best = limits.max_success(model, np.asarray(tables.start), eps, 13)
+    model = bounds.failure_model(evaluate.stack_hierarchy([tables], [], []))
+    best = bounds.max_success(model, np.asarray(tables.start), eps, 13)
     right = np.tile(np.array([[1.0, 0.0]], np.float32), (12, 1))
-    assert limits.policy_success(model, right, np.asarray(tables.start), eps, 13) == \
+    assert bounds.policy_success(model, right, np.asarray(tables.start), eps, 13) == \
         pytest.approx(best, abs=1e-12)
     rate = float(evaluate.success_rate(jax.random.key(5), tables, right, params, runs=10_000,
                                        random_action_prob=eps))
@@ -74,26 +74,26 @@ def test_exact_success_of_a_table_matches_the_monte_carlo_test_on_a_box(toy):
     """Ties split uniformly, the random action over all A, -2 steps fail, the cap fails."""
     tables, ij = toy.box_level(5, 6, goal_row=4, goal_value=0.5)
     params = E.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=6)
-    model = limits.failure_model(evaluate.stack_hierarchy([tables], [], []))
+    model = bounds.failure_model(evaluate.stack_hierarchy([tables], [], []))
     start = np.asarray(tables.start)
     eps = 0.3
     for q in (toy.toward(ij[:, 1], 4, 30), np.zeros((30, 4), np.float32)):  # greedy, all tied
-        exact = limits.policy_success(model, q, start, eps, 6)
+        exact = bounds.policy_success(model, q, start, eps, 6)
         rate = float(evaluate.success_rate(jax.random.key(1), tables, q, params, runs=10_000,
                                            random_action_prob=eps))
         lower, upper = stats.binomial_interval(exact, 10_000)
         assert lower <= rate <= upper
-        assert exact <= limits.max_success(model, start, eps, 6) + 1e-12
+        assert exact <= bounds.max_success(model, start, eps, 6) + 1e-12
 
 
 def test_best_success_bounds_every_table_and_is_one_without_random_actions(toy):
     tables, ij = toy.box_level(5, 6, goal_row=4, goal_value=0.5)
-    model = limits.failure_model(evaluate.stack_hierarchy([tables], [], []))
+    model = bounds.failure_model(evaluate.stack_hierarchy([tables], [], []))
     start = np.asarray(tables.start)
     params = E.EnvParams(goal=0.5, boundary_penalty=-1.0, max_steps=8)
-    assert limits.max_success(model, start, 0.0, 4) == 1.0  # 4 steps reach row 4 from row 0
-    assert limits.max_success(model, start, 0.0, 3) == pytest.approx(20 / 25)  # row 0 cannot
-    best = limits.max_success(model, start, EPS, 8)
+    assert bounds.max_success(model, start, 0.0, 4) == 1.0  # 4 steps reach row 4 from row 0
+    assert bounds.max_success(model, start, 0.0, 3) == pytest.approx(20 / 25)  # row 0 cannot
+    best = bounds.max_success(model, start, EPS, 8)
     for q in (planning.optimal_q(tables, params, 0.9),
-              limits.soft_optimal_q(tables, params, 0.9, EPS)):
-        assert limits.policy_success(model, q.astype(np.float32), start, EPS, 8) <= best + 1e-12
+              bounds.soft_optimal_q(tables, params, 0.9, EPS)):
+        assert bounds.policy_success(model, q.astype(np.float32), start, EPS, 8) <= best + 1e-12
