@@ -20,6 +20,7 @@ defaults:
   - agent: paper
   - evaluation: paper
   - baseline: default
+  - limits: default
   - launcher: basic
   - experiment: paper
   - _self_
@@ -28,6 +29,10 @@ hydra:
   callbacks:
     aggregate:
       _target_: multires_q.aggregate.AggregateCallback
+  job_logging:
+    loggers:
+      jax:  # backend probing ("Unable to initialize backend 'tpu'") is INFO noise; warnings show
+        level: WARNING
   run:
     dir: outputs/${name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
@@ -39,4 +44,5 @@ hydra:
       override_dirname:
         # Keys that never change a result (or are paths) stay out of job directory names.
         exclude_keys: [progress, hydra.verbose, panel.cache_dir, panel.use_cache, compile_cache_dir,
-                       resume, +sweep, sweep, launcher]
+                       resume, +sweep, sweep, launcher, limits.max_states_per_level,
+                       limits.max_memory_gib, limits.memory_fraction]

@@ -24,7 +24,8 @@ PAPER_POINT = {"g_f": 0.2, "M": 3, "states": 8881, "state_action_pairs": 35524,
 
 COLUMNS = ("job", "g_f", "M", "rule", "num_seeds", "composite_success", "composite_lower",
            "composite_upper", "composite_ceiling", "episodes_to_98", "states", "state_action_pairs",
-           "single_states", "single_state_action_pairs", "single_final_success", "total_s")
+           "single_states", "single_state_action_pairs", "single_final_success", "total_s",
+           "skipped")
 
 
 def load_summaries(sweep_dir) -> list[tuple[Path, dict]]:
@@ -71,7 +72,20 @@ def summary_row(path: Path, data: dict, root: Path) -> dict:
         "single_state_action_pairs": single.get("state_action_pairs"),
         "single_final_success": curve[-1][1] if curve else None,
         "total_s": (data.get("timings_s") or {}).get("total"),
+        "skipped": skipped_text(data),
     }
+
+
+def skipped_text(data: dict) -> str | None:
+    """What a job did not run, from summary.json's `skipped` entries (baseline, ceiling)."""
+    parts = []
+    for name, entry in (("baseline", (data.get("single_resolution") or {}).get("skipped")),
+                        ("ceiling", (data.get("optimal_policy") or {}).get("skipped"))):
+        if entry:
+            size = "" if entry.get("states") is None else f" {entry['states']:,} states"
+            limit = "" if entry.get("limit") is None else f" > {entry['limit']:,}"
+            parts.append(f"{name}:{size}{limit} ({entry['reason']})")
+    return "; ".join(parts) or None
 
 
 def _fmt(v) -> str:

@@ -58,18 +58,28 @@ class Background:
 
 def trainable(cfg: config_mod.Config, levels) -> bool:
     """Whether the baseline's grid can be trained (else its size is only counted)."""
+    skipped = skip_reason(cfg, levels)
+    if skipped is not None and cfg.baseline.enabled:
+        log.warning("single-resolution baseline not trained: %s (%s states, limit %s); "
+                    "reporting its count only", skipped["reason"], f"{skipped['states']:,}",
+                    "-" if skipped["limit"] is None else f"{skipped['limit']:,}")
+    return skipped is None
+
+
+def skip_reason(cfg: config_mod.Config, levels) -> dict | None:
+    """Why the baseline is not trained, as summary.json records it: {reason, states, limit}."""
+    n = params.single_resolution_counts(cfg, levels).states
     if not cfg.baseline.enabled:
-        return False
+        return {"reason": "baseline.enabled=false", "states": n, "limit": None}
     try:
         grid = params.single_resolution_grid(cfg, levels)
     except ConfigError as err:
-        log.warning("single-resolution grid not trainable (%s); reporting its count only", err)
-        return False
+        return {"reason": f"finest spacing does not divide the domain: {err}", "states": n,
+                "limit": None}
     if grid.n_vertices > cfg.baseline.max_states:
-        log.warning("single-resolution grid has %d states > baseline.max_states = %d: "
-                    "reporting its count only", grid.n_vertices, cfg.baseline.max_states)
-        return False
-    return True
+        return {"reason": "states > baseline.max_states", "states": grid.n_vertices,
+                "limit": cfg.baseline.max_states}
+    return None
 
 
 def run(cfg: config_mod.Config, run_dir: Path, fingerprint: str, seeds, levels,

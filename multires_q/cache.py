@@ -28,11 +28,11 @@ class CachedTable(NamedTuple):
 
 
 _ANSWER_SETTINGS = ("n_panels", "order", "closed_te")
-_OTHER_SETTINGS = ("chunk", "workers")
+_OTHER_SETTINGS = ("chunk", "workers", "progress")
 
 
 def _answer_settings(settings):
-    """The settings that change the numbers (chunk and workers do not); rejects unknown ones."""
+    """The settings that change the numbers (chunk, workers, progress do not); rejects others."""
     unknown = set(settings) - set(_ANSWER_SETTINGS) - set(_OTHER_SETTINGS)
     if unknown:
         raise ConfigError(f"unknown lift_table setting(s) {sorted(unknown)}")
@@ -113,7 +113,7 @@ def cached_lift_table(points, *, cache_dir, **settings):
     Args:
       points: [K, 4] array of (t %, m %, p, alpha_deg).
       cache_dir: directory for the .npz files (created if missing).
-      **settings: n_panels, order, closed_te (part of the key); chunk, workers (not).
+      **settings: n_panels, order, closed_te (part of the key); chunk, workers, progress (not).
 
     Returns:
       np.ndarray [K] float64 of c_l.

@@ -22,18 +22,25 @@ log = logging.getLogger("multires_q")
 CEILING_MAX_STATES = 250_000
 
 
+def skipped(reason: str, states: int | None, limit: int | None) -> dict:
+    """`optimal_policy` of a run without a ceiling: {"skipped": {reason, states, limit}}."""
+    return {"skipped": {"reason": reason, "states": states, "limit": limit}}
+
+
 def optimal_policy_success(levels, tables, params, maps, *, gamma: float, q_dtype: str,
                            runs: int, random_action_prob: float, seed: int) -> dict | None:
     """Monte Carlo success of Q* per level and for the composite agent, `runs` runs each.
 
     Returns:
-      {"runs", "levels": [success per level], "composite": {mean, lower, upper}}, or None
-      when a level has more than CEILING_MAX_STATES states.
+      {"runs", "levels": [success per level], "composite": {mean, lower, upper}}, or
+      {"skipped": {reason, states, limit}} when a level has more than CEILING_MAX_STATES states.
     """
-    if any(lv.n_states > CEILING_MAX_STATES for lv in levels):
-        log.info("optimal-policy ceiling skipped: a level has more than %d states",
-                 CEILING_MAX_STATES)
-        return None
+    largest = max(lv.n_states for lv in levels)
+    if largest > CEILING_MAX_STATES:
+        log.warning("optimal-policy ceiling skipped: a level has %s states > %s (value "
+                    "iteration runs on the host)", f"{largest:,}", f"{CEILING_MAX_STATES:,}")
+        return skipped("a level has more states than value iteration on the host handles",
+                       largest, CEILING_MAX_STATES)
     qs = [jnp.asarray(planning.optimal_q(t, p, gamma), q_dtype)
           for t, p in zip(tables, params, strict=True)]
     return tables_success(tables, qs, params, maps, runs=runs,

@@ -126,6 +126,17 @@ class BaselineConfig:
 
 
 @dataclass
+class LimitsConfig:
+    """Size limits checked before any panel solve or table allocation (`multires_q.limits`)."""
+
+    # States of one level (or of the trained baseline). Exact where the region is known, else
+    # Eqs. 2-11 over the parent's box. 20M states are about 6 h of panel solves on two cores.
+    max_states_per_level: int = 20_000_000
+    max_memory_gib: float | None = None  # None = memory_fraction x available memory at start
+    memory_fraction: float = 0.75  # of MemAvailable (/proc/meminfo) when max_memory_gib is None
+
+
+@dataclass
 class Config:
     """Root of the experiment configuration (`configs/config.yaml`)."""
 
@@ -137,6 +148,7 @@ class Config:
     agent: AgentConfig = field(default_factory=AgentConfig)
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
     name: str = "paper"
     multiresolution: bool = True  # False: train only the single-resolution baseline
     seed: int = 0
@@ -196,6 +208,17 @@ def validate(cfg: Config) -> None:
     _validate_agent(cfg.agent)
     _validate_run(cfg)
     _validate_airfoil_box(cfg.airfoil)
+    _validate_limits(cfg.limits)
+
+
+def _validate_limits(lim: LimitsConfig) -> None:
+    """Positive limits; the memory fraction in (0, 1]."""
+    _positive_int("limits.max_states_per_level", lim.max_states_per_level)
+    if lim.max_memory_gib is not None and not (math.isfinite(lim.max_memory_gib)
+                                               and lim.max_memory_gib > 0):
+        raise ConfigError(f"limits.max_memory_gib must be > 0 (or null), got "
+                          f"{lim.max_memory_gib}")
+    _in_range("limits.memory_fraction", lim.memory_fraction, 0, 1, lo_open=True)
 
 
 def _validate_state(a: AirfoilConfig, d: DiscretizationConfig) -> None:

@@ -3,3 +3,7 @@
 
 class ConfigError(ValueError):
     """A setting has an invalid value; the message names the setting and the value."""
+
+
+class SizeLimitError(ConfigError):
+    """A run that would exceed a size limit (`limits.*`): raised before the work it names."""

@@ -320,6 +320,44 @@ def single_resolution_counts(lower, upper, h) -> StateCounts:
     return StateCounts(states, 2 * len(lower) * states)  # Eq. 11
 
 
+def states_bound(lower, upper, h) -> int:
+    """Most vertices a grid at spacing h can have inside the box [lower, upper] (Eqs. 2, 6, 10).
+
+    A refined box is a whole number of fine steps covering a sub-box of its parent's box, and
+    may reach past it by less than one fine step (non-integer 1/g_f), so each axis contributes
+    ``ceil(L_i / h_i) + 1`` vertices: Eq. 10 itself when h divides the box. Pure arithmetic in
+    Python integers, so a bound of 1e40 states costs nothing to compute.
+    """
+    lower = float_tuple("lower", lower)
+    upper = float_tuple("upper", upper, len(lower))
+    h = float_tuple("h", h, len(lower))
+    per_axis = []
+    for lo, hi, hh in zip(lower, upper, h, strict=True):
+        ratio = (hi - lo) / hh
+        per_axis.append(math.ceil(ratio - LATTICE_RTOL * max(1.0, ratio)) + 1)
+    return math.prod(per_axis)
+
+
+# Float64 resolution of the lattice. A coordinate lower + k h carries a few ulps of rounding;
+# vertices of different levels are matched on a key quantum of _KEY_FRACTION h (distinct_vertices)
+# and snapped to within SNAP_TOL h (GridLevel.index). A spacing whose coordinate rounding reaches
+# RESOLUTION_MARGIN of that quantum cannot be indexed reliably: RESOLUTION_ULPS ulps of the
+# largest coordinate magnitude must stay below RESOLUTION_MARGIN * _KEY_FRACTION * h. Measured
+# near |x| = 13: cross-level matching and exact snapping first fail at h ~ 1e-9; this floor
+# (1.6e-7 at |x| = 18) sits about 50x above that.
+RESOLUTION_ULPS = 4
+RESOLUTION_MARGIN = 0.1
+
+
+def min_spacing(lower, upper) -> tuple[float, ...]:
+    """Smallest spacing per axis that float64 lattice indexing resolves on [lower, upper]."""
+    lower = float_tuple("lower", lower)
+    upper = float_tuple("upper", upper, len(lower))
+    eps = float(np.finfo(np.float64).eps)
+    return tuple(RESOLUTION_ULPS * eps * max(abs(lo), abs(hi), hi - lo)
+                 / (RESOLUTION_MARGIN * _KEY_FRACTION) for lo, hi in zip(lower, upper, strict=True))
+
+
 def multiresolution_counts_formula(grids: Sequence[GridLevel]) -> StateCounts:
     """The paper's hierarchy count, Eqs. 8-9, from the level boxes alone.
 

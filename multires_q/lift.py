@@ -9,12 +9,15 @@ a run can report the seconds spent on c_l tables.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
 import numpy as np
 
 from multires_q import config as config_mod
+
+log = logging.getLogger("multires_q")
 
 
 class LiftTable:
@@ -30,6 +33,7 @@ class LiftTable:
                          for name in config_mod.AXIS_NAMES]
         self._n_panels = int(p.n_panels) if p.n_panels is not None else tuple(panel.DEFAULT_PANELS)
         self._cache_dir = p.cache_dir if p.use_cache else None
+        self._progress = bool(cfg.progress)
         self._lock = threading.Lock()  # the baseline's thread asks for tables too
         self._seconds = 0.0
 
@@ -52,10 +56,19 @@ class LiftTable:
 
         full = self.airfoil_points(points)
         t0 = time.perf_counter()
+        hit = False
         if self._cache_dir is not None:
-            cl = cache.cached_lift_table(full, cache_dir=self._cache_dir, n_panels=self._n_panels)
+            table = cache.cached_lift_table_info(full, cache_dir=self._cache_dir,
+                                                 n_panels=self._n_panels, progress=self._progress)
+            cl, hit = table.cl, table.hit
         else:
-            cl = panel.lift_table(full, n_panels=self._n_panels)
+            cl = panel.lift_table(full, n_panels=self._n_panels, progress=self._progress)
+        seconds = time.perf_counter() - t0
         with self._lock:
-            self._seconds += time.perf_counter() - t0
+            self._seconds += seconds
+        if hit:
+            log.info("c_l table: %s vertices from the cache (%.2f s)", f"{len(full):,}", seconds)
+        else:
+            log.info("c_l table: %s vertices solved, %s airfoils/s, %.1f s", f"{len(full):,}",
+                     f"{len(full) / seconds:,.0f}" if seconds > 0 else "-", seconds)
         return np.asarray(cl, dtype=np.float64)

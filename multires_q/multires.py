@@ -26,6 +26,7 @@ from multires_q.grid import (
     float_tuple,
     multiresolution_counts_formula,
     single_resolution_counts,
+    states_bound,
 )
 from multires_q.refine import RULES, refine
 
@@ -103,6 +104,26 @@ def make_schedule(h1, g_f, M, bands=None, delta1: float = 0.05) -> Schedule:
             )
         band_list = tuple(_check_positive(f"bands[{j}]", b) for j, b in enumerate(band_list))
     return Schedule(spacings, band_list)
+
+
+class LevelSize(NamedTuple):
+    """A level's size before its c_l table exists: exact, or a bound over its parent's box.
+
+    Attributes:
+      level: the paper's j.
+      spacing: h^j per axis.
+      states: the level's vertices (exact) or at most that many (bound).
+      exact: False while the level's region still depends on pseudo-goals not yet computed;
+        then `states` is Eqs. 2-11 over the parent's box (`grid.states_bound`).
+      lower, upper: the box the count is over (the level's own box, or its parent's).
+    """
+
+    level: int
+    spacing: tuple[float, ...]
+    states: int
+    exact: bool
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
 
 
 # ---- pseudo-goals -----------------------------------------------------------------------------
@@ -223,6 +244,7 @@ def build_hierarchy(
     delta1: float = 0.05,
     rule: str = "box",
     cl_scope: str = "box",
+    check_size: Callable[[LevelSize], None] | None = None,
 ) -> list[Level]:
     """Build all M levels up front: pseudo-goals and regions depend only on c_l, not on learning.
 
@@ -242,6 +264,9 @@ def build_hierarchy(
       cl_scope: where cl_fn is evaluated: ``"box"`` (default) every vertex of each level's grid,
         so ``Level.cl`` is finite everywhere (``env.make_tables`` requires that); ``"region"``
         only the region vertices, NaN elsewhere (fewer panel solves for the band rule in N-D).
+      check_size: called with each level's `LevelSize` before its c_l table exists: level j's
+        exact count, then level j+1's bound over level j's box, before level j's c_l is
+        computed; it raises to stop the build (the experiment's size limits).
     Returns:
       [Level j=1, ..., Level j=M].
     """
@@ -259,6 +284,12 @@ def build_hierarchy(
     region = np.ones(grid.n_vertices, dtype=bool)
     levels: list[Level] = []
     for j in range(1, M + 1):
+        if check_size is not None:
+            check_size(LevelSize(j, grid.h, int(region.sum()), True, grid.lower, grid.upper))
+            if j < M:  # its region needs level j's pseudo-goals: bound it over level j's box
+                h_next = float_tuple("h", schedule.spacings[j], grid.ndim)
+                check_size(LevelSize(j + 1, h_next, states_bound(grid.lower, grid.upper, h_next),
+                                     False, grid.lower, grid.upper))
         cl = _evaluate_cl(cl_fn, grid, region if cl_scope == "region" else None)
         if j == 1:
             lo, hi = float(np.nanmin(cl)), float(np.nanmax(cl))

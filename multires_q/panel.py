@@ -33,6 +33,8 @@ from multires_q.errors import ConfigError  # noqa: E402
 DEFAULT_PANELS = (64, 128)
 DEFAULT_ORDER = 1.6
 DEFAULT_CHUNK = 512
+# A table's progress bar appears once it has run this long (short tables stay silent).
+PROGRESS_DELAY_S = 3.0
 METHOD_VERSION = "doublet-dirichlet/midpoint-collocation/richardson/v1"
 # A system whose LU pivots span more than this is treated as meaningless (normal: 1e3-1e5).
 MAX_PIVOT_RATIO = 1e10
@@ -346,8 +348,11 @@ def check_results(pts, cl, pivot_ratio, backward_error):
         )
 
 
-def _lift_chunks(pts, n_panels, order, closed_te, chunk):
-    """Evaluate c_l for validated points in this process, chunk by chunk (fixed chunk shape)."""
+def _lift_chunks(pts, n_panels, order, closed_te, chunk, on_chunk=None):
+    """Evaluate c_l for validated points in this process, chunk by chunk (fixed chunk shape).
+
+    `on_chunk(m)` is called after each chunk with the number of points it finished.
+    """
     k = pts.shape[0]
     out, piv, berr = np.empty(k), np.empty(k), np.empty(k)
     # Small tables: pad to a power of two so a few compiled shapes serve every size.
@@ -374,6 +379,8 @@ def _lift_chunks(pts, n_panels, order, closed_te, chunk):
         out[start : start + m] = (a_cos * np.cos(alpha) + a_sin * np.sin(alpha))[:m]
         piv[start : start + m] = np.max([lv.pivot_ratio for lv in levels], axis=0)[:m]
         berr[start : start + m] = np.max([lv.backward_error for lv in levels], axis=0)[:m]
+        if on_chunk is not None:
+            on_chunk(m)
     return out, piv, berr
 
 
@@ -388,10 +395,52 @@ _WORKER_ENV = {
 }
 
 
-def worker_main(in_path, out_path, n_panels, order, closed_te, chunk):
-    """Entry point of a worker process: solve the slab in `in_path`, write results to `out_path`."""
+# First lines of a worker, before anything is imported (importing jax takes seconds, and the
+# parent may die meanwhile): arm Linux's parent-death signal (PR_SET_PDEATHSIG = 1, SIGKILL),
+# then exit if the parent is already gone (the signal would never come).
+_ARM_PARENT_DEATH = (
+    "import ctypes, os, signal, sys\n"
+    "if sys.platform.startswith('linux'):\n"
+    "    ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)\n"
+    "if os.getppid() != {parent_pid}:\n"
+    "    os._exit(1)\n"
+)
+
+
+def _watch_parent_pipe() -> None:
+    """Exit when stdin reaches end of file: its only writer is the parent, gone or giving up.
+
+    The second mechanism beside the parent-death signal (see `_lift_pool`); works anywhere.
+    """
+    import threading
+
+    def watch():
+        try:  # the raw descriptor: a buffered reader's lock would block interpreter shutdown
+            while os.read(0, 1 << 16):
+                pass
+        except OSError:
+            pass
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
+def worker_main(in_path, out_path, n_panels, order, closed_te, chunk, watch_parent=False):
+    """Entry point of a worker process: solve the slab in `in_path`, write results to `out_path`.
+
+    Prints the number of points of each finished chunk on stdout (the parent's progress bar).
+    """
+    import sys
+
+    if watch_parent:
+        _watch_parent_pipe()
     pts = np.load(in_path)
-    cl, piv, berr = _lift_chunks(pts, tuple(n_panels), order, closed_te, chunk)
+
+    def report(m):
+        sys.stdout.write(f"{m}\n")
+        sys.stdout.flush()
+
+    cl, piv, berr = _lift_chunks(pts, tuple(n_panels), order, closed_te, chunk, report)
     np.savez(out_path, cl=cl, piv=piv, berr=berr)
 
 
@@ -426,11 +475,20 @@ def remove_stale_worker_dirs(tmpdir: str | None = None) -> list[str]:
     return removed
 
 
-def _lift_pool(pts, n_panels, order, closed_te, chunk, workers):
+def _lift_pool(pts, n_panels, order, closed_te, chunk, workers, on_chunk=None):
     """Split the points over `workers` fresh Python processes (one core each).
 
     Plain subprocesses rather than multiprocessing: spawn re-imports the caller's __main__, which
     breaks scripts without a main guard; XLA did not use the second core for batched solves.
+
+    Workers never outlive this process. Each one first arms (`_ARM_PARENT_DEATH`, before its
+    imports) Linux's PR_SET_PDEATHSIG with SIGKILL, so the kernel kills it when the thread
+    that started it ends (this call blocks that thread until the workers are done, so that is
+    the death of the process, SIGKILL included, or this call returning). It also watches its
+    stdin (`_watch_parent_pipe`), a pipe whose only writer is this process: the pipe reaches
+    end of file when this process dies (on any platform), and the worker exits. Workers still
+    running when this call leaves (an error, KeyboardInterrupt) are killed here. Each worker
+    prints the points of every finished chunk on stdout, which drives `on_chunk` (the bar).
     """
     import subprocess
     import sys
@@ -443,38 +501,64 @@ def _lift_pool(pts, n_panels, order, closed_te, chunk, workers):
     remove_stale_worker_dirs()
     with tempfile.TemporaryDirectory(prefix=f"{_WORKER_DIR_PREFIX}{os.getpid()}_") as tmp:
         procs = []
-        for w, rows in enumerate(slabs):
-            in_path = os.path.join(tmp, f"in{w}.npy")
-            out_path = os.path.join(tmp, f"out{w}.npz")
-            np.save(in_path, pts[rows])
-            code = (
-                "from multires_q.panel import worker_main; "
-                f"worker_main({in_path!r}, {out_path!r}, {list(n_panels)!r}, {order!r}, "
-                f"{closed_te!r}, {chunk!r})"
-            )
-            procs.append(
-                (
-                    subprocess.Popen(
-                        [sys.executable, "-c", code],
-                        env=env,
-                        stdout=subprocess.DEVNULL,
-                        stderr=subprocess.PIPE,
-                    ),
-                    out_path,
+        try:
+            for w, rows in enumerate(slabs):
+                in_path = os.path.join(tmp, f"in{w}.npy")
+                out_path = os.path.join(tmp, f"out{w}.npz")
+                err_path = os.path.join(tmp, f"err{w}.txt")
+                np.save(in_path, pts[rows])
+                code = _ARM_PARENT_DEATH.format(parent_pid=os.getpid()) + (
+                    "from multires_q.panel import worker_main\n"
+                    f"worker_main({in_path!r}, {out_path!r}, {list(n_panels)!r}, {order!r}, "
+                    f"{closed_te!r}, {chunk!r}, watch_parent=True)\n"
                 )
-            )
-        parts = []
-        for proc, out_path in procs:
-            _, err = proc.communicate()
-            if proc.returncode != 0:
-                raise RuntimeError(
-                    f"lift_table worker failed (exit {proc.returncode}): "
-                    f"{err.decode(errors='replace')[-2000:]}"
-                )
-            with np.load(out_path) as data:
-                parts.append((data["cl"], data["piv"], data["berr"]))
+                with open(err_path, "wb") as err_file:
+                    proc = subprocess.Popen(
+                        [sys.executable, "-c", code], env=env, stdin=subprocess.PIPE,
+                        stdout=subprocess.PIPE, stderr=err_file)
+                procs.append((proc, out_path, err_path))
+            _follow_workers([p for p, _, _ in procs], on_chunk)
+            parts = []
+            for proc, out_path, err_path in procs:
+                if proc.wait() != 0:
+                    with open(err_path, "rb") as f:
+                        err = f.read().decode(errors="replace")
+                    raise RuntimeError(
+                        f"lift_table worker failed (exit {proc.returncode}): {err[-2000:]}")
+                with np.load(out_path) as data:
+                    parts.append((data["cl"], data["piv"], data["berr"]))
+        finally:
+            for proc, _, _ in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                proc.wait()
+                for stream in (proc.stdin, proc.stdout):
+                    stream.close()
     cl, piv, berr = (np.concatenate(p) for p in zip(*parts, strict=True))
     return cl, piv, berr
+
+
+def _follow_workers(procs, on_chunk) -> None:
+    """Read the workers' chunk reports until every one has closed its stdout."""
+    import selectors
+
+    sel = selectors.DefaultSelector()
+    for proc in procs:
+        sel.register(proc.stdout, selectors.EVENT_READ)
+    pending = {proc.stdout: b"" for proc in procs}
+    while pending:
+        for key, _ in sel.select():
+            data = os.read(key.fileobj.fileno(), 4096)
+            if not data:
+                sel.unregister(key.fileobj)
+                pending.pop(key.fileobj)
+                continue
+            *lines, pending[key.fileobj] = (pending[key.fileobj] + data).split(b"\n")
+            if on_chunk is not None:
+                for line in lines:
+                    if line.strip().isdigit():
+                        on_chunk(int(line))
+    sel.close()
 
 
 def lift_table(
@@ -485,6 +569,7 @@ def lift_table(
     closed_te=True,
     chunk=DEFAULT_CHUNK,
     workers=None,
+    progress=False,
 ):
     """c_l for many shapes, memory-bounded by chunking, on both cores for big tables.
 
@@ -496,6 +581,8 @@ def lift_table(
       chunk: airfoils per compiled batch (bounds memory; 512 uses ~0.1 GB at 160 panels).
       workers: processes to use; None = 2 when K >= 8 * chunk (worth the ~3 s start-up of a
         fresh process), else 1 (in-process).
+      progress: show a progress bar (airfoils/s and ETA, also while workers solve) on stderr
+        once the table has taken more than PROGRESS_DELAY_S seconds.
 
     Returns:
       np.ndarray [K] float64 of c_l. Raises ConfigError naming shapes with unusable results.
@@ -511,10 +598,16 @@ def lift_table(
         raise ConfigError(f"workers must be a positive int, got {workers!r}")
     if len(pts) == 0:
         return np.empty(0)
-    if workers == 1:
-        cl, piv, berr = _lift_chunks(pts, n_panels, order, bool(closed_te), int(chunk))
-    else:
-        cl, piv, berr = _lift_pool(pts, n_panels, order, bool(closed_te), int(chunk), workers)
+    from tqdm import tqdm
+
+    with tqdm(total=len(pts), desc="c_l table", unit="airfoil", disable=not progress,
+              delay=PROGRESS_DELAY_S, leave=False, dynamic_ncols=True) as bar:
+        if workers == 1:
+            cl, piv, berr = _lift_chunks(pts, n_panels, order, bool(closed_te), int(chunk),
+                                         bar.update)
+        else:
+            cl, piv, berr = _lift_pool(pts, n_panels, order, bool(closed_te), int(chunk),
+                                       workers, bar.update)
     check_results(pts, cl, piv, berr)
     return cl
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from multires_q import config as config_mod
 from multires_q import env, multires, qlearning, training
-from multires_q.errors import ConfigError
+from multires_q.errors import ConfigError, SizeLimitError
 from multires_q.grid import GridLevel
 
 
@@ -85,14 +85,15 @@ def initial_q(tables: env.LevelTables, cfg: config_mod.Config, coarse_q=None,
     return jnp.full(tables.neighbors.shape, cfg.agent.q_init, cfg.agent.q_dtype)
 
 
-def build_levels(cfg: config_mod.Config, cl_fn=None) -> list[multires.Level]:
+def build_levels(cfg: config_mod.Config, cl_fn=None, check_size=None) -> list[multires.Level]:
     """The configured hierarchy (Sections III-IV): every level's c_l table, pseudo-goals, region.
 
     `cl_fn(points[K, N]) -> c_l[K]` defaults to the cached panel table (`lift.LiftTable`). A
-    bad setting raises a ConfigError naming the config settings, before any learning.
+    bad setting raises a ConfigError naming the config settings, before any learning;
+    `check_size` (`limits.SizeGuard`) sees every level's size before its c_l table exists.
     """
     d = cfg.discretization
-    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, config_mod.level_bands(cfg))
+    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, config_mod.level_bands(cfg), check_size)
 
 
 def single_resolution_grid(cfg: config_mod.Config, levels) -> GridLevel:
@@ -104,12 +105,20 @@ def single_resolution_grid(cfg: config_mod.Config, levels) -> GridLevel:
     return GridLevel(tuple(a.lower), tuple(a.upper), levels[-1].grid.h)
 
 
+def single_resolution_counts(cfg: config_mod.Config, levels):
+    """States of the baseline's grid (Eqs. 10-11), also when h^M does not divide the domain."""
+    from multires_q.grid import single_resolution_counts as counts
+
+    a = cfg.airfoil
+    return counts(tuple(a.lower), tuple(a.upper), levels[-1].grid.h)
+
+
 def build_single_resolution(cfg: config_mod.Config, levels, cl_fn) -> multires.Level:
     """The single-resolution baseline as a one-level hierarchy: finest spacing, final band."""
     return _hierarchy(cfg, cl_fn, levels[-1].grid.h, 1, [levels[-1].goal_band])[0]
 
 
-def _hierarchy(cfg, cl_fn, h1, M, bands) -> list[multires.Level]:
+def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None) -> list[multires.Level]:
     """`multires.build_hierarchy` on the configured domain, errors naming the config settings."""
     from multires_q.lift import LiftTable
 
@@ -118,7 +127,9 @@ def _hierarchy(cfg, cl_fn, h1, M, bands) -> list[multires.Level]:
     try:
         return multires.build_hierarchy(
             tuple(a.lower), tuple(a.upper), h1, d.g_f, M, cfg.goal.value,
-            bands=bands, cl_fn=cl_fn, rule=d.rule)
+            bands=bands, cl_fn=cl_fn, rule=d.rule, check_size=check_size)
+    except SizeLimitError:
+        raise
     except ConfigError as err:  # name the config settings behind the function's arguments
         raise ConfigError(
             f"{err} [settings: discretization.h={list(d.h)}, discretization.g_f={d.g_f}, "

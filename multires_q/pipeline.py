@@ -18,7 +18,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import baseline, ceiling, composite, outputs, params, training
+from multires_q import baseline, ceiling, composite, limits, outputs, params, training
 from multires_q import config as config_mod
 from multires_q import maps as maps_mod
 from multires_q import summary as summary_mod
@@ -36,18 +36,23 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
     """Run (or continue) one experiment in `run_dir`; return the summary (also summary.json)."""
     t_start = time.perf_counter()
     config_mod.validate(cfg)
+    guard = limits.check_start(cfg)  # sizes and memory, before any work (limits.SizeGuard)
+    log.info("limits: %s states per level, memory %.3g GiB (%s); estimated so far %.3g GiB",
+             f"{guard.max_states:,}", guard.memory.gib, guard.memory.source,
+             guard.estimate()["total"])
     run_dir = prepare_run_dir(cfg, run_dir)
     fingerprint, seeds = config_fingerprint(cfg), params.seeds(cfg)
     lift = LiftTable(cfg)
 
     # 1. Discretization: every level's c_l table, pseudo-goals and region (Sections III-IV).
-    levels = params.build_levels(cfg, lift)
+    levels = params.build_levels(cfg, lift, check_size=guard)
     maps = maps_mod.level_maps(levels)
     write_json(run_dir / "run_config.json",  # the directory now belongs to this config
                {"fingerprint": fingerprint, "config": result_config(cfg)})
     for lv in levels:
-        log.info("level %d: h = %s, box [%s, %s], %d states, %d pseudo-goals (band ±%g)",
-                 lv.level, lv.grid.h, lv.grid.lower, lv.grid.upper, lv.n_states,
+        log.info("level %d: h = (%s), box %s, %s states, %d pseudo-goals (band ±%.6g)",
+                 lv.level, limits.fmt_numbers(lv.grid.h),
+                 limits.fmt_box(lv.grid.lower, lv.grid.upper), f"{lv.n_states:,}",
                  int(lv.pseudo_goals.sum()), lv.goal_band)
     # 2. The single-resolution baseline, beside the levels (it needs none of their results).
     base_job = baseline.start(cfg, run_dir, fingerprint, seeds, levels, lift)
@@ -61,7 +66,9 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         t0 = time.perf_counter()
         comp = composite_summary(cfg, seeds, tables, results, maps, env_params)
         optimal = None
-        if results and cfg.evaluation.ceiling_runs:
+        if results and not cfg.evaluation.ceiling_runs:
+            optimal = ceiling.skipped("evaluation.ceiling_runs=0", None, None)
+        elif results:
             ev = cfg.evaluation
             optimal = ceiling.optimal_policy_success(
                 levels, tables, env_params, maps, gamma=cfg.agent.gamma,
@@ -81,7 +88,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         cfg, fingerprint=fingerprint, seeds=seeds, levels=levels, level_params=env_params,
         results=results, base=base,
         base_learner=params.learner_settings(cfg, baseline=True).config,
-        composite=comp, optimal=optimal, provenance=provenance(),
+        composite=comp, optimal=optimal, provenance=provenance(), resources=guard.report(),
         timings_s=summary_mod.timings(lift.seconds, results, base, other_eval_s))
     outputs.write_outputs(run_dir, doc, levels, results, base, maps)
     doc["timings_s"]["total"] = time.perf_counter() - t_start

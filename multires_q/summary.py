@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from multires_q import baseline as baseline_mod
 from multires_q import config as config_mod
 from multires_q import multires, stats
 from multires_q.env import EnvParams
@@ -90,7 +91,8 @@ def level_row(lv: multires.Level, params: EnvParams, result: LevelResult | None,
     return row
 
 
-def resolution_fields(levels, base: LevelResult | None, base_learner) -> tuple[dict, dict]:
+def resolution_fields(levels, base: LevelResult | None, base_learner,
+                      skipped: dict | None = None) -> tuple[dict, dict]:
     """`multiresolution` and `single_resolution`: counts (Eqs. 8-11), the paper's, baseline.
 
     `base_learner` is the baseline's `qlearning.LearnerConfig` (its num_envs and epsilon
@@ -107,6 +109,7 @@ def resolution_fields(levels, base: LevelResult | None, base_learner) -> tuple[d
     single = counts_fields(single_counts)
     single["paper"] = PAPER_TABLE_IV["single_resolution"]
     single["trained"] = base is not None
+    single["skipped"] = skipped if base is None else None  # {reason, states, limit}
     if base is not None:
         single["episodes"] = int(base.episodes[-1])
         single.update(learning_fields(base))
@@ -129,12 +132,13 @@ def timings(panel_s: float, results, base: LevelResult | None, other_eval_s: flo
 
 def build_summary(cfg: config_mod.Config, *, fingerprint: str, seeds, levels, level_params,
                   results, base: LevelResult | None, base_learner, composite, optimal,
-                  timings_s: dict, provenance: dict) -> dict:
+                  timings_s: dict, provenance: dict, resources: dict | None = None) -> dict:
     """The whole `summary.json` document (`complete` is set by the writer, last)."""
     rows = [level_row(lv, p, results[j] if results else None, cfg.agent.episodes_per_level,
-                      optimal["levels"][j] if optimal else None)
+                      optimal["levels"][j] if optimal and "levels" in optimal else None)
             for j, (lv, p) in enumerate(zip(levels, level_params, strict=True))]
-    multi, single = resolution_fields(levels, base, base_learner)
+    multi, single = resolution_fields(levels, base, base_learner,
+                                      baseline_mod.skip_reason(cfg, levels))
     env_steps = sum(r.env_steps for r in [*results, *([base] if base is not None else [])])
     return {
         "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
@@ -147,6 +151,8 @@ def build_summary(cfg: config_mod.Config, *, fingerprint: str, seeds, levels, le
         "throughput": {"env_steps": env_steps, "env_steps_per_s": (
             env_steps / timings_s["learning"] if timings_s["learning"] else None)},
         "seeds": list(seeds), "config": config_mod.to_dict(cfg), "provenance": provenance,
+        # The size limits and the memory estimate they were checked against (multires_q.limits).
+        "resources": resources,
     }
 
 

@@ -124,7 +124,8 @@ def test_bad_values_raise_a_config_error_naming_the_setting(override, setting):
 GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/default.yaml",
                "discretization": "discretization/paper.yaml", "goal": "goal/paper.yaml",
                "env": "env/default.yaml", "agent": "agent/paper.yaml",
-               "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml"}
+               "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml",
+               "limits": "limits/default.yaml"}
 
 
 def _documented_settings(path: Path) -> dict:

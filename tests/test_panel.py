@@ -260,3 +260,58 @@ def test_worker_folders_of_dead_runs_are_removed_and_live_ones_kept(tmp_path):
         (d / "in0.npy").write_bytes(b"x")
     assert panel.remove_stale_worker_dirs(str(tmp_path)) == [str(stale)]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name])
+
+
+def _live_workers_of(parent_pid: int) -> list[int]:
+    """Pids of live (not zombie) panel workers started by `parent_pid`: their command line
+    names the temporary folder `multires_q_lift_<parent_pid>_...`."""
+    import os
+
+    tag = f"{panel._WORKER_DIR_PREFIX}{parent_pid}_".encode()
+    found = []
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/cmdline", "rb") as f:
+                cmdline = f.read()
+            with open(f"/proc/{name}/stat") as f:
+                state = f.read().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if tag in cmdline and state not in ("Z", "X"):
+            found.append(int(name))
+    return found
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+def test_panel_workers_die_within_two_seconds_of_a_sigkilled_parent():
+    """A table big enough for two workers; SIGKILL only the parent: no worker 2 s later."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = ("import numpy as np; from multires_q import panel; "
+              "pts = np.tile([[12.0, 2.0, 0.4, 0.0]], (4096, 1)); "
+              "pts[:, 0] = np.linspace(10, 18, 4096); panel.lift_table(pts, chunk=64)")
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while len(_live_workers_of(parent.pid)) < 2 and time.monotonic() < deadline:
+            assert parent.poll() is None, "the table finished before its workers were seen"
+            time.sleep(0.05)
+        workers = _live_workers_of(parent.pid)
+        assert len(workers) == 2
+        time.sleep(0.5)  # let them get into their work (JAX import, compilation)
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait()
+        time.sleep(2.0)
+        assert _live_workers_of(parent.pid) == []
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        for pid in _live_workers_of(parent.pid):  # never leave them behind, even on failure
+            os.kill(pid, signal.SIGKILL)
