@@ -20,6 +20,7 @@ log = logging.getLogger("multires_q")
 
 # Levels above this size get no ceiling (value iteration runs in NumPy on the host).
 CEILING_MAX_STATES = 250_000
+PROGRESS_DELAY_S = 3.0  # the bar appears once the ceiling has run this long
 
 
 def skipped(reason: str, states: int | None, limit: int | None) -> dict:
@@ -28,8 +29,12 @@ def skipped(reason: str, states: int | None, limit: int | None) -> dict:
 
 
 def optimal_policy_success(levels, tables, params, maps, *, gamma: float, q_dtype: str,
-                           runs: int, random_action_prob: float, seed: int) -> dict | None:
+                           runs: int, random_action_prob: float, seed: int,
+                           progress: bool = False) -> dict | None:
     """Monte Carlo success of Q* per level and for the composite agent, `runs` runs each.
+
+    With `progress`, a bar over its steps (value iteration and Monte Carlo test per level, then
+    the composite agent) appears once it has run for `PROGRESS_DELAY_S` seconds.
 
     Returns:
       {"runs", "levels": [success per level], "composite": {mean, lower, upper}}, or
@@ -41,25 +46,37 @@ def optimal_policy_success(levels, tables, params, maps, *, gamma: float, q_dtyp
                     "iteration runs on the host)", f"{largest:,}", f"{CEILING_MAX_STATES:,}")
         return skipped("a level has more states than value iteration on the host handles",
                        largest, CEILING_MAX_STATES)
-    qs = [jnp.asarray(planning.optimal_q(t, p, gamma), q_dtype)
-          for t, p in zip(tables, params, strict=True)]
-    return tables_success(tables, qs, params, maps, runs=runs,
-                          random_action_prob=random_action_prob, seed=seed, name="optimal")
+    from tqdm import tqdm
+
+    with tqdm(total=2 * len(levels) + 1, desc="ceiling", unit="step", disable=not progress,
+              delay=PROGRESS_DELAY_S, leave=False, dynamic_ncols=True) as bar:
+        qs = []
+        for t, p in zip(tables, params, strict=True):
+            qs.append(jnp.asarray(planning.optimal_q(t, p, gamma), q_dtype))
+            bar.update()
+        return tables_success(tables, qs, params, maps, runs=runs,
+                              random_action_prob=random_action_prob, seed=seed, name="optimal",
+                              on_step=bar.update)
 
 
 def tables_success(tables, qs, params, maps, *, runs: int, random_action_prob: float,
-                   seed: int, name: str) -> dict:
-    """The ceiling's Monte Carlo test (its keys) of one table per level, and of the composite."""
+                   seed: int, name: str, on_step=None) -> dict:
+    """The ceiling's Monte Carlo test (its keys) of one table per level, and of the composite.
+
+    `on_step()` is called after each level's test and after the composite's (a progress bar).
+    """
+    on_step = on_step or (lambda: None)
     keys = rng.ceiling_keys(seed, len(tables))
-    per_level = [
-        float(np.asarray(evaluate.success_rate(
+    per_level = []
+    for j, (t, q, p) in enumerate(zip(tables, qs, params, strict=True)):
+        per_level.append(float(np.asarray(evaluate.success_rate(
             keys[j][None], t, q[None, None], p, runs=runs,
-            random_action_prob=random_action_prob))[0, 0])
-        for j, (t, q, p) in enumerate(zip(tables, qs, params, strict=True))
-    ]
+            random_action_prob=random_action_prob))[0, 0]))
+        on_step()
     comp = float(np.asarray(composite.composite_success(
         keys[-1][None], tables, [q[None] for q in qs], maps.up, maps.down, params,
         runs=runs, random_action_prob=random_action_prob))[0])
+    on_step()
     lower, upper = stats.binomial_interval(comp, runs)
     log.info("%s policies: level success %s, composite %.4f (%d runs)", name,
              ", ".join(f"{x:.4f}" for x in per_level), comp, runs)

@@ -73,7 +73,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
             optimal = ceiling.optimal_policy_success(
                 levels, tables, env_params, maps, gamma=cfg.agent.gamma,
                 q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,
-                random_action_prob=ev.random_action_prob, seed=cfg.seed)
+                random_action_prob=ev.random_action_prob, seed=cfg.seed, progress=cfg.progress)
         other_eval_s = time.perf_counter() - t0
         outputs.write_level_outputs(run_dir, cfg, levels, results, [
             initial_q(cfg, j, tables, results, maps) for j in range(len(results))])

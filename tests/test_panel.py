@@ -1,6 +1,7 @@
 """Doublet panel solver against exact answers and an independent (Hess-Smith) reference."""
 
 import itertools
+import re
 
 import jax
 
@@ -315,3 +316,29 @@ def test_panel_workers_die_within_two_seconds_of_a_sigkilled_parent():
             parent.kill()
         for pid in _live_workers_of(parent.pid):  # never leave them behind, even on failure
             os.kill(pid, signal.SIGKILL)
+
+
+def _points(k: int) -> np.ndarray:
+    pts = np.tile([[12.0, 2.0, 0.4, 0.0]], (k, 1))
+    pts[:, 0] = np.linspace(10, 18, k)
+    return pts
+
+
+@pytest.mark.parametrize("progress", [True, False])
+def test_a_table_shows_a_progress_bar_with_its_rate_unless_turned_off(progress, monkeypatch,
+                                                                     capsys):
+    monkeypatch.setattr(panel, "PROGRESS_DELAY_S", 0.0)  # the bar of a long table, at once
+    panel.lift_table(_points(8), chunk=4, workers=1, progress=progress)
+    err = capsys.readouterr().err
+    # tqdm shows a rate in airfoil/s (or s/airfoil while slow) and the points done of 8.
+    assert bool(re.search(r"c_l table: .* [1-9]/8 .*airfoil", err)) is progress, err
+
+
+@pytest.mark.slow
+def test_the_progress_bar_follows_the_worker_processes(monkeypatch, capsys):
+    monkeypatch.setattr(panel, "PROGRESS_DELAY_S", 0.0)
+    pts = _points(256)
+    cl = panel.lift_table(pts, chunk=32, workers=2, progress=True)
+    err = capsys.readouterr().err
+    assert re.search(r"c_l table: .* [1-9]\d*/256 .*airfoil", err), err  # a worker's chunks
+    assert np.array_equal(cl[:32], panel.lift_table(pts[:32], chunk=32, workers=1))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -29,8 +30,32 @@ def run_main(run_dir: Path, *overrides: str, cache_dir: Path, check=True):
 @pytest.fixture(scope="module")
 def smoke_run(tmp_path_factory, panel_cache):
     run_dir = tmp_path_factory.mktemp("smoke") / "run"
-    run_main(run_dir, cache_dir=panel_cache)
+    # Just under both limits: its largest grids hold 357 states (level 2's bound over level 1's
+    # box, the baseline), its memory estimate is 1.0002 GiB (tests/test_limits.py: just over).
+    run_main(run_dir, *JUST_UNDER_LIMITS, cache_dir=panel_cache)
     return run_dir
+
+
+JUST_UNDER_LIMITS = ("limits.max_states_per_level=357", "limits.max_memory_gib=1.001")
+
+
+def test_a_run_just_under_its_limits_runs_and_records_them(smoke_run):
+    s = json.loads((smoke_run / "summary.json").read_text())
+    r = s["resources"]
+    assert r["max_states_per_level"] == 357 and r["max_memory_gib"] == 1.001
+    assert r["level_states"] == {"1": 99, "2": 85}
+    assert 1.0 < r["estimated_memory_gib"]["total"] <= 1.001
+    assert s["single_resolution"]["skipped"] is None
+
+
+def test_the_log_has_one_line_per_table_rounded_numbers_and_no_backend_probing(smoke_run):
+    log = (smoke_run / "run.log").read_text()
+    tables = [ln for ln in log.splitlines() if "c_l table:" in ln]
+    assert len(tables) == 3, tables  # level 1, level 2, the baseline (cache hit or solved)
+    assert all("vertices" in ln for ln in tables)
+    assert "level 2: h = (0.5, 0.25), box [10, 18] x [1, 2], 85 states" in log
+    assert "Unable to initialize backend" not in log
+    assert not re.search(r"\d\.\d{10,}", log)  # no 0.020000000000000004 for a reader
 
 
 def test_summary_has_the_documented_keys_and_sane_values(smoke_run):
