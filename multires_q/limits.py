@@ -29,9 +29,12 @@ from multires_q.grid import min_spacing, single_resolution_counts, states_bound
 from multires_q.multires import LevelSize, make_schedule
 
 GIB = 1024**3
-# The JAX runtime, its compiled programs and the two panel worker processes (measured: about
-# 0.6 GiB resident for the smoke run, 0.9 GiB for the default run, on CPU).
-RUNTIME_GIB = 1.0
+# The JAX runtime and its compiled programs: the smoke run peaks at 0.81 GiB resident on CPU
+# (its tables are a few kB). Each panel worker adds about 0.63 GiB (README, "Benchmarks"); the
+# two of them run for tables of at least 8 x 512 points (`panel.lift_table`).
+RUNTIME_GIB = 0.85
+PANEL_WORKER_GIB = 0.65
+PANEL_WORKERS_FROM = 8 * 512
 
 
 class MemoryLimit(NamedTuple):
@@ -144,14 +147,15 @@ def estimate_memory(cfg: config_mod.Config, level_states: dict[int, int],
                                    cfg.agent.record_every, q_bytes, cfg.baseline.save_snapshots))
         items["baseline"] = sum(base.values())
     out = {k: v / GIB for k, v in items.items()}
-    out["runtime"] = RUNTIME_GIB
+    largest = max([*level_states.values(), baseline_states or 0])
+    out["runtime"] = RUNTIME_GIB + (2 * PANEL_WORKER_GIB if largest >= PANEL_WORKERS_FROM else 0)
     out["total"] = sum(out.values())
     return out
 
 
 def _fmt_memory(est: dict[str, float]) -> str:
     big = sorted(((v, k) for k, v in est.items() if k != "total"), reverse=True)[:2]
-    return (f"{est['total']:.3g} GiB (" + ", ".join(f"{k.replace('_', ' ')} {v:.3g}"
+    return (f"{est['total']:.4g} GiB (" + ", ".join(f"{k.replace('_', ' ')} {v:.3g}"
                                                     for v, k in big) + ")")
 
 
@@ -203,7 +207,7 @@ class SizeGuard:
     def _check_memory(self, est, head: str) -> None:
         if est["total"] > self.memory.gib:
             raise SizeLimitError(
-                f"{head}: over the memory limit {self.memory.gib:.3g} GiB "
+                f"{head}: over the memory limit {self.memory.gib:.4g} GiB "
                 f"({self.memory.source}); raise it with limits.max_memory_gib=GIB, or coarsen "
                 f"discretization.h/g_f/M")
 

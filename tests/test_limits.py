@@ -168,14 +168,38 @@ def test_cli_gf_001_m_4_fails_on_level_3_before_level_2_is_solved(tmp_path, pane
     assert "level 2's box" in line and "limits.max_states_per_level=20,000,000" in line
 
 
-def test_cli_smoke_one_state_under_its_largest_grid_fails(tmp_path, panel_cache):
+def _in_process_error(tmp_path: Path, capsys, *overrides: str) -> str:
+    """The smoke config through the CLI's entry function, in this process (no start-up cost)."""
+    from hydra import compose, initialize_config_dir
+
+    from multires_q.cli import run_from_dictconfig
+
+    config.register_configs()
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=["experiment=smoke", *overrides])
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    with pytest.raises(SystemExit) as stop:
+        run_from_dictconfig(cfg, run_dir)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("multires_q: error:")]
+    assert len(lines) == 1, err
+    assert list(run_dir.iterdir()) == []  # nothing written
+    return lines[0]
+
+
+def test_smoke_one_state_over_its_states_limit_fails(tmp_path, capsys):
     # The smoke run's largest grids hold 357 states (level 2's bound, the baseline); at 356
     # the run stops before any panel solve. tests/test_run.py runs it at exactly 357.
-    line = _assert_fails_fast(tmp_path, panel_cache, "limits.max_states_per_level=356")
+    line = _in_process_error(tmp_path, capsys, "limits.max_states_per_level=356")
     assert "level 2 of 2 (h = 0.5, 0.25): at most 357 states" in line
 
 
-def test_cli_smoke_over_the_memory_limit_fails_naming_the_override(tmp_path, panel_cache):
-    line = _assert_fails_fast(tmp_path, panel_cache, "limits.max_memory_gib=0.5")
-    assert "over the memory limit 0.5 GiB (limits.max_memory_gib)" in line
+def test_smoke_just_over_its_memory_limit_fails_naming_the_override(tmp_path, capsys):
+    # Its estimate is 0.8502 GiB; tests/test_run.py runs it at 0.851.
+    line = _in_process_error(tmp_path, capsys, "limits.max_memory_gib=0.85")
+    assert "estimated memory 0.8502 GiB (runtime 0.85," in line
+    assert "over the memory limit 0.85 GiB (limits.max_memory_gib)" in line
     assert "limits.max_memory_gib=GIB" in line

@@ -31,20 +31,20 @@ def run_main(run_dir: Path, *overrides: str, cache_dir: Path, check=True):
 def smoke_run(tmp_path_factory, panel_cache):
     run_dir = tmp_path_factory.mktemp("smoke") / "run"
     # Just under both limits: its largest grids hold 357 states (level 2's bound over level 1's
-    # box, the baseline), its memory estimate is 1.0002 GiB (tests/test_limits.py: just over).
+    # box, the baseline), its memory estimate is 0.8502 GiB (tests/test_limits.py: just over).
     run_main(run_dir, *JUST_UNDER_LIMITS, cache_dir=panel_cache)
     return run_dir
 
 
-JUST_UNDER_LIMITS = ("limits.max_states_per_level=357", "limits.max_memory_gib=1.001")
+JUST_UNDER_LIMITS = ("limits.max_states_per_level=357", "limits.max_memory_gib=0.851")
 
 
 def test_a_run_just_under_its_limits_runs_and_records_them(smoke_run):
     s = json.loads((smoke_run / "summary.json").read_text())
     r = s["resources"]
-    assert r["max_states_per_level"] == 357 and r["max_memory_gib"] == 1.001
+    assert r["max_states_per_level"] == 357 and r["max_memory_gib"] == 0.851
     assert r["level_states"] == {"1": 99, "2": 85}
-    assert 1.0 < r["estimated_memory_gib"]["total"] <= 1.001
+    assert 0.85 < r["estimated_memory_gib"]["total"] <= 0.851
     assert s["single_resolution"]["skipped"] is None
 
 
