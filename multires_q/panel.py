@@ -484,9 +484,11 @@ def _lift_pool(pts, n_panels, order, closed_te, chunk, workers, on_chunk=None):
     Workers never outlive this process. Each one first arms (`_ARM_PARENT_DEATH`, before its
     imports) Linux's PR_SET_PDEATHSIG with SIGKILL, so the kernel kills it when the thread
     that started it ends (this call blocks that thread until the workers are done, so that is
-    the death of the process, SIGKILL included, or this call returning). It also watches its
-    stdin (`_watch_parent_pipe`), a pipe whose only writer is this process: the pipe reaches
-    end of file when this process dies (on any platform), and the worker exits. Workers still
+    the death of the process, SIGKILL included, or this call returning); measured: gone 0.04 s
+    after a SIGKILL of the parent. It also watches its stdin (`_watch_parent_pipe`), a pipe
+    whose only writer is this process: the pipe reaches end of file when this process dies (on
+    any platform), and the worker exits, but only once its Python thread gets to run (measured:
+    9 s while the worker was inside XLA on a loaded machine), so it is the fallback. Workers still
     running when this call leaves (an error, KeyboardInterrupt) are killed here. Each worker
     prints the points of every finished chunk on stdout, which drives `on_chunk` (the bar).
     """
