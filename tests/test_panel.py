@@ -330,8 +330,10 @@ def test_a_table_shows_a_progress_bar_with_its_rate_unless_turned_off(progress, 
     monkeypatch.setattr(panel, "PROGRESS_DELAY_S", 0.0)  # the bar of a long table, at once
     panel.lift_table(_points(8), chunk=4, workers=1, progress=progress)
     err = capsys.readouterr().err
-    # tqdm shows a rate in airfoil/s (or s/airfoil while slow) and the points done of 8.
-    assert bool(re.search(r"c_l table: .* [1-9]/8 .*airfoil", err)) is progress, err
+    # tqdm's bar: points done of 8, elapsed<ETA and the rate in airfoil/s (s/airfoil while
+    # slow). Two chunks of a compiled shape can finish within its refresh interval, so the
+    # count it last drew may still be 0.
+    assert bool(re.search(r"c_l table: .* \d/8 \[\d\d:\d\d<.*airfoil", err)) is progress, err
 
 
 @pytest.mark.slow
