@@ -164,3 +164,9 @@ def test_every_top_level_setting_is_documented_in_config_yaml():
     scalars = {f.name: getattr(root, f.name) for f in dataclasses.fields(root)
                if f.name not in GROUP_FILES}
     assert documented == scalars
+
+
+def test_jax_info_noise_is_kept_out_of_the_run_log_but_its_warnings_are_not():
+    logging = _compose(hydra=True).hydra.job_logging
+    assert logging.loggers.jax.level == "WARNING"  # "Unable to initialize backend 'tpu'" is INFO
+    assert logging.root.level == "INFO"
