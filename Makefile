@@ -1,17 +1,25 @@
 # Two commands do all the set-up on a fresh machine:  make run   (the paper reproduction)
 #                                                      make test  (the whole test suite)
+# Jupyter (README "Explore in Jupyter"):  make lab        (JupyterLab on notebooks/)
+#                                         make notebooks  (re-execute them in place)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast bench lint clean
+.PHONY: run test test-fast bench lint clean lab notebooks
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
+
+# The project's Jupyter kernel, registered in .venv (JupyterLab comes with the `test` extra).
+KERNEL_STAMP := $(VENV)/.kernel
+$(KERNEL_STAMP): $(STAMP)
+	$(BIN)/python experiments/notebooks.py kernel
+	touch $(KERNEL_STAMP)
 
 run: $(STAMP)
 	$(BIN)/python experiments/run.py $(ARGS)
@@ -27,6 +35,16 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+
+# ARGS go to jupyter lab (e.g. ARGS="--no-browser --port=8899"); root (containers) needs --allow-root.
+lab: $(KERNEL_STAMP)
+	$(BIN)/jupyter lab --notebook-dir=notebooks $(if $(filter 0,$(shell id -u)),--allow-root) $(ARGS)
+
+# Every notebooks/*.ipynb (or NOTEBOOKS="notebooks/01_panel_solver.ipynb ..."), executed in place
+# at the documented size; 02 first makes the default run in outputs/notebook_default_run if it
+# is missing. A new notebook is executed here once and listed in multires_q/notebooks.py.
+notebooks: $(KERNEL_STAMP)
+	$(BIN)/python experiments/notebooks.py run $(NOTEBOOKS)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -112,7 +112,7 @@ def to_csv(rows: list[dict]) -> str:
     return buf.getvalue()
 
 
-def plot_sweep(rows: list[dict], path) -> None:
+def plot_sweep(rows: list[dict], path, *, dpi: int = 110) -> None:
     """Composite success, states, state-action pairs and finest-level episodes-to-98 % vs g_f."""
     import matplotlib
 
@@ -150,7 +150,7 @@ def plot_sweep(rows: list[dict], path) -> None:
     for ax in (axes[0, 1], axes[1, 0]):
         ax.set_yscale("log")
     fig.tight_layout()
-    save_figure(fig, path, dpi=110)
+    save_figure(fig, path, dpi=dpi)
     plt.close(fig)
 
 

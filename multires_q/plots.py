@@ -8,7 +8,9 @@ matplotlib.use("Agg")  # headless: figures are files
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import ListedColormap  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
+from multires_q import airfoil, panel  # noqa: E402
 from multires_q.io import save_figure  # noqa: E402
 
 _LEVEL_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
@@ -24,7 +26,7 @@ def _band(ax, curve, offset, colour, label):
     ax.fill_between(x, curve[:, 2], curve[:, 3], color=colour, alpha=0.2, lw=0)
 
 
-def plot_success(summary: dict, path) -> None:
+def plot_success(summary: dict, path, *, dpi: int = 120) -> None:
     """Fig. 6 analogue: success per recorded Q vs episodes (levels end to end, baseline
     overlaid, composite star) and, beside it, vs environment transitions per learner."""
     fig, (ax, ax_s) = plt.subplots(1, 2, figsize=(13, 4.8), gridspec_kw={"width_ratios": [3, 2]})
@@ -79,7 +81,7 @@ def plot_success(summary: dict, path) -> None:
     ax_s.set_xlabel("environment transitions per learner (cumulative)")
     ax_s.set_title("Same curves vs experience")
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
+    save_figure(fig, path, dpi=dpi)
     plt.close(fig)
 
 
@@ -89,7 +91,7 @@ POLICY_UNVISITED = -2  # a row the learner never updated (still its initial valu
 
 
 def plot_value_policy(x, y, value, policy, cl, goal, path, *, labels=("thickness (%)",
-                      "camber (%)"), action_names) -> None:
+                      "camber (%)"), action_names, dpi: int = 120) -> None:
     """Fig. 7 analogue: V(s) = max_a Q (Eq. 14) and the greedy policy (Eq. 15) with c_l = g.
 
     `policy` holds the greedy action index, or POLICY_GOAL / POLICY_UNVISITED, which get
@@ -115,12 +117,12 @@ def plot_value_policy(x, y, value, policy, cl, goal, path, *, labels=("thickness
         ax.set_title(title)
     ax_v.set_ylabel(labels[1])
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
+    save_figure(fig, path, dpi=dpi)
     plt.close(fig)
 
 
 def plot_cl_map(x, y, cl, goal, path, *, labels=("thickness (%)", "camber (%)"),
-                title="Lift coefficient (doublet panel method)") -> None:
+                title="Lift coefficient (doublet panel method)", dpi: int = 120) -> None:
     """Contour map of c_l over two state variables with the c_l = g contour marked."""
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     cf = ax.contourf(x, y, cl.T, levels=20, cmap="RdBu_r")
@@ -131,11 +133,11 @@ def plot_cl_map(x, y, cl, goal, path, *, labels=("thickness (%)", "camber (%)"),
     ax.set_ylabel(labels[1])
     ax.set_title(title)
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
+    save_figure(fig, path, dpi=dpi)
     plt.close(fig)
 
 
-def plot_levels(levels, path, *, labels=("thickness (%)", "camber (%)")) -> None:
+def plot_levels(levels, path, *, labels=("thickness (%)", "camber (%)"), dpi: int = 120) -> None:
     """Vertices of every level (region only) with their pseudo-goals, for 2-D hierarchies."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for lvl in levels:
@@ -150,7 +152,7 @@ def plot_levels(levels, path, *, labels=("thickness (%)", "camber (%)")) -> None
     ax.legend(fontsize=8)
     ax.set_title("Grid levels (dots) and pseudo-goals (squares)")
     fig.tight_layout()
-    save_figure(fig, path, dpi=120)
+    save_figure(fig, path, dpi=dpi)
     plt.close(fig)
 
 
@@ -185,3 +187,34 @@ def plot_learners(rows: list[dict], ceilings: dict, path, *, best: str) -> None:
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
     plt.close(fig)
+
+
+def section_figure(thickness, camber, camber_position, alpha_deg, *, n_panels: int = 160,
+                   dpi: int = 72) -> Figure:
+    """One NACA 4-digit section: its panels over its Cp at alpha, titled with its c_l.
+
+    c_l is shown twice: from this solve's circulation at `n_panels`, and from
+    `panel.lift_coefficient`, the Richardson-extrapolated value the environment uses. The
+    Figure is not registered with pyplot, so a notebook (or ipywidgets' `interact`) shows it once.
+    """
+    airfoil.validate_naca4(thickness, camber, camber_position)
+    one = [np.asarray([v], dtype=np.float64) for v in (thickness, camber, camber_position,
+                                                      alpha_deg)]
+    sol = panel.solve_airfoils(*one, n_panels=n_panels)  # jitted: a slider move does not retrace
+    nodes = np.asarray(airfoil.naca4_nodes(thickness, camber, camber_position, n_panels))
+    cl = float(panel.lift_coefficient(thickness, camber, camber_position, alpha_deg))
+    fig = Figure(figsize=(8, 5.2), dpi=dpi)
+    ax_s, ax_p = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [1, 2]})
+    ax_s.plot(nodes[:, 0], nodes[:, 1], ".-", ms=2, lw=0.8)
+    ax_s.set_aspect("equal")
+    ax_s.set_ylabel("y / c")
+    ax_s.set_title(f"t = {thickness:g} %, m = {camber:g} %, p = {camber_position:g}, "
+                   f"alpha = {alpha_deg:g} deg:  c_l = {cl:.4f} (environment);  "
+                   f"{float(sol.cl[0]):.4f} ({n_panels} panels)", fontsize=9)
+    ax_p.plot(np.asarray(sol.x_mid[0]), np.asarray(sol.cp[0]), ".-", ms=2, lw=0.8)
+    ax_p.invert_yaxis()
+    ax_p.set_xlabel("x / c")
+    ax_p.set_ylabel("C_p")
+    ax_p.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
