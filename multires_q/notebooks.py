@@ -69,16 +69,11 @@ def execute(path: Path, *, small: bool = False, kernel_name: str = "python3",
             cell.metadata.pop("execution", None)
             cell.metadata.pop(STAMP_KEY, None)
     env = {**os.environ, SMALL_ENV: "1" if small else "0", "PYTHONHASHSEED": "0"}
-    saved = dict(os.environ)
-    os.environ.update(env)  # the kernel is started with this process's environment
-    try:
-        NotebookClient(nb, timeout=timeout, kernel_name=kernel_name, allow_errors=False,
-                       record_timing=False,  # (store_widget_state=False breaks nbclient
-                       # 0.11 on an Output widget: the state is stored, then dropped below)
-                       resources={"metadata": {"path": str(cwd or path.parent)}}).execute()
-    finally:
-        os.environ.clear()
-        os.environ.update(saved)
+    client = NotebookClient(nb, timeout=timeout, kernel_name=kernel_name, allow_errors=False,
+                            record_timing=False,  # (store_widget_state=False breaks nbclient
+                            # 0.11 on an Output widget: the state is stored, then dropped below)
+                            resources={"metadata": {"path": str(cwd or path.parent)}})
+    client.execute(env=env)  # passed on to the kernel manager's start_kernel
     for cell in nb.cells:
         if cell.cell_type != "code":
             continue
