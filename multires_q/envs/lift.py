@@ -1,0 +1,104 @@
+"""c_l as a traceable function of a continuous shape: a panel table interpolated, or the solver.
+
+The continuous-shape environment needs c_l at points that need not be grid vertices, inside
+jit. Two sources, both `cl_fn(x[N]) -> c_l[]`:
+- `LiftGrid` + `interpolate`: the (cached) panel table on a regular lattice, multilinear between
+  vertices and exact at them (the default, a few gathers per step);
+- `solver_lift(config)`: the panel method itself (Richardson 64/128 by default) on every step,
+  exact but about a millisecond per call on a CPU -- for checking, not for training.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from multires_q import config as config_mod
+from multires_q.errors import ConfigError
+from multires_q.grid import GridLevel
+
+
+class LiftGrid(NamedTuple):
+    """c_l on the vertices of a regular lattice (multilinear interpolation between them)."""
+
+    lower: jax.Array  # float64[N]
+    h: jax.Array  # float64[N] lattice spacing
+    values: jax.Array  # float64[n_1, ..., n_N] c_l at lower + k h, C order
+
+
+def lift_grid(grid: GridLevel, cl) -> LiftGrid:
+    """`LiftGrid` of c_l float[S] given at `grid.vertices()` (flat C order)."""
+    cl = np.asarray(cl, np.float64)
+    if cl.shape != (grid.n_vertices,):
+        raise ConfigError(f"cl must have shape ({grid.n_vertices},) like the grid, got {cl.shape}")
+    if not np.all(np.isfinite(cl)):
+        raise ConfigError("cl has non-finite entries")
+    if min(grid.shape) < 2:
+        raise ConfigError(f"a lift grid needs >= 2 vertices per axis, got shape {grid.shape}")
+    return LiftGrid(jnp.asarray(grid.lower, jnp.float64), jnp.asarray(grid.h, jnp.float64),
+                    jnp.asarray(cl.reshape(grid.shape)))
+
+
+def interpolate(table: LiftGrid, x: jax.Array) -> jax.Array:
+    """Multilinear c_l at one point x[N] (clamped to the lattice box); exact at vertices."""
+    shape = jnp.array(table.values.shape)
+    u = (jnp.asarray(x, jnp.float64) - table.lower) / table.h
+    cell = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, shape - 2)
+    frac = jnp.clip(u - cell, 0.0, 1.0)
+    total = jnp.zeros((), jnp.float64)
+    for corner in itertools.product((0, 1), repeat=len(table.values.shape)):  # 2^N corners
+        c = jnp.array(corner)
+        weight = jnp.prod(jnp.where(c == 1, frac, 1.0 - frac))
+        total = total + weight * table.values[tuple(cell + c)]
+    return total
+
+
+def table_lift(cfg: config_mod.Config, spacing=None, cl_fn=None) -> LiftGrid:
+    """The panel table over the configured box at `spacing` (default: the finest level's h^M).
+
+    `cl_fn(points[K, N]) -> c_l[K]` defaults to the cached panel table (`multires_q.lift`).
+    """
+    from multires_q.lift import LiftTable
+
+    a = cfg.airfoil
+    grid = GridLevel(tuple(a.lower), tuple(a.upper), finest_spacing(cfg) if spacing is None
+                     else tuple(float(s) for s in spacing))
+    cl_fn = cl_fn if cl_fn is not None else LiftTable(cfg)
+    return lift_grid(grid, cl_fn(grid.vertices()))
+
+
+def finest_spacing(cfg: config_mod.Config) -> tuple[float, ...]:
+    """h^M = h^1 g_f^(M-1): the spacing of the finest level and of the single-resolution grid."""
+    from multires_q.multires import make_schedule
+
+    d = cfg.discretization
+    return tuple(make_schedule(tuple(d.h), d.g_f, d.M, delta1=cfg.goal.band).spacings[-1])
+
+
+def solver_lift(cfg: config_mod.Config):
+    """`cl_fn(x[N]) -> c_l[]` by the panel method on every call (traceable, float64)."""
+    from multires_q import panel
+
+    a = cfg.airfoil
+    fixed = {"thickness": a.thickness, "camber": a.camber,
+             "camber_position": a.camber_position, "alpha_deg": a.alpha_deg}
+    n_panels = (tuple(panel.DEFAULT_PANELS) if cfg.panel.n_panels is None
+                else int(cfg.panel.n_panels))
+
+    def cl_fn(x):
+        """c_l of the NACA section at state x (the axes not in the state stay fixed)."""
+        full = [x[a.axes.index(name)] if name in a.axes else jnp.float64(fixed[name])
+                for name in config_mod.AXIS_NAMES]
+        t, m, p, alpha = full
+        if isinstance(n_panels, tuple):
+            co = panel.lift_coefficients_extrapolated(t, m, p, n_panels=n_panels)
+        else:
+            co = panel.lift_coefficients(t, m, p, n_panels=n_panels)
+        rad = jnp.deg2rad(alpha)
+        return co.a_cos * jnp.cos(rad) + co.a_sin * jnp.sin(rad)
+
+    return cl_fn
