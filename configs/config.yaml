@@ -21,6 +21,7 @@ defaults:
   - evaluation: paper
   - baseline: default
   - limits: default
+  - dqn: default
   - launcher: basic
   - experiment: paper
   - _self_

@@ -6,6 +6,7 @@
     python experiments/benchmark.py sweep      # the paper sweep: 12 jobs x 5 seeds, wall, memory
     python experiments/benchmark.py seeds      # episodes to 98 % over many seeds (--seeds 40)
     python experiments/benchmark.py learners   # the four learners over 40 seeds, their ceilings
+    python experiments/benchmark.py dqn        # DQN sweep + best vs the multiresolution agent
     python experiments/benchmark.py all        # panel, learning, run
 
 Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-readable).
@@ -346,18 +347,35 @@ def learners_figure(result: dict) -> None:
     plots.plot_learners(rows, {"lines": lines}, OUT / "learners.png", best=best["name"])
 
 
+def bench_dqn(overrides=(), summary: str | None = None) -> dict:
+    """The DQN baseline: its sweep, its best setting on seeds 0-4, the comparison figure
+    `benchmarks/dqn.png` (multiresolution numbers from `--summary` or a fresh default run)."""
+    import bench_dqn
+    from hydra import compose, initialize_config_dir
+
+    from multires_q import config as config_mod
+
+    config_mod.register_configs()
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        cfg = config_mod.from_dictconfig(compose(config_name="config",
+                                                 overrides=list(overrides)))
+    return bench_dqn.run(cfg, summary, OUT)
+
+
 def main(argv=None) -> int:
     """Run the chosen benchmarks and write their JSON next to the repo."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "seeds",
+    parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "seeds", "dqn",
                                          "learners", "all"])
     parser.add_argument("overrides", nargs="*",
-                        help="seeds: Hydra overrides of the default config (written to "
-                             "benchmarks/seeds_<overrides>.json)")
+                        help="seeds, dqn: Hydra overrides of the default config (seeds: "
+                             "written to benchmarks/seeds_<overrides>.json)")
     parser.add_argument("--quick", action="store_true", help="panel: one repeat, no full grid")
     parser.add_argument("--seeds", type=int, default=None,
                         help="seeds per run (learning, sweep: 5; seeds: 40)")
+    parser.add_argument("--summary", default=None,
+                        help="dqn: the default run's summary.json (else a fresh default run)")
     args = parser.parse_args(argv)
     todo = ["panel", "learning", "run"] if args.what == "all" else [args.what]
     for name in todo:
@@ -369,6 +387,8 @@ def main(argv=None) -> int:
             result = bench_learning(num_seeds=args.seeds or 5)
         elif name == "run":
             result = bench_run()
+        elif name == "dqn":
+            result = bench_dqn(args.overrides, args.summary)
         elif name == "seeds":
             result = bench_seeds(num_seeds=args.seeds or 40, overrides=args.overrides)
             if args.overrides:

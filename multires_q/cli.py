@@ -31,9 +31,13 @@ def run_from_dictconfig(cfg, run_dir: Path) -> dict | None:
             log.info("job already complete, skipping: %s", summary_path)
             print(f"multires_q: {summary_path} is complete; skipping this job")
             return json.loads(summary_path.read_text())
+        enable_compilation_cache(typed.compile_cache_dir)
+        if typed.dqn.enabled:  # experiment=dqn_baseline: the neural baseline instead
+            from multires_q.dqn_experiment import run_dqn_experiment
+
+            return run_dqn_experiment(typed, run_dir)
         from multires_q.pipeline import run_experiment
 
-        enable_compilation_cache(typed.compile_cache_dir)
         return run_experiment(typed, run_dir)
     except ConfigError as err:
         print(f"multires_q: error: {err}", file=sys.stderr)

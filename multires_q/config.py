@@ -137,6 +137,45 @@ class LimitsConfig:
 
 
 @dataclass
+class DQNConfig:
+    """DQN on the continuous-shape environment (`multires_q.dqn`; `experiment=dqn_baseline`).
+
+    The budget is the multiresolution agent's: about 163,000 transitions per learner in the
+    default run (3 levels x 5,000 episodes). Defaults: the best of the sweep below.
+    """
+
+    enabled: bool = False  # true: this job trains the DQN instead of the tabular agents
+    total_steps: int = 160_000  # environment transitions per seed
+    chunks: int = 20  # snapshots tested by Monte Carlo (the learning curve)
+    num_envs: int = 16
+    buffer_size: int = 50_000
+    batch_size: int = 64
+    learning_starts: int = 1000
+    train_every: int = 2  # vectorised env steps per gradient step
+    target_every: int = 100  # vectorised env steps per target update
+    hidden: list[int] = field(default_factory=lambda: [64, 64])
+    learning_rate: float = 1e-3
+    gamma: float = 0.9
+    eps_start: float = 1.0
+    eps_end: float = 0.05
+    eps_decay_fraction: float = 0.5  # epsilon anneals over this fraction of total_steps
+    tau: float = 1.0  # 1 = hard target copy
+    reward_scale: float = 100.0  # Eq. 13 rewards are ~1e-3 per step
+    spacing: list[float] | None = None  # step per axis; null = the finest level's h^M
+    cl_source: str = "table"  # "table" (panel table, interpolated) or "solver"
+    start: str = "lattice"  # starts: non-goal lattice points, or "uniform" over the box
+    # The tuning sweep (`experiments/benchmark.py dqn`): every combination below is trained on
+    # the tuning seeds (not the reported ones) and ranked by its mean success over snapshots.
+    sweep_seeds: list[int] = field(default_factory=lambda: [100, 101, 102])
+    sweep_runs: int = 200  # Monte Carlo runs per snapshot while tuning
+    sweep_learning_rate: list[float] = field(default_factory=lambda: [3e-4, 1e-3, 3e-3])
+    sweep_reward_scale: list[float] = field(default_factory=lambda: [10.0, 100.0])
+    sweep_gamma: list[float] = field(default_factory=lambda: [0.9, 0.99])
+    sweep_hidden: list[list[int]] = field(default_factory=lambda: [[64, 64], [128, 128]])
+    sweep_train_every: list[int] = field(default_factory=lambda: [1, 2])
+
+
+@dataclass
 class Config:
     """Root of the experiment configuration (`configs/config.yaml`)."""
 
@@ -149,6 +188,7 @@ class Config:
     evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
+    dqn: DQNConfig = field(default_factory=DQNConfig)
     name: str = "paper"
     multiresolution: bool = True  # False: train only the single-resolution baseline
     seed: int = 0
@@ -209,6 +249,7 @@ def validate(cfg: Config) -> None:
     _validate_run(cfg)
     _validate_airfoil_box(cfg.airfoil)
     _validate_limits(cfg.limits)
+    _validate_dqn(cfg.dqn)
 
 
 def _validate_limits(lim: LimitsConfig) -> None:
@@ -353,6 +394,25 @@ def _validate_airfoil_box(a: AirfoilConfig) -> None:
     if np.any(np.abs(alpha) > 30.0) or not np.all(np.isfinite(alpha)):
         raise ConfigError(f"{where}: alpha_deg must lie in [-30, 30], got range "
                           f"[{alpha.min()}, {alpha.max()}]")
+
+
+def _validate_dqn(q: DQNConfig) -> None:
+    """The DQN's settings that need no environment (the rest: `multires_q.dqn`)."""
+    _in_range("dqn.learning_rate", q.learning_rate, 0, 1, lo_open=True)
+    _in_range("dqn.gamma", q.gamma, 0, 1, hi_open=True)
+    _in_range("dqn.eps_start", q.eps_start, 0, 1)
+    _in_range("dqn.eps_end", q.eps_end, 0, 1)
+    _in_range("dqn.eps_decay_fraction", q.eps_decay_fraction, 0, 1)
+    _in_range("dqn.tau", q.tau, 0, 1, lo_open=True)
+    if not (math.isfinite(q.reward_scale) and q.reward_scale > 0):
+        raise ConfigError(f"dqn.reward_scale must be > 0, got {q.reward_scale}")
+    if q.cl_source not in ("table", "solver"):
+        raise ConfigError(f"dqn.cl_source must be 'table' or 'solver', got {q.cl_source!r}")
+    if q.start not in ("lattice", "uniform"):
+        raise ConfigError(f"dqn.start must be 'lattice' or 'uniform', got {q.start!r}")
+    _positive_int("dqn.sweep_runs", q.sweep_runs)
+    if not q.sweep_seeds:
+        raise ConfigError("dqn.sweep_seeds must list at least one seed, got []")
 
 
 def level_bands(cfg: Config) -> list[float]:

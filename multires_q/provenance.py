@@ -38,6 +38,8 @@ def result_config(cfg: config_mod.Config) -> dict:
         for parent in parents:
             node = node[parent]
         node.pop(leaf, None)
+    if not cfg.dqn.enabled:  # the tabular runs do not read these: their fingerprint stays
+        d.pop("dqn", None)
     return d
 
 

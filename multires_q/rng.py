@@ -35,6 +35,8 @@ class Purpose(enum.IntEnum):
     BASELINE_EVAL = 4
     COMPOSITE = 5
     CEILING = 6
+    DQN_TRAIN = 7  # the DQN baseline (multires_q.dqn_experiment)
+    DQN_EVAL = 8
 
 
 def seed_keys(seeds: Sequence[int]) -> jax.Array:

@@ -37,7 +37,7 @@ def test_default_config_is_the_papers_numerical_example():
 
 
 @pytest.mark.parametrize("group", ["airfoil", "panel", "discretization", "goal", "env", "agent",
-                                   "evaluation", "baseline",
+                                   "evaluation", "baseline", "dqn",
                                    "experiment", "launcher"])
 def test_every_group_option_composes(group):
     for option in _group_options(group):
@@ -125,7 +125,8 @@ GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/
                "discretization": "discretization/paper.yaml", "goal": "goal/paper.yaml",
                "env": "env/default.yaml", "agent": "agent/paper.yaml",
                "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml",
-               "limits": "limits/default.yaml"}
+               "limits": "limits/default.yaml",
+               "dqn": "dqn/default.yaml"}
 
 
 def _documented_settings(path: Path) -> dict:
