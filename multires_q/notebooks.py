@@ -28,7 +28,7 @@ WIDGET_VIEW = "application/vnd.jupyter.widget-view+json"
 # The committed notebooks; a new one is added here, to the README's "Explore in Jupyter" table,
 # and executed once with `make notebooks` (tests/test_notebooks.py checks all three agree).
 DOCUMENTED = ("01_panel_solver.ipynb", "02_multiresolution_walkthrough.ipynb",
-              "03_sweep_results.ipynb")
+              "03_sweep_results.ipynb", "04_your_own_algorithm.ipynb")
 
 
 def notebook_dir() -> Path:

@@ -34,6 +34,10 @@ def test_the_notebooks_are_the_documented_ones():
     assert [n for n in notebooks.DOCUMENTED if f"`{n}`" not in section] == []
 
 
+# 04 shows how to plug your own algorithm into the environment, which takes a `def`.
+USER_CODE = {"04_your_own_algorithm.ipynb"}
+
+
 @pytest.mark.parametrize("path", PATHS, ids=lambda p: p.stem)
 def test_notebook_has_a_parameters_cell_first_and_no_logic_of_its_own(path):
     nb = nbformat.read(path, as_version=4)
@@ -42,9 +46,11 @@ def test_notebook_has_a_parameters_cell_first_and_no_logic_of_its_own(path):
     first = code[0]
     assert "parameters" in first.metadata.get("tags", [])
     assert f'os.environ.get("{notebooks.SMALL_ENV}") == "1"' in first.source
-    # No logic of their own: the notebooks call multires_q, they define nothing.
-    assert not any(line.lstrip().startswith(("def ", "class "))
-                   for c in code for line in c.source.splitlines())
+    # No logic of their own: the notebooks call multires_q, they define nothing (except those
+    # whose point is user-written code).
+    if path.name not in USER_CODE:
+        assert not any(line.lstrip().startswith(("def ", "class "))
+                       for c in code for line in c.source.splitlines())
     assert nb.metadata.kernelspec.name == notebooks.KERNEL_NAME
 
 
