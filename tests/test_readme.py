@@ -1,0 +1,39 @@
+"""The README's code examples run as written ("Use the environment from your own code")."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _section_blocks(title: str) -> list[str]:
+    text = README.read_text()
+    start = text.index(f"## {title}\n")
+    end = text.index("\n## ", start + 1)
+    return re.findall(r"```python\n(.*?)```", text[start:end], flags=re.S)
+
+
+def test_the_environment_section_has_a_gymnax_and_a_gymnasium_example():
+    blocks = _section_blocks("Use the environment from your own code")
+    assert len(blocks) == 2
+    assert "envs.make(" in blocks[0] and "gymnasium.make(" in blocks[1]
+    assert all(len(b.strip().splitlines()) <= 12 for b in blocks)  # "a ten-line example"
+
+
+@pytest.mark.parametrize("which", [0, 1], ids=["gymnax", "gymnasium"])
+def test_the_environment_examples_run(which, monkeypatch, tmp_path, capsys):
+    from multires_q import lift
+
+    # A cheap stand-in for the panel table (the examples would otherwise solve up to 100,651
+    # airfoils into ./.cache/panel on a fresh clone); everything else runs as written.
+    monkeypatch.setattr(lift.LiftTable, "__call__", lambda self, points: 0.115 * np.asarray(
+        points)[:, 1] + 0.002 * (np.asarray(points)[:, 0] - 14.0))
+    monkeypatch.chdir(tmp_path)
+    exec(compile(_section_blocks("Use the environment from your own code")[which],
+                 f"README block {which}", "exec"), {})
+    assert capsys.readouterr().out.strip()
