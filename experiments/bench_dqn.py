@@ -108,6 +108,7 @@ def figure(path: Path, dqn_doc: dict, multi: dict) -> None:
         ax.set_ylim(0, 1.02)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, loc="lower right")
+    axes[1].legend(fontsize=7, loc="lower right")
     axes[0].set_title("success vs experience", fontsize=9)
     axes[1].set_title("success vs wall time (this machine; DQN: compile + train)", fontsize=9)
     fig.tight_layout()
@@ -174,5 +175,6 @@ def run(cfg, summary_path: str | None, out_dir: Path) -> dict:
                       "wall_s": sweep_s, "settings": rows},
             "dqn": dqn_doc, "multiresolution": multi, "table": rows_out,
             "multiresolution_source": source,
-            "multiresolution_commit": summary.get("provenance", {}).get("commit"),
+            "multiresolution_commit": summary.get("provenance", {}).get("git_commit"),
+            "command": " ".join(["python", *sys.argv]),
             "devices": [str(d) for d in jax.devices()]}

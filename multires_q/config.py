@@ -151,7 +151,7 @@ class DQNConfig:
     buffer_size: int = 50_000
     batch_size: int = 64
     learning_starts: int = 1000
-    train_every: int = 2  # vectorised env steps per gradient step
+    train_every: int = 1  # vectorised env steps per gradient step
     target_every: int = 100  # vectorised env steps per target update
     hidden: list[int] = field(default_factory=lambda: [64, 64])
     learning_rate: float = 1e-3

@@ -8,7 +8,7 @@
 # buffer_size: 50000           replay buffer transitions
 # batch_size: 64
 # learning_starts: 1000        transitions before the first gradient step
-# train_every: 2               vectorised env steps per gradient step
+# train_every: 1               vectorised env steps per gradient step
 # target_every: 100            vectorised env steps per target-network update
 # hidden: [64, 64]             MLP widths
 # learning_rate: 0.001         Adam
