@@ -113,7 +113,8 @@ def run_dqn_experiment(cfg: config_mod.Config, run_dir, cl_fn=None) -> dict:
     tc, p = settings(cfg.dqn)
     seeds = params.seeds(cfg)
     log.info("dqn: %s transitions per seed, %d seeds, spacing %s, step cap %d",
-             tc.total_steps, len(seeds), tuple(env.h), int(env_params.max_steps_in_episode))
+             tc.total_steps, len(seeds), [float(h) for h in env.h],
+             int(env_params.max_steps_in_episode))
     res = train_and_test(env, env_params, tc, p, seeds, cfg.evaluation.runs,
                          cfg.evaluation.random_action_prob)
     doc = {"complete": False, "config_fingerprint": config_fingerprint(cfg), "name": cfg.name,
