@@ -22,6 +22,7 @@ defaults:
   - baseline: default
   - limits: default
   - dqn: default
+  - operational: default
   - launcher: basic
   - experiment: paper
   - _self_

@@ -176,6 +176,35 @@ class DQNConfig:
 
 
 @dataclass
+class OperationalConfig:
+    """The operational stage: the composite policy flown in time through the morphing dynamics.
+
+    Per-variable lists hold one value (every state variable) or one per `airfoil.axes` entry.
+    The actuator constants are chosen, not taken from a measured actuator (README,
+    "Operational stage"); units: seconds and state units (% chord) per second.
+    """
+
+    enabled: bool = True  # fly the default run's composite agent after learning
+    starts: int = 200  # flights per seed (5 seeds: 1,000 flights)
+    actuator: str = "lag"  # "lag" (first order, rate-saturated) or "second_order"
+    tau_s: list[float] = field(default_factory=lambda: [0.2])  # lag time constant
+    rate_max: list[float] = field(default_factory=lambda: [1.0])  # |dx/dt| limit, % chord/s
+    omega: list[float] = field(default_factory=lambda: [10.0])  # second_order, rad/s
+    zeta: list[float] = field(default_factory=lambda: [0.7])  # second_order damping ratio
+    dt_s: float = 0.02  # RK4 step (tau / 10)
+    horizon_s: float = 40.0  # flight length (each segment's dwell in a goal sequence)
+    decision: str = "arrival"  # "arrival" (within arrival_tol of the command) or "interval"
+    arrival_tol: float = 0.05  # spacings of the commanded level, per variable
+    decision_interval_s: float = 1.0  # decision="interval": seconds between decisions
+    record_every: int = 5  # RK4 steps between history samples (metrics' time resolution)
+    cl_check_points: int = 200  # trajectory samples checked against the panel solver
+    cl_tolerance: float = 1.0e-4  # largest |table - panel| c_l accepted at those samples
+    plot_runs: int = 4  # flights drawn in the figure's small multiples
+    goals: list[float] | None = None  # a goal sequence (experiment=goal_sequence); None: off
+    dwell_s: list[float] | None = None  # seconds per goal; None: horizon_s each
+
+
+@dataclass
 class Config:
     """Root of the experiment configuration (`configs/config.yaml`)."""
 
@@ -189,6 +218,7 @@ class Config:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     dqn: DQNConfig = field(default_factory=DQNConfig)
+    operational: OperationalConfig = field(default_factory=OperationalConfig)
     name: str = "paper"
     multiresolution: bool = True  # False: train only the single-resolution baseline
     seed: int = 0
@@ -250,6 +280,7 @@ def validate(cfg: Config) -> None:
     _validate_airfoil_box(cfg.airfoil)
     _validate_limits(cfg.limits)
     _validate_dqn(cfg.dqn)
+    _validate_operational(cfg.operational, len(cfg.airfoil.axes))
 
 
 def _validate_limits(lim: LimitsConfig) -> None:
@@ -413,6 +444,53 @@ def _validate_dqn(q: DQNConfig) -> None:
     _positive_int("dqn.sweep_runs", q.sweep_runs)
     if not q.sweep_seeds:
         raise ConfigError("dqn.sweep_seeds must list at least one seed, got []")
+
+
+def _validate_operational(op: OperationalConfig, n_axes: int) -> None:
+    """The dynamics, the decision rule, the horizon and the goal sequence."""
+    from multires_q.dynamics import ACTUATORS
+    from multires_q.operational import DECISIONS
+
+    if op.actuator not in ACTUATORS:
+        raise ConfigError(f"operational.actuator must be one of {ACTUATORS}, got {op.actuator!r}")
+    if op.decision not in DECISIONS:
+        raise ConfigError(f"operational.decision must be one of {DECISIONS}, got "
+                          f"{op.decision!r}")
+    for name in ("tau_s", "rate_max", "omega", "zeta"):
+        values = list(getattr(op, name))
+        if len(values) not in (1, n_axes):
+            raise ConfigError(f"operational.{name} needs 1 or {n_axes} values (one per axis), "
+                              f"got {values}")
+        for v in values:
+            _in_range(f"operational.{name}", v, 0, math.inf, lo_open=True, hi_open=True)
+    _positive_int("operational.starts", op.starts)
+    _positive_int("operational.record_every", op.record_every)
+    _positive_int("operational.plot_runs", op.plot_runs)
+    if not isinstance(op.cl_check_points, int) or op.cl_check_points < 0:
+        raise ConfigError(f"operational.cl_check_points must be an integer >= 0, got "
+                          f"{op.cl_check_points!r}")
+    for name in ("dt_s", "horizon_s", "arrival_tol", "decision_interval_s", "cl_tolerance"):
+        _in_range(f"operational.{name}", getattr(op, name), 0, math.inf, lo_open=True,
+                  hi_open=True)
+    if op.arrival_tol >= 0.5:  # within tolerance must mean "nearest to the commanded vertex"
+        raise ConfigError(f"operational.arrival_tol must be < 0.5 spacings, got {op.arrival_tol}")
+    if op.horizon_s < op.dt_s * op.record_every:
+        raise ConfigError(f"operational.horizon_s={op.horizon_s} is shorter than one sample "
+                          f"(dt_s x record_every = {op.dt_s * op.record_every})")
+    if op.goals is not None:
+        if len(op.goals) == 0:
+            raise ConfigError("operational.goals must list at least one goal, got []")
+        for k, g in enumerate(op.goals):
+            if not math.isfinite(g):
+                raise ConfigError(f"operational.goals[{k}] must be finite, got {g}")
+        if op.dwell_s is not None:
+            if len(op.dwell_s) != len(op.goals):
+                raise ConfigError(f"operational.dwell_s needs one value per goal "
+                                  f"({len(op.goals)}), got {list(op.dwell_s)}")
+            for k, d in enumerate(op.dwell_s):
+                if not (math.isfinite(d) and d >= op.dt_s * op.record_every):
+                    raise ConfigError(f"operational.dwell_s[{k}] must be at least one sample "
+                                      f"({op.dt_s * op.record_every} s), got {d}")
 
 
 def level_bands(cfg: Config) -> list[float]:

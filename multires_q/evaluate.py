@@ -92,6 +92,25 @@ def run_step(bits, t, level, vertex, q, b, h: Hierarchy, n_start, cap, eps):
     return level, vertex, t, fail | success | (t >= cap), success
 
 
+def run_streams(keys, runs: int, start0: LevelTables):
+    """Each run's start vertex and step key: `runs` runs per key, in key-major order.
+
+    Run r of key k starts at a uniformly random start vertex of `start0` and draws step t
+    from `fold_in(step_key, t)`; the operational stage (`multires_q.operational`) flies the
+    same runs, so its starts and decisions match this Monte Carlo run for run.
+
+    Returns:
+      (start_vertex int32[K * runs], step_keys [K * runs], n_start int32[]).
+    """
+    total = keys.shape[0] * runs
+    start_index, n_start = start_indices(start0)
+    run_keys = jax.vmap(lambda k: jax.random.split(k, runs))(keys).reshape(total)
+    split = jax.vmap(jax.random.split)(run_keys)  # [total, 2]: start key, step key
+    start_keys, step_keys = split[:, 0], split[:, 1]
+    start_bits = jax.vmap(lambda k: jax.random.bits(k, (), jnp.uint32))(start_keys)
+    return start_index[rng.rank_from_bits(start_bits, n_start)], step_keys, n_start
+
+
 @partial(jax.jit, static_argnames=("runs", "pool"))
 def pool_rates(keys, q, h: Hierarchy, start0: jax.Array, cap, eps, runs: int, pool: int):
     """Success fraction and mean length of `runs` runs for each of the B tables q [B, M, S, A].
@@ -105,12 +124,7 @@ def pool_rates(keys, q, h: Hierarchy, start0: jax.Array, cap, eps, runs: int, po
     num_tables = keys.shape[0]
     total = num_tables * runs
     slots = min(pool, total)
-    start_index, n_start = start_indices(start0)
-    run_keys = jax.vmap(lambda k: jax.random.split(k, runs))(keys).reshape(total)
-    split = jax.vmap(jax.random.split)(run_keys)  # [total, 2]: start key, step key
-    start_keys, step_keys = split[:, 0], split[:, 1]
-    start_bits = jax.vmap(lambda k: jax.random.bits(k, (), jnp.uint32))(start_keys)
-    start_vertex = start_index[rng.rank_from_bits(start_bits, n_start)]
+    start_vertex, step_keys, n_start = run_streams(keys, runs, start0)
     step = jax.vmap(run_step, in_axes=(0, 0, 0, 0, None, 0, None, None, None, None))
 
     def bits_at(run, t):

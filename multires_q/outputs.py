@@ -131,3 +131,17 @@ def write_outputs(run_dir: Path, doc: dict, levels, results, base, level_maps) -
     if arrays:
         save_npz(run_dir / "q_tables.npz", config_json=np.str_(json.dumps(doc["config"])),
                  seeds=np.asarray(doc["seeds"]), **arrays)
+
+
+def write_flight_outputs(run_dir: Path, cfg: config_mod.Config, levels, report,
+                         name: str = "operational") -> None:
+    """The operational figure (`<name>.png`) and the plotted flights' histories (`<name>.npz`)."""
+    cl_map = None
+    if len(cfg.airfoil.axes) == 2:
+        lv = levels[0]
+        cl_map = (lv.grid.axis_coords(0), lv.grid.axis_coords(1), lv.cl.reshape(lv.grid.shape))
+    plots.plot_flights(report.times, report.x, report.cmd, report.cl, report.goal, report.band,
+                       run_dir / f"{name}.png", labels=axis_labels(cfg), cl_map=cl_map,
+                       segments=report.segments)
+    save_npz(run_dir / f"{name}.npz", times=report.times, x=report.x, cmd=report.cmd,
+             cl=report.cl, goal=np.broadcast_to(np.asarray(report.goal), report.times.shape))

@@ -136,3 +136,33 @@ def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None) -> list[multires.Level
             f"discretization.M={d.M}, goal.value={cfg.goal.value}, goal.band/discretization."
             f"bands -> bands={[float(f'{b:.6g}') for b in config_mod.level_bands(cfg)]}]"
         ) from None
+
+
+def flight_settings(cfg: config_mod.Config, level_params, n_start, duration_s=None):
+    """The operational stage's static `FlightConfig` and traced `FlightParams`.
+
+    Args:
+      level_params: the levels' `EnvParams` (the decision cap is the composite's, their sum).
+      n_start: level-1 start vertices; duration_s: flight length (None: operational.horizon_s).
+    """
+    from multires_q import dynamics, operational
+
+    op, n = cfg.operational, len(cfg.airfoil.axes)
+
+    def per_axis(values):
+        return jnp.broadcast_to(jnp.asarray(values, jnp.float64), (n,))
+
+    if op.actuator == "lag":
+        act = dynamics.LagParams(per_axis(op.tau_s), per_axis(op.rate_max))
+    else:
+        act = dynamics.SecondOrderParams(per_axis(op.omega), per_axis(op.zeta),
+                                         per_axis(op.rate_max))
+    duration = op.horizon_s if duration_s is None else duration_s
+    n_records = max(1, int(round(duration / (op.dt_s * op.record_every))))
+    config = operational.FlightConfig(op.actuator, op.decision, n_records, op.record_every)
+    operational.check_flight(config.decision, config.actuator, config.n_records,
+                             config.record_every)
+    flight = operational.FlightParams(
+        dt=op.dt_s, arrival_tol=op.arrival_tol, decision_interval=op.decision_interval_s,
+        actuator=act, cap=int(sum(int(p.max_steps) for p in level_params)), n_start=n_start)
+    return config, flight

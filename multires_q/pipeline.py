@@ -18,7 +18,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import baseline, ceiling, composite, limits, outputs, params, training
+from multires_q import baseline, ceiling, composite, flights, limits, outputs, params, training
 from multires_q import config as config_mod
 from multires_q import maps as maps_mod
 from multires_q import summary as summary_mod
@@ -75,6 +75,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
                 q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,
                 random_action_prob=ev.random_action_prob, seed=cfg.seed, progress=cfg.progress)
         other_eval_s = time.perf_counter() - t0
+        # 5. The operational stage: the composite agent flown through the morphing dynamics.
+        flight = operational_stage(cfg, seeds, levels, maps, results, env_params, lift)
         outputs.write_level_outputs(run_dir, cfg, levels, results, [
             initial_q(cfg, j, tables, results, maps) for j in range(len(results))])
     except Exception:
@@ -83,7 +85,7 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         raise
     base = None if base_job is None else base_job.result()
 
-    # 5. Summary, Table IV, Fig. 6, Q tables; summary.json last (its presence = complete).
+    # 6. Summary, Table IV, Fig. 6, Q tables; summary.json last (its presence = complete).
     doc = summary_mod.build_summary(
         cfg, fingerprint=fingerprint, seeds=seeds, levels=levels, level_params=env_params,
         results=results, base=base,
@@ -91,6 +93,9 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         composite=comp, optimal=optimal, provenance=provenance(), resources=guard.report(),
         timings_s=summary_mod.timings(lift.seconds, results, base, other_eval_s))
     outputs.write_outputs(run_dir, doc, levels, results, base, maps)
+    if flight is not None:
+        outputs.write_flight_outputs(run_dir, cfg, levels, flight)
+        doc["operational"] = flight.summary
     doc["timings_s"]["total"] = time.perf_counter() - t_start
     doc["complete"] = True
     write_json(run_dir / "summary.json", doc)
@@ -143,3 +148,19 @@ def composite_summary(cfg, seeds, tables, results, maps, env_params) -> dict | N
         shard_seeds([jnp.asarray(r.q_final) for r in results]), maps.up, maps.down, env_params,
         runs=cfg.evaluation.runs, random_action_prob=cfg.evaluation.random_action_prob)
     return summary_mod.seed_interval(np.asarray(rate))
+
+
+def operational_stage(cfg, seeds, levels, maps, results, env_params, lift):
+    """The operational evaluation (`flights.evaluate`), timed; None when off or nothing learned."""
+    if not (results and cfg.operational.enabled):
+        return None
+    t0 = time.perf_counter()
+    report = flights.evaluate(cfg, seeds, levels, maps, results, env_params, lift.solve)
+    report.summary["seconds"] = time.perf_counter() - t0
+    s = report.summary
+    log.info("operational: %d flights, settled in the final band %.3f, settling time median "
+             "%s s, table-vs-panel c_l %s (%.1f s)", s["seeds"] * s["runs_per_seed"],
+             s["success_pooled"], s["settling_time_s"]["median"],
+             None if s["cl_table_vs_panel"] is None else
+             f"{s['cl_table_vs_panel']['max_abs']:.2g}", s["seconds"])
+    return report

@@ -218,3 +218,59 @@ def section_figure(thickness, camber, camber_position, alpha_deg, *, n_panels: i
     ax_p.grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def plot_flights(times, x, cmd, cl, goal, band, path, *, labels, cl_map=None,
+                 segments=None) -> None:
+    """Operational stage: small multiples of each shape variable with its command and of c_l
+    (one column per flight), and the flights drawn on the c_l map (2 state variables).
+
+    Args:
+      times: float[T]; x, cmd: float[K, T, N]; cl: float[K, T]; goal, band: the reference
+        c_l and the final band, scalars or float[T] (a goal sequence); cl_map: optional
+        (xs, ys, c_l[len(xs), len(ys)]) background; segments: optional segment start times.
+    """
+    num, _, n = x.shape
+    goal_t = np.broadcast_to(np.asarray(goal, np.float64), times.shape)
+    band = float(band)
+    with_map = cl_map is not None and n == 2
+    fig = plt.figure(figsize=(3.0 * num + (4.5 if with_map else 0), 2.0 * (n + 1) + 0.6))
+    grid = fig.add_gridspec(n + 1, num + (2 if with_map else 0))
+    for k in range(num):
+        for i in range(n + 1):
+            ax = fig.add_subplot(grid[i, k])
+            if i < n:
+                ax.plot(times, x[k, :, i], color="tab:blue", label="shape")
+                ax.step(times, cmd[k, :, i], where="post", color="tab:orange", lw=0.9,
+                        label="command")
+                ax.set_ylabel(labels[i] if k == 0 else "")
+            else:
+                ax.fill_between(times, goal_t - band, goal_t + band, color="0.85",
+                                label=f"±{band:g} band")
+                ax.plot(times, goal_t, "k--", lw=0.8, label="reference")
+                ax.plot(times, cl[k], color="tab:green", label="c_l")
+                ax.set_ylabel("c_l" if k == 0 else "")
+                ax.set_xlabel("time (s)")
+            for t0 in segments or ():
+                ax.axvline(t0, color="0.6", lw=0.6)
+            if k == 0 and i in (0, n):
+                ax.legend(fontsize=7, loc="best")
+            if i == 0:
+                ax.set_title(f"flight {k + 1}", fontsize=9)
+    if with_map:
+        xs, ys, cmap_cl = cl_map
+        ax = fig.add_subplot(grid[:, num:])
+        cf = ax.contourf(xs, ys, cmap_cl.T, levels=20, cmap="RdBu_r")
+        fig.colorbar(cf, ax=ax, label="c_l")
+        for g in np.unique(goal_t):
+            ax.contour(xs, ys, cmap_cl.T, levels=[g], colors="k", linestyles="--", linewidths=1)
+        for k in range(num):
+            ax.plot(x[k, :, 0], x[k, :, 1], color="k", lw=1.2)
+            ax.plot(x[k, 0, 0], x[k, 0, 1], "o", color="w", mec="k", ms=5)
+            ax.plot(x[k, -1, 0], x[k, -1, 1], "*", color="gold", mec="k", ms=9)
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.set_title("flights on the c_l map (dashed: c_l = goal)", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)

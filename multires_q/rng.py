@@ -37,6 +37,7 @@ class Purpose(enum.IntEnum):
     CEILING = 6
     DQN_TRAIN = 7  # the DQN baseline (multires_q.dqn_experiment)
     DQN_EVAL = 8
+    OPERATIONAL = 9  # the operational stage (multires_q.flights, multires_q.sequence)
 
 
 def seed_keys(seeds: Sequence[int]) -> jax.Array:

@@ -46,3 +46,20 @@ def binomial_interval(p: float, n: int) -> tuple[float, float]:
     """95 % interval of a success fraction p from n independent runs (normal approximation)."""
     half = float(_scipy_stats.norm.ppf(0.5 + LEVEL / 2)) * math.sqrt(p * (1 - p) / n)
     return max(0.0, p - half), min(1.0, p + half)
+
+
+def mean_interval(values) -> tuple[float, float, float]:
+    """Mean and 95 % Student-t interval of the mean of values [n] (not clipped; n = 1: zero width).
+
+    For quantities that are not fractions (seconds, c_l, travel); `summarize_over_seeds`
+    clips to [0, 1] for success rates.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim != 1 or x.size < 1:
+        raise ConfigError(f"values must be 1-D and non-empty, got shape {x.shape}")
+    mean = float(x.mean())
+    if x.size == 1:
+        return mean, mean, mean
+    t = float(_scipy_stats.t.ppf(0.5 + LEVEL / 2, x.size - 1))
+    half = t * x.std(ddof=1) / math.sqrt(x.size)
+    return mean, mean - half, mean + half

@@ -37,7 +37,7 @@ def test_default_config_is_the_papers_numerical_example():
 
 
 @pytest.mark.parametrize("group", ["airfoil", "panel", "discretization", "goal", "env", "agent",
-                                   "evaluation", "baseline", "dqn",
+                                   "evaluation", "baseline", "dqn", "operational",
                                    "experiment", "launcher"])
 def test_every_group_option_composes(group):
     for option in _group_options(group):
@@ -126,7 +126,9 @@ GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/
                "env": "env/default.yaml", "agent": "agent/paper.yaml",
                "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml",
                "limits": "limits/default.yaml",
-               "dqn": "dqn/default.yaml"}
+               "dqn": "dqn/default.yaml",
+
+               "operational": "operational/default.yaml"}
 
 
 def _documented_settings(path: Path) -> dict:

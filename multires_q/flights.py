@@ -1,0 +1,74 @@
+"""The operational evaluation of a run: its composite agent flown through the morphing dynamics.
+
+`evaluate(cfg, ...)` flies `operational.starts` runs per seed (the Monte Carlo's level-1
+starts, epsilon = 0, `multires_q.operational`) with the configured actuator, measures each
+run (settling into the final band, settling time, overshoot, travel), checks the table c_l
+against the panel solver at sampled trajectory points, and keeps a few flights for the figure.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from multires_q import config as config_mod
+from multires_q import operational, params
+from multires_q.env import level_tables
+from multires_q.rng import Purpose, purpose_keys
+
+log = logging.getLogger("multires_q")
+
+
+class FlightReport(NamedTuple):
+    """What a run keeps of its flights: the summary and the arrays of the plotted ones."""
+
+    summary: dict
+    times: np.ndarray  # float64[T]
+    x: np.ndarray  # float64[K, T, N] shape of the plotted flights
+    cmd: np.ndarray  # float64[K, T, N]
+    cl: np.ndarray  # float64[K, T]
+    goal: np.ndarray | float  # reference c_l (float[T] for a goal sequence)
+    band: float
+    segments: tuple[float, ...] = ()  # segment start times (goal sequence)
+
+
+def q_stack(results) -> jnp.ndarray:
+    """Every level's final Q [seeds, S_j, A] stacked to [seeds, M, S_max, A]."""
+    return operational.stack_q([r.q_final for r in results])
+
+
+def check_cl(flights: operational.Flights, cfg: config_mod.Config, cl_fn) -> dict | None:
+    """Table-vs-panel c_l at `operational.cl_check_points` samples, against cl_tolerance."""
+    op = cfg.operational
+    if not op.cl_check_points:
+        return None
+    check = operational.table_vs_panel(flights, cl_fn, op.cl_check_points)
+    check["tolerance"] = op.cl_tolerance
+    check["within_tolerance"] = bool(check["max_abs"] <= op.cl_tolerance)
+    if not check["within_tolerance"]:
+        log.warning("operational: table c_l differs from the panel solver by up to %.3g "
+                    "(operational.cl_tolerance=%g)", check["max_abs"], op.cl_tolerance)
+    return check
+
+
+def evaluate(cfg: config_mod.Config, seeds, levels, maps, results, level_params,
+             cl_fn) -> FlightReport:
+    """Fly the run's composite agent (final Q of every level) and summarize the flights."""
+    op = cfg.operational
+    ft = operational.flight_tables(levels, maps)
+    keys = purpose_keys(seeds, Purpose.OPERATIONAL, 0)
+    state, step_keys, n_start = operational.start_states(
+        ft, level_tables(levels[0]), keys, op.starts, op.actuator)
+    config, flight = params.flight_settings(cfg, level_params, n_start)
+    f = operational.fly_from(ft, q_stack(results), step_keys, state, flight, config,
+                             cfg.goal.value, levels[-1].goal_band)
+    doc = {"actuator": op.actuator, "decision": op.decision, "dt_s": op.dt_s,
+           "horizon_s": float(f.times[-1]), "final_band": levels[-1].goal_band,
+           **operational.summarize_flights(f), "cl_table_vs_panel": check_cl(f, cfg, cl_fn)}
+    k = min(op.plot_runs, op.starts)
+    h = f.history
+    return FlightReport(doc, f.times, np.asarray(h.x[0, :k]), np.asarray(h.cmd[0, :k]),
+                        np.asarray(h.cl[0, :k]), cfg.goal.value, levels[-1].goal_band)

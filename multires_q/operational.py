@@ -1,0 +1,388 @@
+"""The operational stage: a learned composite policy flown in time through the morphing dynamics.
+
+The learning stage moves the airfoil vertex to vertex; here the same composite agent
+(`multires_q.composite`, one step of it is `evaluate.run_step`) commands vertices and an
+actuator model (`multires_q.dynamics`) moves the continuous shape toward each command:
+- a run starts at rest on a start vertex of level 1 (the Monte Carlo's start rule, drawn by
+  `evaluate.run_streams`, so run r here is run r of the Monte Carlo with the same keys), or
+  at any continuous shape, mapped by `maps.locate` to the finest level covering it;
+- at each decision the agent takes one greedy composite step (epsilon = 0, ties broken by
+  the run's own draws) from its level and vertex, hand-offs included, and commands the
+  coordinates of the vertex it moves to; a step out of the domain or the step cap ends the
+  decisions (the command is held);
+- decision "arrival": the next decision happens when every variable is within
+  `arrival_tol` spacings (of the commanded level) of the command, so the shape then belongs
+  to the commanded vertex and the agent's discrete path is the Monte Carlo's exactly;
+  decision "interval": every `decision_interval` seconds, from the vertex of the agent's
+  level nearest the current shape (the commanded vertex if that one is not in the region);
+- c_l along the trajectory is interpolated (multilinear) in the finest level's panel table
+  whose box contains the shape; `cl_fn` (the panel solver) checks it at sampled points.
+Metrics per run (`cl_metrics`): settled (in the final band |c_l - g| <= delta^M at the end
+and from the settling time on), settling time, overshoot past g, actuator travel.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from multires_q import dynamics, evaluate, rng, stats
+from multires_q.env import level_tables
+from multires_q.errors import ConfigError
+from multires_q.maps import LevelMaps, locate
+
+DECISIONS = ("arrival", "interval")
+
+
+class FlightTables(NamedTuple):
+    """A hierarchy as arrays for flying: the composite engine's tables plus each grid's geometry."""
+
+    h: evaluate.Hierarchy
+    lower: jax.Array  # float64[M, N] box lower corner of each level
+    spacing: jax.Array  # float64[M, N]
+    steps: jax.Array  # int32[M, N] spacings per axis (vertices - 1)
+    strides: jax.Array  # int32[M, N] C-order flat-index strides
+    coords: jax.Array  # float64[M, S_max, N] vertex coordinates (padding: 0)
+    region: jax.Array  # bool[M, S_max]
+    cl: jax.Array  # float64[M, S_max] panel c_l at every box vertex (padding: 0)
+
+
+class FlightConfig(NamedTuple):
+    """Static settings of a flight (they fix shapes or the traced program)."""
+
+    actuator: str  # one of dynamics.ACTUATORS
+    decision: str  # one of DECISIONS
+    n_records: int  # samples in the history
+    record_every: int  # RK4 steps between samples
+
+
+class FlightParams(NamedTuple):
+    """Traced settings of a flight."""
+
+    dt: float | jax.Array  # RK4 step (s)
+    arrival_tol: float | jax.Array  # arrival: tolerance in spacings of the commanded level
+    decision_interval: float | jax.Array  # interval: seconds between decisions
+    actuator: NamedTuple  # dynamics.LagParams or dynamics.SecondOrderParams
+    cap: int | jax.Array  # decisions at most (the composite step cap)
+    n_start: int | jax.Array  # start vertices of level 1 (for the draws)
+
+
+class FlightState(NamedTuple):
+    """Carry of one flight."""
+
+    act: dynamics.ActuatorState
+    level: jax.Array  # int32[] the agent's level (0-based)
+    vertex: jax.Array  # int32[] the commanded vertex on that level
+    cmd: jax.Array  # float64[N] its coordinates
+    decisions: jax.Array  # int32[] decisions taken
+    done: jax.Array  # bool[] no more decisions (success, failure or cap)
+    success: jax.Array  # bool[] the agent reached a finest-level pseudo-goal
+    since: jax.Array  # float64[] seconds since the last decision
+    travel: jax.Array  # float64[N] sum |dx| so far (actuator effort)
+
+
+class History(NamedTuple):
+    """Samples of one flight every `record_every` steps (index 0 is after the first block)."""
+
+    x: jax.Array  # float64[T, N] shape
+    cmd: jax.Array  # float64[T, N] command
+    cl: jax.Array  # float64[T] interpolated c_l
+    level: jax.Array  # int32[T]
+
+
+def flight_tables(levels, maps: LevelMaps) -> FlightTables:
+    """Stack a hierarchy (`multires.Level` list) and its maps for `fly`."""
+    tables = [level_tables(lv) for lv in levels]
+    h = evaluate.stack_hierarchy(tables, maps.up[:-1], maps.down[1:])
+    size = h.goal.shape[1]
+
+    def pad(a, fill=0):
+        a = np.asarray(a)
+        return np.pad(a, [(0, size - a.shape[0])] + [(0, 0)] * (a.ndim - 1), constant_values=fill)
+
+    strides = [np.cumprod((lv.grid.shape[1:] + (1,))[::-1])[::-1] for lv in levels]
+    return FlightTables(
+        h=h,
+        lower=jnp.asarray([lv.grid.lower for lv in levels], jnp.float64),
+        spacing=jnp.asarray([lv.grid.h for lv in levels], jnp.float64),
+        steps=jnp.asarray([lv.grid.steps for lv in levels], jnp.int32),
+        strides=jnp.asarray(np.stack(strides), jnp.int32),
+        coords=jnp.asarray(np.stack([pad(lv.grid.vertices()) for lv in levels]), jnp.float64),
+        region=jnp.asarray(np.stack([pad(lv.region, False) for lv in levels])),
+        cl=jnp.asarray(np.stack([pad(np.nan_to_num(lv.cl)) for lv in levels]), jnp.float64),
+    )
+
+
+def nearest_vertex(ft: FlightTables, level, x) -> jax.Array:
+    """Flat index of the vertex of `level`'s grid nearest x (the rule of `GridLevel.index`)."""
+    u = (x - ft.lower[level]) / ft.spacing[level]
+    k = jnp.clip(jnp.floor(u + 0.5), 0, ft.steps[level]).astype(jnp.int32)
+    return jnp.sum(k * ft.strides[level]).astype(jnp.int32)
+
+
+def interpolate_cl(ft: FlightTables, x) -> jax.Array:
+    """c_l at one shape x float[N]: multilinear in the finest level whose box contains x."""
+    num_levels, n = ft.lower.shape
+    value = jnp.asarray(0.0, jnp.float64)
+    for j in range(num_levels):  # finer levels overwrite: the finest containing box wins
+        u = (x - ft.lower[j]) / ft.spacing[j]
+        inside = jnp.all((u >= -1e-9) & (u <= ft.steps[j] + 1e-9))
+        u = jnp.clip(u, 0.0, ft.steps[j])
+        i0 = jnp.minimum(jnp.floor(u), ft.steps[j] - 1).astype(jnp.int32)
+        w = u - i0
+        v = jnp.asarray(0.0, jnp.float64)
+        for corner in itertools.product((0, 1), repeat=n):
+            c = jnp.asarray(corner, jnp.int32)
+            weight = jnp.prod(jnp.where(c == 1, w, 1.0 - w))
+            v = v + weight * ft.cl[j, jnp.sum((i0 + c) * ft.strides[j])]
+        value = jnp.where(inside | (j == 0), v, value)
+    return value
+
+
+def _decide(ft: FlightTables, q, key, p: FlightParams, s: FlightState):
+    """One greedy composite step (epsilon = 0) from (s.level, s.vertex), its draws the run's own.
+
+    Returns (level, vertex, decisions, done, success) after the step (`evaluate.run_step`).
+    """
+    return evaluate.run_step(rng.run_step_words(key, s.decisions), s.decisions, s.level,
+                             s.vertex, q[None], 0, ft.h, p.n_start, p.cap, jnp.float32(0.0))
+
+
+def fly(ft: FlightTables, q, key, state: FlightState, p: FlightParams, config: FlightConfig):
+    """Fly one run: `n_records * record_every` RK4 steps with decisions on the time grid.
+
+    Args:
+      ft: the hierarchy; q: float[M, S_max, A] its stacked tables (one seed).
+      key: the run's step key (`evaluate.run_streams`); state: the initial `FlightState`.
+    Returns:
+      (final FlightState, History with T = n_records samples).
+    """
+    actuator = dynamics.make_actuator(config.actuator)
+
+    def step(s: FlightState, _):
+        h_cmd = ft.spacing[s.level]
+        arrived = jnp.all(jnp.abs(s.act.x - s.cmd) <= p.arrival_tol * h_cmd)
+        if config.decision == "arrival":
+            due = arrived
+            here = s.vertex
+        else:
+            due = s.since >= p.decision_interval - 1e-9 * p.dt
+            near = nearest_vertex(ft, s.level, s.act.x)
+            here = jnp.where(ft.region[s.level, near], near, s.vertex)
+        decide = due & ~s.done
+        level, vertex, t, done, success = _decide(ft, q, key, p, s._replace(vertex=here))
+        level = jnp.where(decide, level, s.level)
+        vertex = jnp.where(decide, vertex, s.vertex)
+        cmd = jnp.where(decide, ft.coords[level, vertex], s.cmd)
+        act = dynamics.actuator_step(actuator, p.actuator, s.act, cmd, p.dt)
+        s = FlightState(
+            act=act, level=level, vertex=vertex, cmd=cmd,
+            decisions=jnp.where(decide, t, s.decisions),
+            done=s.done | (decide & done), success=s.success | (decide & success),
+            since=jnp.where(decide, 0.0, s.since) + p.dt,
+            travel=s.travel + jnp.abs(act.x - s.act.x))
+        return s, None
+
+    def block(s: FlightState, _):
+        s, _ = jax.lax.scan(step, s, None, length=config.record_every)
+        return s, History(s.act.x, s.cmd, interpolate_cl(ft, s.act.x), s.level)
+
+    return jax.lax.scan(block, state, None, length=config.n_records)
+
+
+def initial_state(ft: FlightTables, actuator: str, level, vertex, x0=None) -> FlightState:
+    """A run at rest at x0 (default: the vertex's coordinates) with (level, vertex) commanded."""
+    level = jnp.asarray(level, jnp.int32)
+    vertex = jnp.asarray(vertex, jnp.int32)
+    cmd = ft.coords[level, vertex]
+    x0 = cmd if x0 is None else jnp.asarray(x0, jnp.float64)
+    n = ft.lower.shape[1]
+    return FlightState(
+        act=dynamics.make_actuator(actuator).init(x0), level=level, vertex=vertex, cmd=cmd,
+        decisions=jnp.int32(0), done=jnp.asarray(False), success=jnp.asarray(False),
+        since=jnp.asarray(0.0, jnp.float64), travel=jnp.zeros(n, jnp.float64))
+
+
+def continue_state(ft: FlightTables, end: FlightState, level, vertex) -> FlightState:
+    """The next segment's start: the end of a flight, with a new hierarchy's level and vertex."""
+    level = jnp.asarray(level, jnp.int32)
+    vertex = jnp.asarray(vertex, jnp.int32)
+    return end._replace(level=level, vertex=vertex, cmd=end.act.x, decisions=jnp.int32(0),
+                        done=jnp.asarray(False), success=jnp.asarray(False),
+                        since=jnp.asarray(0.0, jnp.float64), travel=jnp.zeros_like(end.travel))
+
+
+@partial(jax.jit, static_argnames=("config",))
+def fly_batch(ft: FlightTables, q, keys, state: FlightState, p: FlightParams,
+              config: FlightConfig):
+    """`fly` over seeds and runs: q [B, M, S, A], keys [B, R], state leaves [B, R, ...]."""
+    per_run = jax.vmap(fly, in_axes=(None, None, 0, 0, None, None))
+    return jax.vmap(per_run, in_axes=(None, 0, 0, 0, None, None))(ft, q, keys, state, p, config)
+
+
+def locate_starts(levels, ft: FlightTables, points) -> tuple[np.ndarray, np.ndarray]:
+    """(level, vertex) a continuous shape belongs to (`maps.locate`), promoted through goals.
+
+    A located pseudo-goal of a non-final level hands off up at once (the composite rule), so
+    a run never acts from a coarser level's goal.
+    """
+    level, vertex = locate(levels, points)
+    up = np.asarray(ft.h.up)
+    goal = np.asarray(ft.h.goal)
+    for _ in range(len(levels) - 1):
+        promote = (level < len(levels) - 1) & goal[level, vertex]
+        vertex = np.where(promote, up[level, vertex], vertex).astype(np.int32)
+        level = np.where(promote, level + 1, level).astype(np.int32)
+    return level, vertex
+
+
+def cl_metrics(times, cl, goal, band):
+    """Settling, settling time and overshoot of one c_l history (samples at `times` [T]).
+
+    settled: |c_l - g| <= band at the last sample; settling time: the first sample time from
+    which every later sample is in the band (inf if not settled); overshoot: how far c_l went
+    past g on the far side from where it started, max(0, max_t s (c_l - g)), s = sign(g - c_l0).
+    """
+    out = jnp.abs(cl - goal) > band
+    idx = jnp.arange(cl.shape[0])
+    last_out = jnp.max(jnp.where(out, idx, -1))
+    settled = ~out[-1]
+    settle = jnp.where(settled, times[jnp.minimum(last_out + 1, cl.shape[0] - 1)], jnp.inf)
+    settle = jnp.where(last_out < 0, times[0], settle)
+    side = jnp.sign(goal - cl[0])
+    overshoot = jnp.maximum(0.0, jnp.max(side * (cl - goal)))
+    return settled, settle, overshoot
+
+
+def check_flight(decision: str, actuator: str, n_records: int, record_every: int) -> None:
+    """Eager checks of the static flight settings."""
+    if decision not in DECISIONS:
+        raise ConfigError(f"operational.decision must be one of {DECISIONS}, got {decision!r}")
+    if actuator not in dynamics.ACTUATORS:
+        raise ConfigError(
+            f"operational.actuator must be one of {dynamics.ACTUATORS}, got {actuator!r}")
+    for name, v in (("n_records", n_records), ("operational.record_every", record_every)):
+        if not isinstance(v, int) or v < 1:
+            raise ConfigError(f"{name} must be a positive integer, got {v!r}")
+
+
+def stack_q(qs: Sequence) -> jax.Array:
+    """Final Q of every level [seeds, S_j, A] -> [seeds, M, S_max, A] (padding 0)."""
+    size = max(np.shape(q)[-2] for q in qs)
+    return jnp.stack([jnp.pad(jnp.asarray(q), [(0, 0), (0, size - np.shape(q)[-2]), (0, 0)])
+                      for q in qs], axis=1)
+
+
+class Flights(NamedTuple):
+    """A batch of flights [B seeds, R runs] and their per-run metrics."""
+
+    final: FlightState
+    history: History  # leaves [B, R, T, ...]
+    times: np.ndarray  # float64[T] sample times (s)
+    settled: np.ndarray  # bool[B, R]
+    settling_time: np.ndarray  # float64[B, R] (inf where not settled)
+    overshoot: np.ndarray  # float64[B, R]
+
+
+@jax.jit
+def _batch_metrics(cl, times, goal, band):
+    return jax.vmap(jax.vmap(lambda c: cl_metrics(times, c, goal, band)))(cl)
+
+
+def batch_metrics(history: History, times, goal: float, band: float):
+    """`cl_metrics` of every history [B, R, T]: (settled, settling time, overshoot) [B, R]."""
+    out = _batch_metrics(history.cl, jnp.asarray(times), jnp.float64(goal), jnp.float64(band))
+    return tuple(np.asarray(a) for a in out)
+
+
+def fly_from(ft: FlightTables, q, step_keys, state: FlightState, p: FlightParams,
+             config: FlightConfig, goal: float, band: float) -> Flights:
+    """Fly a batch from given states (leaves [B, R, ...]) and measure every run."""
+    final, hist = fly_batch(ft, q, step_keys, state, p, config)
+    times = (np.arange(config.n_records) + 1) * config.record_every * float(p.dt)
+    return Flights(final, hist, times, *batch_metrics(hist, times, goal, band))
+
+
+def start_states(ft: FlightTables, start0, keys, runs: int, actuator: str):
+    """Runs at rest on level-1 start vertices drawn as the Monte Carlo draws them.
+
+    Returns:
+      (state leaves [B, R, ...], step keys [B, R], n_start).
+    """
+    return _start_states(ft, start0, keys, runs, actuator)
+
+
+@partial(jax.jit, static_argnames=("runs", "actuator"))
+def _start_states(ft: FlightTables, start0, keys, runs: int, actuator: str):
+    num_seeds = keys.shape[0]
+    vertex, step_keys, n_start = evaluate.run_streams(keys, runs, start0)
+    state = jax.vmap(lambda v: initial_state(ft, actuator, 0, v))(vertex)
+    state = jax.tree.map(lambda a: a.reshape(num_seeds, runs, *a.shape[1:]), state)
+    return state, step_keys.reshape(num_seeds, runs), n_start
+
+
+def seed_stats(per_seed) -> dict:
+    """Mean and 95 % t-interval over seeds of one number per seed (seeds without one: NaN,
+    left out)."""
+    per_seed = np.asarray(per_seed, np.float64)
+    finite = per_seed[np.isfinite(per_seed)]
+    mean, lower, upper = stats.mean_interval(finite) if finite.size else (None,) * 3
+    return {"mean": mean, "lower": lower, "upper": upper,
+            "per_seed": [float(v) if np.isfinite(v) else None for v in per_seed]}
+
+
+def _fraction_stats(per_seed) -> dict:
+    """`seed_stats` of a fraction, its interval clipped to [0, 1] (`stats.summarize_over_seeds`)."""
+    per_seed = np.asarray(per_seed, np.float64)
+    mean, lower, upper = stats.summarize_over_seeds(per_seed[:, None])
+    return {"mean": float(mean[0]), "lower": float(lower[0]), "upper": float(upper[0]),
+            "per_seed": [float(v) for v in per_seed]}
+
+
+def _quantiles(x) -> dict:
+    x = np.asarray(x, np.float64)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return {"median": None, "p90": None, "max": None}
+    return {"median": float(np.median(x)), "p90": float(np.quantile(x, 0.9)),
+            "max": float(x.max())}
+
+
+def summarize_flights(f: Flights) -> dict:
+    """Success, settling time, overshoot and actuator effort, with intervals over seeds."""
+    num_seeds, runs = f.settled.shape
+    pooled = float(f.settled.mean())
+    settle = np.where(f.settled, f.settling_time, np.nan)
+    with np.errstate(invalid="ignore"):
+        settle_seed = np.array([np.nanmean(s) if np.isfinite(s).any() else np.nan
+                                for s in settle])
+    travel = np.asarray(f.final.travel)  # [B, R, N]
+    return {
+        "runs_per_seed": int(runs), "seeds": int(num_seeds),
+        "success": _fraction_stats(f.settled.mean(axis=1)),
+        "success_pooled": pooled,
+        "success_pooled_interval": list(stats.binomial_interval(pooled, f.settled.size)),
+        "agent_success": _fraction_stats(np.asarray(f.final.success).mean(axis=1)),
+        "settling_time_s": {**seed_stats(settle_seed), **_quantiles(settle)},
+        "overshoot": {**seed_stats(f.overshoot.mean(axis=1)), **_quantiles(f.overshoot)},
+        "travel": {**seed_stats(travel.sum(-1).mean(axis=1)), **_quantiles(travel.sum(-1)),
+                   "per_axis_mean": [float(v) for v in travel.mean(axis=(0, 1))]},
+        "decisions": seed_stats(np.asarray(f.final.decisions).mean(axis=1)),
+        "sample_interval_s": float(f.times[0]),
+    }
+
+
+def table_vs_panel(f: Flights, cl_fn, points: int) -> dict:
+    """Interpolated c_l against the panel solver `cl_fn` at `points` evenly spaced samples."""
+    x = np.asarray(f.history.x).reshape(-1, f.history.x.shape[-1])
+    table = np.asarray(f.history.cl).reshape(-1)
+    idx = np.unique(np.linspace(0, len(x) - 1, min(points, len(x))).astype(np.int64))
+    err = np.abs(np.asarray(cl_fn(x[idx]), np.float64) - table[idx])
+    return {"points": int(len(idx)), "max_abs": float(err.max()),
+            "mean_abs": float(err.mean())}

@@ -1,0 +1,165 @@
+"""The operational stage on a hierarchy with a closed-form c_l: maps, interpolation, flights."""
+
+from __future__ import annotations
+
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from multires_q import composite, config, dynamics, evaluate, multires, planning
+from multires_q import maps as maps_mod
+from multires_q import operational as op
+from multires_q.env import EnvParams, level_tables, step_cap
+from multires_q.rng import Purpose, purpose_keys
+
+
+def bilinear_cl(p):
+    """A c_l landscape like the panel table's near g = 0.2, bilinear so interpolation is exact."""
+    return 0.115 * p[:, 1] + 0.002 * (p[:, 0] - 14.0) + 0.001 * (p[:, 0] - 14.0) * p[:, 1]
+
+
+@pytest.fixture(scope="module")
+def hier():
+    """The paper's hierarchy (h1 = 0.5, g_f = 0.2, M = 3, g = 0.2) on `bilinear_cl`, with Q*."""
+    levels = multires.build_hierarchy((10.0, 0.0), (18.0, 5.0), 0.5, 0.2, 3, 0.2,
+                                      cl_fn=bilinear_cl)
+    maps = maps_mod.level_maps(levels)
+    tables = [level_tables(lv) for lv in levels]
+    params = [EnvParams(0.2, 0.0, step_cap(lv.grid.shape, 3.0)) for lv in levels]
+    qs = [jnp.asarray(planning.optimal_q(t, p, 0.9), jnp.float32)
+          for t, p in zip(tables, params, strict=True)]
+    return types.SimpleNamespace(levels=levels, maps=maps, tables=tables, params=params, qs=qs,
+                                 ft=op.flight_tables(levels, maps))
+
+
+def _settings(hier, n_start, **changes):
+    cfg = config.Config()
+    for k, v in changes.items():
+        setattr(cfg.operational, k, v)
+    from multires_q.params import flight_settings
+
+    return flight_settings(cfg, hier.params, n_start)
+
+
+def _fly(hier, seeds=(0, 1), runs=32, **changes):
+    """Flights of Q* from the Monte Carlo's starts (one batch shape, so one compile per model)."""
+    changes.setdefault("horizon_s", 20.0)
+    keys = purpose_keys(list(seeds), Purpose.OPERATIONAL, 0)
+    actuator = changes.get("actuator", "lag")
+    state, step_keys, n_start = op.start_states(hier.ft, hier.tables[0], keys, runs, actuator)
+    cfg, p = _settings(hier, n_start, **changes)
+    q = op.stack_q([jnp.stack([q] * len(seeds)) for q in hier.qs])
+    return op.fly_from(hier.ft, q, step_keys, state, p, cfg, 0.2, hier.levels[-1].goal_band), keys
+
+
+def test_nearest_vertex_is_the_grids_nearest_snap(hier):
+    rng = np.random.default_rng(1)
+    pts = rng.uniform([9.0, -1.0], [19.0, 6.0], (500, 2))
+    for j, lv in enumerate(hier.levels):
+        got = jax.jit(jax.vmap(op.nearest_vertex, in_axes=(None, None, 0)))(
+            hier.ft, j, jnp.asarray(pts))
+        np.testing.assert_array_equal(np.asarray(got), lv.grid.index(pts, snap="nearest"))
+
+
+def test_interpolated_cl_is_exact_for_a_bilinear_landscape_and_reads_the_finest_box(hier):
+    rng = np.random.default_rng(2)
+    pts = rng.uniform([10.0, 0.0], [18.0, 5.0], (400, 2))
+    interp = jax.jit(jax.vmap(op.interpolate_cl, in_axes=(None, 0)))
+    got = np.asarray(interp(hier.ft, jnp.asarray(pts)))
+    np.testing.assert_allclose(got, bilinear_cl(pts), rtol=0, atol=1e-12)
+    # At level-3 vertices the value is that level's table entry (to rounding of the weights).
+    fine = hier.levels[-1]
+    idx = rng.choice(fine.grid.n_vertices, 50, replace=False)
+    at = np.asarray(interp(hier.ft, jnp.asarray(fine.grid.coords(idx))))
+    np.testing.assert_allclose(at, fine.cl[idx], rtol=0, atol=1e-15)
+
+
+def test_flights_follow_the_monte_carlo_at_epsilon_zero_run_for_run_and_settle(hier):
+    """Same keys, same starts, same greedy steps: the agent succeeds exactly as often as the
+    Monte Carlo (epsilon = 0) says, and every flight whose agent succeeds settles in the band."""
+    f, keys = _fly(hier)
+    rate = composite.composite_success(
+        keys, hier.tables, [jnp.stack([q] * 2) for q in hier.qs], hier.maps.up, hier.maps.down,
+        hier.params, runs=32, random_action_prob=0.0)
+    np.testing.assert_array_equal(np.asarray(f.final.success).mean(axis=1), np.asarray(rate))
+    assert float(np.asarray(rate).mean()) > 0.9
+    agent = np.asarray(f.final.success)
+    assert np.all(f.settled[agent])
+    final_cl = np.asarray(f.history.cl)[..., -1]
+    assert np.all(np.abs(final_cl[agent] - 0.2) <= hier.levels[-1].goal_band)
+    assert np.all(np.isfinite(f.settling_time[agent]))
+    # The start is the Monte Carlo's start vertex on level 1.
+    sv, _, _ = evaluate.run_streams(keys, 32, hier.tables[0])
+    x0 = hier.levels[0].grid.coords(np.asarray(sv)).reshape(2, 32, 2)
+    traj_start = np.asarray(f.history.x)[:, :, 0]
+    assert np.all(np.abs(traj_start - x0).max(-1) <= 1.0 * 0.1 + 1e-9)  # r_max x first sample
+
+
+def test_arrival_decisions_happen_within_tolerance_of_the_commanded_vertex(hier):
+    f, _ = _fly(hier)
+    h = f.history
+    level = np.asarray(h.level)
+    spacing = np.asarray(hier.ft.spacing)[level]
+    cmd_change = np.any(np.diff(np.asarray(h.cmd), axis=2) != 0, axis=-1)
+    assert cmd_change.any()
+    # Where the command changed between samples, the shape had arrived at the previous one
+    # (0.05 spacings) at some step in between: it is within the command's reach of that sample.
+    before = np.abs(np.asarray(h.x)[:, :, :-1] - np.asarray(h.cmd)[:, :, :-1])
+    assert np.all(before[cmd_change] <= np.maximum(0.05 * spacing[:, :, :-1][cmd_change], 0.1))
+
+
+def test_the_same_keys_give_the_same_bits_and_other_keys_other_flights(hier):
+    a, _ = _fly(hier)
+    b, _ = _fly(hier)
+    c, _ = _fly(hier, seeds=(5, 6))
+    for u, v in zip(jax.tree.leaves(a.history), jax.tree.leaves(b.history), strict=True):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
+    assert not np.array_equal(np.asarray(a.history.x), np.asarray(c.history.x))
+
+
+@pytest.mark.slow  # two more compiles of the flight (~15 s)
+def test_a_second_order_actuator_and_clocked_decisions_fly_the_same_policy(hier):
+    lag, _ = _fly(hier)
+    for changes in ({"actuator": "second_order"}, {"decision": "interval",
+                                                    "decision_interval_s": 1.0}):
+        f, _ = _fly(hier, **changes)
+        np.testing.assert_array_equal(np.asarray(f.final.success), np.asarray(lag.final.success))
+        agent = np.asarray(f.final.success)
+        assert np.all(f.settled[agent]), changes
+
+
+def test_rate_limit_holds_along_the_flights(hier):
+    f, _ = _fly(hier, rate_max=[0.5])
+    x = np.asarray(f.history.x)
+    sample_dt = float(f.times[1] - f.times[0])
+    assert np.abs(np.diff(x, axis=2)).max() <= 0.5 * sample_dt + 1e-9
+
+
+def test_a_shape_at_a_coarse_pseudo_goal_is_located_and_handed_up(hier):
+    lv1 = hier.levels[0]
+    goal_vertex = int(np.flatnonzero(lv1.pseudo_goals)[0])
+    level, vertex = op.locate_starts(hier.levels, hier.ft, lv1.grid.coords([goal_vertex]))
+    assert level[0] >= 1
+    assert not (level[0] < 2 and hier.levels[level[0]].pseudo_goals[vertex[0]])
+
+
+def test_cl_metrics_on_a_hand_made_history():
+    t = jnp.arange(1, 7) * 0.5
+    cl = jnp.array([0.1, 0.19, 0.205, 0.199, 0.2019, 0.2])  # enters at 1.5 s, leaves, re-enters
+    settled, settle, over = op.cl_metrics(t, cl, 0.2, 0.002)
+    assert bool(settled) and float(settle) == 2.0
+    np.testing.assert_allclose(float(over), 0.005)
+    settled, settle, _ = op.cl_metrics(t, cl.at[-1].set(0.3), 0.2, 0.002)
+    assert not bool(settled) and np.isinf(float(settle))
+
+
+def test_the_lag_reaches_each_command_so_travel_matches_the_path(hier):
+    f, _ = _fly(hier)
+    travel = np.asarray(f.final.travel).sum(-1)
+    x = np.asarray(f.history.x)
+    sampled = np.abs(np.diff(x, axis=2)).sum((-1, -2))
+    assert np.all(travel + 1e-9 >= sampled)
+    assert dynamics.ACTUATORS == ("lag", "second_order")
