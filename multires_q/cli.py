@@ -36,6 +36,10 @@ def run_from_dictconfig(cfg, run_dir: Path) -> dict | None:
             from multires_q.dqn_experiment import run_dqn_experiment
 
             return run_dqn_experiment(typed, run_dir)
+        if typed.operational.goals is not None:  # a goal sequence (experiment=goal_sequence)
+            from multires_q.sequence import run_goal_sequence
+
+            return run_goal_sequence(typed, run_dir)
         from multires_q.pipeline import run_experiment
 
         return run_experiment(typed, run_dir)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
 from multires_q import config as config_mod
@@ -35,11 +34,6 @@ class FlightReport(NamedTuple):
     segments: tuple[float, ...] = ()  # segment start times (goal sequence)
 
 
-def q_stack(results) -> jnp.ndarray:
-    """Every level's final Q [seeds, S_j, A] stacked to [seeds, M, S_max, A]."""
-    return operational.stack_q([r.q_final for r in results])
-
-
 def check_cl(flights: operational.Flights, cfg: config_mod.Config, cl_fn) -> dict | None:
     """Table-vs-panel c_l at `operational.cl_check_points` samples, against cl_tolerance."""
     op = cfg.operational
@@ -54,17 +48,25 @@ def check_cl(flights: operational.Flights, cfg: config_mod.Config, cl_fn) -> dic
     return check
 
 
-def evaluate(cfg: config_mod.Config, seeds, levels, maps, results, level_params,
-             cl_fn) -> FlightReport:
-    """Fly the run's composite agent (final Q of every level) and summarize the flights."""
+def fly_run(cfg: config_mod.Config, seeds, levels, maps, qs, level_params):
+    """Fly `operational.starts` runs per seed of the composite agent with final tables qs
+    (one [seeds, S_j, A] per level) from the Monte Carlo's starts; returns (Flights, keys)."""
     op = cfg.operational
     ft = operational.flight_tables(levels, maps)
     keys = purpose_keys(seeds, Purpose.OPERATIONAL, 0)
     state, step_keys, n_start = operational.start_states(
         ft, level_tables(levels[0]), keys, op.starts, op.actuator)
     config, flight = params.flight_settings(cfg, level_params, n_start)
-    f = operational.fly_from(ft, q_stack(results), step_keys, state, flight, config,
+    f = operational.fly_from(ft, operational.stack_q(qs), step_keys, state, flight, config,
                              cfg.goal.value, levels[-1].goal_band)
+    return f, keys
+
+
+def evaluate(cfg: config_mod.Config, seeds, levels, maps, results, level_params,
+             cl_fn) -> FlightReport:
+    """Fly the run's composite agent (final Q of every level) and summarize the flights."""
+    op = cfg.operational
+    f, _ = fly_run(cfg, seeds, levels, maps, [r.q_final for r in results], level_params)
     doc = {"actuator": op.actuator, "decision": op.decision, "dt_s": op.dt_s,
            "horizon_s": float(f.times[-1]), "final_band": levels[-1].goal_band,
            **operational.summarize_flights(f), "cl_table_vs_panel": check_cl(f, cfg, cl_fn)}

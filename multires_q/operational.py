@@ -210,12 +210,25 @@ def initial_state(ft: FlightTables, actuator: str, level, vertex, x0=None) -> Fl
 
 
 def continue_state(ft: FlightTables, end: FlightState, level, vertex) -> FlightState:
-    """The next segment's start: the end of a flight, with a new hierarchy's level and vertex."""
+    """The next segment's start: where a flight ended, on a new hierarchy's (level, vertex).
+
+    The shape and the actuator state carry over; the command is the located vertex, so the
+    actuator first settles onto the vertex the shape belongs to and the agent then decides
+    from it. A located finest-level pseudo-goal is already a success: the agent holds it.
+    """
     level = jnp.asarray(level, jnp.int32)
     vertex = jnp.asarray(vertex, jnp.int32)
-    return end._replace(level=level, vertex=vertex, cmd=end.act.x, decisions=jnp.int32(0),
-                        done=jnp.asarray(False), success=jnp.asarray(False),
+    at_goal = (level == ft.h.goal.shape[0] - 1) & ft.h.goal[level, vertex]
+    return end._replace(level=level, vertex=vertex, cmd=ft.coords[level, vertex],
+                        decisions=jnp.int32(0), done=at_goal, success=at_goal,
                         since=jnp.asarray(0.0, jnp.float64), travel=jnp.zeros_like(end.travel))
+
+
+@jax.jit
+def continue_states(ft: FlightTables, end: FlightState, level, vertex) -> FlightState:
+    """`continue_state` for a batch: end leaves [B, R, ...], level and vertex [B, R]."""
+    f = jax.vmap(jax.vmap(continue_state, in_axes=(None, 0, 0, 0)), in_axes=(None, 0, 0, 0))
+    return f(ft, end, level, vertex)
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -337,7 +350,7 @@ def seed_stats(per_seed) -> dict:
             "per_seed": [float(v) if np.isfinite(v) else None for v in per_seed]}
 
 
-def _fraction_stats(per_seed) -> dict:
+def fraction_stats(per_seed) -> dict:
     """`seed_stats` of a fraction, its interval clipped to [0, 1] (`stats.summarize_over_seeds`)."""
     per_seed = np.asarray(per_seed, np.float64)
     mean, lower, upper = stats.summarize_over_seeds(per_seed[:, None])
@@ -365,10 +378,10 @@ def summarize_flights(f: Flights) -> dict:
     travel = np.asarray(f.final.travel)  # [B, R, N]
     return {
         "runs_per_seed": int(runs), "seeds": int(num_seeds),
-        "success": _fraction_stats(f.settled.mean(axis=1)),
+        "success": fraction_stats(f.settled.mean(axis=1)),
         "success_pooled": pooled,
         "success_pooled_interval": list(stats.binomial_interval(pooled, f.settled.size)),
-        "agent_success": _fraction_stats(np.asarray(f.final.success).mean(axis=1)),
+        "agent_success": fraction_stats(np.asarray(f.final.success).mean(axis=1)),
         "settling_time_s": {**seed_stats(settle_seed), **_quantiles(settle)},
         "overshoot": {**seed_stats(f.overshoot.mean(axis=1)), **_quantiles(f.overshoot)},
         "travel": {**seed_stats(travel.sum(-1).mean(axis=1)), **_quantiles(travel.sum(-1)),

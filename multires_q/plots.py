@@ -234,6 +234,12 @@ def plot_flights(times, x, cmd, cl, goal, band, path, *, labels, cl_map=None,
     goal_t = np.broadcast_to(np.asarray(goal, np.float64), times.shape)
     band = float(band)
     with_map = cl_map is not None and n == 2
+    t_end = times[-1]
+    if not segments:  # one goal: end the time axis a little after the last visible motion
+        moving = np.flatnonzero(np.any(np.abs(x - x[:, -1:, :]) > 1e-4 * (
+            np.ptp(x, axis=1, keepdims=True) + 1e-12), axis=(0, 2)))
+        if moving.size:
+            t_end = min(times[-1], max(1.5 * times[moving[-1]], times[min(4, len(times) - 1)]))
     fig = plt.figure(figsize=(3.0 * num + (4.5 if with_map else 0), 2.0 * (n + 1) + 0.6))
     grid = fig.add_gridspec(n + 1, num + (2 if with_map else 0))
     for k in range(num):
@@ -253,6 +259,7 @@ def plot_flights(times, x, cmd, cl, goal, band, path, *, labels, cl_map=None,
                 ax.set_xlabel("time (s)")
             for t0 in segments or ():
                 ax.axvline(t0, color="0.6", lw=0.6)
+            ax.set_xlim(0, t_end)
             if k == 0 and i in (0, n):
                 ax.legend(fontsize=7, loc="best")
             if i == 0:

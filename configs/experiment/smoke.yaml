@@ -14,3 +14,7 @@ baseline:
   episodes: 200
 num_seeds: 2
 num_envs: 8
+operational:
+  starts: 32
+  horizon_s: 20.0
+  cl_check_points: 32

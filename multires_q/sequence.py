@@ -1,0 +1,164 @@
+"""A goal sequence: one hierarchy per lift requirement, flown one after the other.
+
+`run_goal_sequence(cfg, run_dir)` is what `experiments/run.py experiment=goal_sequence` runs
+(`operational.goals` set): it checks every goal against the c_l range the domain reaches
+(level-1 vertices) and builds every goal's hierarchy before any learning, trains one
+hierarchy per distinct goal (in sequence: levels 2..M have goal-dependent boxes, so their
+tables do not stack into one vmapped batch), then flies a batch of starts through the whole
+sequence. Segment k flies goal k's composite agent for `dwell_s[k]` seconds from where
+segment k-1 left each airfoil (shape and actuator state); its shape is mapped to the level
+and vertex it belongs to (`maps.locate`, `operational.locate_starts`), which the actuator
+first settles onto. Reported: per-segment settling (the final band around that segment's
+goal), and the success of the whole sequence (settled at the end of every segment).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+import jax
+import numpy as np
+
+from multires_q import config as config_mod
+from multires_q import flights, operational, outputs, params, pipeline
+from multires_q import maps as maps_mod
+from multires_q.env import level_tables
+from multires_q.errors import ConfigError
+from multires_q.grid import GridLevel
+from multires_q.io import write_json
+from multires_q.lift import LiftTable
+from multires_q.provenance import config_fingerprint, prepare_run_dir, provenance, result_config
+from multires_q.rng import Purpose, purpose_keys
+
+log = logging.getLogger("multires_q")
+
+
+def goal_config(cfg: config_mod.Config, goal: float) -> config_mod.Config:
+    """The run's config with the learning goal g set to `goal` (and no goal sequence)."""
+    op = dataclasses.replace(cfg.operational, goals=None, dwell_s=None)
+    return dataclasses.replace(cfg, goal=dataclasses.replace(cfg.goal, value=float(goal)),
+                               operational=op)
+
+
+def check_goals_reachable(cfg: config_mod.Config, cl_fn) -> tuple[float, float]:
+    """Every goal within the c_l range of the level-1 vertices, else a ConfigError naming it."""
+    a = cfg.airfoil
+    grid = GridLevel(tuple(a.lower), tuple(a.upper), tuple(cfg.discretization.h))
+    cl = np.asarray(cl_fn(grid.vertices()))
+    lo, hi = float(cl.min()), float(cl.max())
+    for k, g in enumerate(cfg.operational.goals):
+        if not lo <= g <= hi:
+            raise ConfigError(
+                f"operational.goals[{k}]={g} is outside the c_l range [{lo:.4g}, {hi:.4g}] the "
+                f"domain reaches (level-1 vertices of thickness/camber box {list(a.lower)} to "
+                f"{list(a.upper)})")
+    return lo, hi
+
+
+def dwell_times(cfg: config_mod.Config) -> list[float]:
+    """Seconds per goal: `operational.dwell_s`, or `horizon_s` each."""
+    op = cfg.operational
+    return list(op.dwell_s) if op.dwell_s is not None else [op.horizon_s] * len(op.goals)
+
+
+def run_goal_sequence(cfg: config_mod.Config, run_dir) -> dict:
+    """Learn one hierarchy per distinct goal, fly the sequence, write summary and figure."""
+    t_start = time.perf_counter()
+    config_mod.validate(cfg)
+    if not cfg.operational.goals:
+        raise ConfigError("operational.goals must list the goal sequence, got "
+                          f"{cfg.operational.goals!r}")
+    if not cfg.multiresolution:
+        raise ConfigError("operational.goals needs multiresolution=true (it flies the "
+                          "composite agent)")
+    run_dir = prepare_run_dir(cfg, run_dir)
+    fingerprint, seeds, lift = config_fingerprint(cfg), params.seeds(cfg), LiftTable(cfg)
+    goals, dwell = [float(g) for g in cfg.operational.goals], dwell_times(cfg)
+    reach = check_goals_reachable(cfg, lift)
+    distinct = list(dict.fromkeys(goals))
+    # Every hierarchy first, so an empty band of any goal fails before any learning.
+    cfgs = {g: goal_config(cfg, g) for g in distinct}
+    hier = {g: params.build_levels(cfgs[g], lift) for g in distinct}
+    write_json(run_dir / "run_config.json", {"fingerprint": fingerprint,
+                                             "config": result_config(cfg)})
+    learned = {}
+    for k, g in enumerate(distinct):
+        levels = hier[g]
+        maps = maps_mod.level_maps(levels)
+        tables = [level_tables(lv) for lv in levels]
+        env_params = [params.env_params(lv.grid, cfgs[g]) for lv in levels]
+        sub = run_dir / f"goal_{k + 1}"
+        sub.mkdir(exist_ok=True)
+        results = pipeline.train_levels(cfgs[g], sub, config_fingerprint(cfgs[g]), seeds, levels,
+                                        tables, env_params, maps)
+        comp = pipeline.composite_summary(cfgs[g], seeds, tables, results, maps, env_params)
+        learned[g] = (levels, maps, tables, env_params, results, comp)
+        log.info("goal %g: composite success %.3f", g, comp["mean"])
+    t_fly = time.perf_counter()
+    segs, report = fly_sequence(cfg, seeds, goals, dwell, learned)
+    fly_s = time.perf_counter() - t_fly
+    outputs.write_flight_outputs(run_dir, cfg, hier[goals[0]], report, name="goal_sequence")
+    settled = np.stack([s.settled for s in segs])  # [K, B, R]
+    whole = settled.all(axis=0)
+    doc = {
+        "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
+        "goals": goals, "dwell_s": dwell, "reachable_cl": list(reach), "seeds": list(seeds),
+        "composite_success": {str(g): learned[g][5] for g in distinct},
+        "sequence": {
+            "runs_per_seed": int(whole.shape[1]),
+            "success": operational.fraction_stats(whole.mean(axis=1)),
+            "success_pooled": float(whole.mean()),
+            "segments": [{"goal": g, "dwell_s": d, "final_band": learned[g][0][-1].goal_band,
+                          **operational.summarize_flights(s)}
+                         for g, d, s in zip(goals, dwell, segs, strict=True)],
+        },
+        "timings_s": {"panel": lift.seconds, "flights": fly_s},
+        "config": config_mod.to_dict(cfg), "provenance": provenance(),
+    }
+    doc["timings_s"]["total"] = time.perf_counter() - t_start
+    doc["complete"] = True
+    write_json(run_dir / "summary.json", doc)
+    log.info("goal sequence %s: whole-sequence success %.3f, per-segment settled %s; %.1f s; %s",
+             goals, doc["sequence"]["success_pooled"],
+             [round(s["success_pooled"], 3) for s in doc["sequence"]["segments"]],
+             doc["timings_s"]["total"], run_dir)
+    return doc
+
+
+def fly_sequence(cfg, seeds, goals, dwell, learned):
+    """Fly every segment from the end of the previous one; (Flights per segment, FlightReport)."""
+    op = cfg.operational
+    segs = []
+    state = None
+    for k, (g, d) in enumerate(zip(goals, dwell, strict=True)):
+        levels, maps, tables, env_params, results, _ = learned[g]
+        ft = operational.flight_tables(levels, maps)
+        keys = purpose_keys(seeds, Purpose.OPERATIONAL, k + 1)
+        fresh, step_keys, n_start = operational.start_states(ft, tables[0], keys, op.starts,
+                                                             op.actuator)
+        if state is None:
+            state = fresh
+        else:  # where the previous segment left each airfoil, on this goal's hierarchy
+            x = np.asarray(state.act.x).reshape(-1, state.act.x.shape[-1])
+            level, vertex = operational.locate_starts(levels, ft, x)
+            shape = state.level.shape
+            state = operational.continue_states(ft, state, level.reshape(shape),
+                                                vertex.reshape(shape))
+        config, flight = params.flight_settings(cfg, env_params, n_start, duration_s=d)
+        q = operational.stack_q([r.q_final for r in results])
+        f = operational.fly_from(ft, q, step_keys, state, flight, config, g,
+                                 levels[-1].goal_band)
+        segs.append(f)
+        state = f.final
+    n = min(op.plot_runs, op.starts)
+    offsets = np.cumsum([0.0, *[s.times[-1] for s in segs[:-1]]])
+    times = np.concatenate([s.times + o for s, o in zip(segs, offsets, strict=True)])
+    cat = [np.concatenate([np.asarray(getattr(s.history, name)[0, :n]) for s in segs], axis=1)
+           for name in ("x", "cmd", "cl")]
+    goal_t = np.concatenate([np.full(len(s.times), g) for s, g in zip(segs, goals, strict=True)])
+    band = learned[goals[0]][0][-1].goal_band
+    report = flights.FlightReport({}, times, *cat, goal_t, band, tuple(offsets[1:]))
+    jax.block_until_ready(state)
+    return segs, report
