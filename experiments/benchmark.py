@@ -7,6 +7,7 @@
     python experiments/benchmark.py seeds      # episodes to 98 % over many seeds (--seeds 40)
     python experiments/benchmark.py learners   # the four learners over 40 seeds, their ceilings
     python experiments/benchmark.py dqn        # DQN sweep + best vs the multiresolution agent
+    python experiments/benchmark.py operational  # flights added to a warm run; goal sequence cold
     python experiments/benchmark.py all        # panel, learning, run
 
 Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-readable).
@@ -362,12 +363,55 @@ def bench_dqn(overrides=(), summary: str | None = None) -> dict:
     return bench_dqn.run(cfg, summary, OUT)
 
 
+def bench_operational() -> dict:
+    """The operational stage's targets: the time its evaluation (1,000 flights) adds to a warm
+    default run (the same warm run with operational.enabled=false and true), and the
+    three-goal sequence experiment end to end cold (fresh panel and XLA caches)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        _run_main(tmp / "warmup", tmp / "panel", tmp / "jax")  # fills both caches
+        off = _run_main(tmp / "off", tmp / "panel", tmp / "jax", "operational.enabled=false")
+        on = _run_main(tmp / "on", tmp / "panel", tmp / "jax")
+        stage = json.loads((tmp / "on" / "summary.json").read_text())["operational"]
+        t0 = time.perf_counter()
+        cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "experiment=goal_sequence",
+               "progress=false", f"hydra.run.dir={tmp / 'seq'}",
+               f"panel.cache_dir={tmp / 'seq_panel'}", f"compile_cache_dir={tmp / 'seq_jax'}"]
+        subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
+        seq_wall = time.perf_counter() - t0
+        seq = json.loads((tmp / "seq" / "summary.json").read_text())
+    added = on["wall_s"] - off["wall_s"]
+    out = {
+        "warm_default_run": {"operational_off_wall_s": off["wall_s"],
+                             "operational_on_wall_s": on["wall_s"], "added_wall_s": added,
+                             "stage_seconds": stage["seconds"],
+                             "flights": stage["seeds"] * stage["runs_per_seed"],
+                             "target_s": 10.0, "success_pooled": stage["success_pooled"],
+                             "settling_time_median_s": stage["settling_time_s"]["median"],
+                             "cl_table_vs_panel_max_abs": stage["cl_table_vs_panel"]["max_abs"]},
+        "goal_sequence_cold": {"wall_s": seq_wall, "target_s": 180.0,
+                               "timings_s": seq["timings_s"], "goals": seq["goals"],
+                               "success_pooled": seq["sequence"]["success_pooled"],
+                               "segment_settled": [g["success_pooled"]
+                                                   for g in seq["sequence"]["segments"]],
+                               "segment_settling_median_s": [
+                                   g["settling_time_s"]["median"]
+                                   for g in seq["sequence"]["segments"]]},
+    }
+    print(f"operational stage in a warm default run: {stage['seconds']:.1f} s inside the run; "
+          f"wall {off['wall_s']:.1f} s off -> {on['wall_s']:.1f} s on ({added:+.1f} s; target "
+          f"< 10 s)")
+    print(f"goal sequence {seq['goals']} cold, end to end: {seq_wall:.1f} s (target < 180 s); "
+          f"whole-sequence success {seq['sequence']['success_pooled']:.3f}")
+    return out
+
+
 def main(argv=None) -> int:
     """Run the chosen benchmarks and write their JSON next to the repo."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "seeds", "dqn",
-                                         "learners", "all"])
+                                         "learners", "operational", "all"])
     parser.add_argument("overrides", nargs="*",
                         help="seeds, dqn: Hydra overrides of the default config (seeds: "
                              "written to benchmarks/seeds_<overrides>.json)")
@@ -389,6 +433,8 @@ def main(argv=None) -> int:
             result = bench_run()
         elif name == "dqn":
             result = bench_dqn(args.overrides, args.summary)
+        elif name == "operational":
+            result = bench_operational()
         elif name == "seeds":
             result = bench_seeds(num_seeds=args.seeds or 40, overrides=args.overrides)
             if args.overrides:

@@ -168,7 +168,7 @@ def test_the_lag_reaches_each_command_so_travel_matches_the_path(hier):
 @pytest.mark.slow
 def test_the_default_hierarchy_flies_into_the_final_band_wherever_the_monte_carlo_succeeds(
         tmp_path, panel_cache):
-    """The default run's levels (2 seeds, no baseline or ceiling): flights of the learned
+    """The default run's levels (seed 0, no baseline or ceiling): flights of the learned
     composite agent succeed exactly where the Monte Carlo at epsilon = 0 does (same keys, same
     runs), each such flight settles in the final band, and the table c_l agrees with the panel
     solver within operational.cl_tolerance (1e-4) along the flights."""
@@ -180,7 +180,8 @@ def test_the_default_hierarchy_flies_into_the_final_band_wherever_the_monte_carl
     cfg = config.Config()
     cfg.panel.cache_dir = os.environ.get("MULTIRES_Q_GOLDEN_PANEL_CACHE") or str(panel_cache)
     cfg.baseline.enabled, cfg.evaluation.ceiling_runs = False, 0
-    cfg.num_seeds, cfg.progress, cfg.compile_cache_dir = 2, False, None
+    cfg.num_seeds, cfg.evaluation.runs = 1, 100  # the learning curves are not under test
+    cfg.progress, cfg.compile_cache_dir = False, None
     doc = pipeline.run_experiment(cfg, tmp_path / "run")
     s = doc["operational"]
     assert s["cl_table_vs_panel"]["max_abs"] <= cfg.operational.cl_tolerance == 1e-4
@@ -192,7 +193,7 @@ def test_the_default_hierarchy_flies_into_the_final_band_wherever_the_monte_carl
     with np.load(tmp_path / "run" / "q_tables.npz") as d:
         qs = [jnp.asarray(d[f"level{lv.level}_q"]) for lv in levels]
     level_params = [params.env_params(lv.grid, cfg) for lv in levels]
-    f, keys = flights.fly_run(cfg, [0, 1], levels, maps, qs, level_params)
+    f, keys = flights.fly_run(cfg, [0], levels, maps, qs, level_params)
     rate = composite.composite_success(
         keys, [level_tables(lv) for lv in levels], qs, maps.up, maps.down, level_params,
         runs=cfg.operational.starts, random_action_prob=0.0)

@@ -65,6 +65,10 @@ def test_summary_has_the_documented_keys_and_sane_values(smoke_run):
                 "timings_s", "seeds", "config", "provenance"):
         assert key in s
     assert s["seeds"] == [0, 1]
+    flights = s["operational"]  # the smoke run's flights: 32 per seed, checked against the panel
+    assert flights["seeds"] * flights["runs_per_seed"] == 2 * 32
+    assert 0 <= flights["success"]["lower"] <= flights["success"]["mean"] <= 1
+    assert flights["cl_table_vs_panel"]["within_tolerance"]
     assert len(s["levels"]) == s["config"]["discretization"]["M"] == 2
     for lvl in s["levels"]:
         for key in ("level", "spacing", "lower", "upper", "goal_band", "states",
@@ -103,7 +107,8 @@ def test_summary_has_the_documented_keys_and_sane_values(smoke_run):
 
 def test_figures_tables_and_q_tables_are_written(smoke_run):
     for name in ("fig6_success.png", "fig7_value_policy.png", "cl_map.png", "levels.png",
-                 "table4.md", "table4.csv", "q_tables.npz", "cl_level1.csv"):
+                 "table4.md", "table4.csv", "q_tables.npz", "cl_level1.csv",
+                 "operational.png", "operational.npz"):
         path = smoke_run / name
         assert path.is_file() and path.stat().st_size > 0, name
     assert (smoke_run / "fig6_success.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
