@@ -363,6 +363,12 @@ def bench_dqn(overrides=(), summary: str | None = None) -> dict:
     return bench_dqn.run(cfg, summary, OUT)
 
 
+def _children_cpu_s() -> float:
+    """User + system CPU seconds of finished child processes so far."""
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def bench_operational() -> dict:
     """The operational stage's targets: the time its evaluation (1,000 flights) adds to a warm
     default run (the same warm run with operational.enabled=false and true), and the
@@ -373,12 +379,12 @@ def bench_operational() -> dict:
         off = _run_main(tmp / "off", tmp / "panel", tmp / "jax", "operational.enabled=false")
         on = _run_main(tmp / "on", tmp / "panel", tmp / "jax")
         stage = json.loads((tmp / "on" / "summary.json").read_text())["operational"]
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), _children_cpu_s()
         cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "experiment=goal_sequence",
                "progress=false", f"hydra.run.dir={tmp / 'seq'}",
                f"panel.cache_dir={tmp / 'seq_panel'}", f"compile_cache_dir={tmp / 'seq_jax'}"]
         subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
-        seq_wall = time.perf_counter() - t0
+        seq_wall, seq_cpu = time.perf_counter() - t0, _children_cpu_s() - cpu0
         seq = json.loads((tmp / "seq" / "summary.json").read_text())
     added = on["wall_s"] - off["wall_s"]
     out = {
@@ -389,7 +395,8 @@ def bench_operational() -> dict:
                              "target_s": 10.0, "success_pooled": stage["success_pooled"],
                              "settling_time_median_s": stage["settling_time_s"]["median"],
                              "cl_table_vs_panel_max_abs": stage["cl_table_vs_panel"]["max_abs"]},
-        "goal_sequence_cold": {"wall_s": seq_wall, "target_s": 180.0,
+        "goal_sequence_cold": {"wall_s": seq_wall, "cpu_s": seq_cpu, "target_s": 180.0,
+                               "load_average_1min": os.getloadavg()[0],
                                "timings_s": seq["timings_s"], "goals": seq["goals"],
                                "success_pooled": seq["sequence"]["success_pooled"],
                                "segment_settled": [g["success_pooled"]
@@ -401,7 +408,8 @@ def bench_operational() -> dict:
     print(f"operational stage in a warm default run: {stage['seconds']:.1f} s inside the run; "
           f"wall {off['wall_s']:.1f} s off -> {on['wall_s']:.1f} s on ({added:+.1f} s; target "
           f"< 10 s)")
-    print(f"goal sequence {seq['goals']} cold, end to end: {seq_wall:.1f} s (target < 180 s); "
+    print(f"goal sequence {seq['goals']} cold, end to end: {seq_wall:.1f} s wall, {seq_cpu:.0f} "
+          f"CPU s (target < 180 s; load average {os.getloadavg()[0]:.1f}); "
           f"whole-sequence success {seq['sequence']['success_pooled']:.3f}")
     return out
 
