@@ -203,3 +203,21 @@ def test_the_default_hierarchy_flies_into_the_final_band_wherever_the_monte_carl
     assert np.all(f.settled[agent])
     # The summary came from the same flights, bit for bit.
     assert s["success"]["per_seed"] == [float(v) for v in f.settled.mean(axis=1)]
+
+
+def test_the_batched_flight_equals_one_flight_at_a_time(hier):
+    """fly_batch (vmap over seeds and runs) gives each run what `fly` gives it alone."""
+    keys = purpose_keys([0, 1], Purpose.OPERATIONAL, 0)
+    state, step_keys, n_start = op.start_states(hier.ft, hier.tables[0], keys, 32, "lag")
+    cfg, p = _settings(hier, n_start, horizon_s=20.0)
+    q = op.stack_q([jnp.stack([q] * 2) for q in hier.qs])
+    _, batch = op.fly_batch(hier.ft, q, step_keys, state, p, cfg)
+    one = jax.jit(op.fly, static_argnames=("config",))
+    for b, r in ((0, 0), (1, 7), (1, 31)):
+        run_state = jax.tree.map(lambda a, b=b, r=r: a[b, r], state)
+        _, alone = one(hier.ft, q[b], step_keys[b, r], run_state, p, cfg)
+        for name in ("x", "cmd", "level"):  # the trajectory and the decisions: bit for bit
+            np.testing.assert_array_equal(np.asarray(getattr(alone, name)),
+                                          np.asarray(getattr(batch, name))[b, r])
+        # c_l: XLA may sum the interpolation's corner terms in another order under vmap.
+        np.testing.assert_allclose(np.asarray(alone.cl), np.asarray(batch.cl)[b, r], rtol=1e-15)
