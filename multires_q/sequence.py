@@ -22,7 +22,7 @@ import jax
 import numpy as np
 
 from multires_q import config as config_mod
-from multires_q import flights, operational, outputs, params, pipeline
+from multires_q import flights, limits, operational, outputs, params, pipeline
 from multires_q import maps as maps_mod
 from multires_q.env import level_tables
 from multires_q.errors import ConfigError
@@ -73,14 +73,16 @@ def run_goal_sequence(cfg: config_mod.Config, run_dir) -> dict:
     if not cfg.multiresolution:
         raise ConfigError("operational.goals needs multiresolution=true (it flies the "
                           "composite agent)")
+    goals, dwell = [float(g) for g in cfg.operational.goals], dwell_times(cfg)
+    distinct = list(dict.fromkeys(goals))
+    cfgs = {g: goal_config(cfg, g) for g in distinct}
+    # Sizes and memory of every goal's hierarchy, before any work (as `pipeline` does).
+    guards = {g: limits.check_start(cfgs[g]) for g in distinct}
     run_dir = prepare_run_dir(cfg, run_dir)
     fingerprint, seeds, lift = config_fingerprint(cfg), params.seeds(cfg), LiftTable(cfg)
-    goals, dwell = [float(g) for g in cfg.operational.goals], dwell_times(cfg)
     reach = check_goals_reachable(cfg, lift)
-    distinct = list(dict.fromkeys(goals))
     # Every hierarchy first, so an empty band of any goal fails before any learning.
-    cfgs = {g: goal_config(cfg, g) for g in distinct}
-    hier = {g: params.build_levels(cfgs[g], lift) for g in distinct}
+    hier = {g: params.build_levels(cfgs[g], lift, check_size=guards[g]) for g in distinct}
     write_json(run_dir / "run_config.json", {"fingerprint": fingerprint,
                                              "config": result_config(cfg)})
     learned = {}

@@ -203,3 +203,10 @@ def test_smoke_just_over_its_memory_limit_fails_naming_the_override(tmp_path, ca
     assert "estimated memory 0.8502 GiB (runtime 0.85," in line
     assert "over the memory limit 0.85 GiB (limits.max_memory_gib)" in line
     assert "limits.max_memory_gib=GIB" in line
+
+
+def test_a_goal_sequence_over_its_states_limit_fails_before_any_work(tmp_path, capsys):
+    # experiment=goal_sequence checks every goal's hierarchy as the single-goal run does.
+    line = _in_process_error(tmp_path, capsys, "operational.goals=[0.2,0.4]",
+                             "operational.dwell_s=[10.0,10.0]", "limits.max_states_per_level=356")
+    assert "level 2 of 2 (h = 0.5, 0.25): at most 357 states" in line
