@@ -158,9 +158,10 @@ def operational_stage(cfg, seeds, levels, maps, results, env_params, lift):
     report = flights.evaluate(cfg, seeds, levels, maps, results, env_params, lift.solve)
     report.summary["seconds"] = time.perf_counter() - t0
     s = report.summary
+    median = s["settling_time_s"]["median"]  # None when no flight settled
     log.info("operational: %d flights, settled in the final band %.3f, settling time median "
              "%s s, table-vs-panel c_l %s (%.1f s)", s["seeds"] * s["runs_per_seed"],
-             s["success_pooled"], s["settling_time_s"]["median"],
+             s["success_pooled"], None if median is None else f"{median:.3g}",
              None if s["cl_table_vs_panel"] is None else
              f"{s['cl_table_vs_panel']['max_abs']:.2g}", s["seconds"])
     return report
