@@ -31,20 +31,43 @@ pseudo-goal, the 2^N level-j cells that touch it). The band follows the c_l = go
 surface, so in 3-D and 4-D it grows like that surface's area instead of its bounding box's
 volume; it is always a subset of the box rule's region on the same grid. The mask is nested
 in the previous level's box but not necessarily in the previous level's mask.
+
+Cost-chosen area of interest (`choose_area`, issue 11). In 3-D and 4-D the pseudo-goals lie on a
+surface whose bounding box is the whole domain, so the next region must be chosen. The rule:
+  1. Rank. A cost (lower is better; `make_cost`: ``"constant"``, ``"moment"`` = |c_m,c/4|,
+     ``"shape_distance"`` = scaled Euclidean distance to a reference shape, or any callable
+     ``points[K, N] -> float[K]``) is evaluated at the pseudo-goals only. They are ordered by
+     (cost, flat C-order index): ties go to the lower lattice index (axis 0 slowest), so the
+     order is deterministic.
+  2. Seed. The seeds are the longest prefix of that ranking whose patch holds at most ``cap``
+     states; the patch of a seed set is what `refine` makes of it with the same rule (box: the
+     seeds' bounding box widened by one level-j step; band: the fine vertices within one
+     level-j step of a seed). The prefix is found by bisection; the patch grows with the
+     prefix (exactly so when 1/g_f is an integer), and the returned patch is always checked
+     against the cap. The next seed in the ranking is the first one left out, so a far-away
+     cheap pseudo-goal is never skipped in favour of a near expensive one.
+  3. Cap. ``cap=None``: every pseudo-goal seeds, whatever the cost, and the result is exactly
+     `refine`'s (in 2-D: today's regions and counts). A cap must hold one patch, the most
+     states a single pseudo-goal's patch can have (`patch_states`: 2 level-j steps at
+     h^(j+1) on every axis); a smaller cap is a ConfigError before any work.
+The pseudo-goals of level j inside the chosen region (``AreaOfInterest.in_patch``) are the
+ones that lead into level j+1; without a cap that is every pseudo-goal.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import numbers
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import numpy as np
 
 from multires_q.errors import ConfigError
-from multires_q.grid import LATTICE_RTOL, SNAP_TOL, GridLevel, float_tuple
+from multires_q.grid import LATTICE_RTOL, SNAP_TOL, GridLevel, float_tuple, states_bound
 
 RULES = ("box", "band")
+COSTS = ("constant", "moment", "shape_distance")
 
 
 class Refinement(NamedTuple):
@@ -178,3 +201,198 @@ def refine(
     else:
         region = _band_mask(grid, pg, fine)
     return Refinement(fine, region)
+
+
+# ---- cost-chosen area of interest (issue 11) ----------------------------------------------------
+class AreaOfInterest(NamedTuple):
+    """The chosen patch: the next level, and which pseudo-goals of this level it serves.
+
+    Attributes:
+      refinement: the next level's grid and region (`refine` of the seeds).
+      seeds: bool[S] the pseudo-goals that seeded the patch (a prefix of `order`).
+      in_patch: bool[S] the seeds and the pseudo-goals in the next level's box whose nearest
+        fine vertex is in its region (`maps.covers`' test): the goals that lead into the next
+        level.
+      order: int64[K] the pseudo-goals' flat indices, best (lowest cost) first.
+      cost: float64[K] their costs, in `order`.
+    """
+
+    refinement: Refinement
+    seeds: np.ndarray
+    in_patch: np.ndarray
+    order: np.ndarray
+    cost: np.ndarray
+
+
+def make_cost(
+    name: str,
+    *,
+    moment_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+    reference=None,
+    scale=None,
+    setting: str = "cost",
+) -> Callable[[np.ndarray], np.ndarray]:
+    """A named cost ``points[K, N] -> float64[K]`` (lower is better) for `choose_area`.
+
+    Args:
+      name: ``"constant"`` (no preference: 0 everywhere), ``"moment"`` (|c_m,c/4| from
+        ``moment_fn``, e.g. the panel solver's ``PanelSolution.cm_c4``), or
+        ``"shape_distance"`` (``|| (x - reference) / scale ||_2``).
+      moment_fn: ``points[K, N] -> c_m,c/4[K]``, required for ``"moment"``.
+      reference: the reference shape, one float per axis, required for ``"shape_distance"``.
+      scale: per-axis divisor of the distance (None: 1 on every axis), each > 0.
+      setting: the setting's name in error messages.
+    """
+    if name not in COSTS:
+        raise ConfigError(f"{setting}={name!r} must be one of {COSTS}")
+    if name == "constant":
+        return lambda points: np.zeros(len(points))
+    if name == "moment":
+        if not callable(moment_fn):
+            raise ConfigError(
+                f"{setting}='moment' needs moment_fn, a callable points[K, N] -> c_m[K]; "
+                f"got {moment_fn!r}"
+            )
+        return lambda points: np.abs(np.asarray(moment_fn(points), dtype=np.float64))
+    if reference is None:
+        raise ConfigError(f"{setting}='shape_distance' needs a reference shape, got None")
+    ref = np.array(float_tuple("reference", reference))
+    div = np.ones_like(ref) if scale is None else np.array(
+        float_tuple("scale", scale, len(ref)))
+    if not np.all(div > 0):
+        raise ConfigError(f"scale={tuple(div.tolist())} must be > 0 on every axis")
+
+    def shape_distance(points):
+        """Scaled Euclidean distance of each point to the reference shape."""
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.shape[-1:] != ref.shape:
+            raise ConfigError(
+                f"points has shape {pts.shape}; reference has {len(ref)} axes"
+            )
+        return np.sqrt((((pts - ref) / div) ** 2).sum(-1))
+
+    return shape_distance
+
+
+def patch_states(h, h_fine) -> int:
+    """Most states one pseudo-goal's patch can hold: 2 level-j steps at h^(j+1) per axis.
+
+    `h` gives the axes (one float per axis; a scalar is one axis); `h_fine` broadcasts to it.
+
+    A single seed widened by one step h^j on each side spans 2 h^j; at h^(j+1) that is
+    ``ceil(2 h^j / h^(j+1)) + 1`` vertices per axis (Eqs. 2, 6), (2 / g_f + 1)^N for an
+    integer 1/g_f.
+    """
+    h = float_tuple("h", h)
+    h_f = float_tuple("h_fine", h_fine, len(h))
+    return states_bound([0.0] * len(h), [2.0 * x for x in h], h_f)
+
+
+def check_cap(cap, h, h_fine, name: str = "cap") -> int | None:
+    """A cap on states per level: None, or an integer >= one patch (`patch_states`)."""
+    if cap is None:
+        return None
+    if isinstance(cap, bool) or not isinstance(cap, numbers.Integral) or cap < 1:
+        raise ConfigError(f"{name}={cap!r} must be None or an integer >= 1")
+    h = float_tuple("h", h)
+    h_fine = float_tuple("h_fine", h_fine, len(h))
+    one = patch_states(h, h_fine)
+    if cap < one:
+        raise ConfigError(
+            f"{name}={cap!r} is smaller than one patch: a pseudo-goal widened by one step "
+            f"h={h} holds up to {one} states at h_fine={h_fine}"
+        )
+    return int(cap)
+
+
+def _costs(cost, points: np.ndarray) -> np.ndarray:
+    """The cost callable (None: constant) at the pseudo-goals, float64[K], checked."""
+    if cost is None:
+        return np.zeros(len(points))
+    if not callable(cost):
+        raise ConfigError(f"cost={cost!r} must be None or a callable points[K, N] -> float[K]")
+    vals = np.asarray(cost(points), dtype=np.float64)
+    if vals.shape != (len(points),):
+        raise ConfigError(
+            f"cost={cost!r} returned shape {vals.shape} for points {points.shape}; "
+            f"expected ({len(points)},)"
+        )
+    if not np.all(np.isfinite(vals)):
+        bad = points[~np.isfinite(vals)][0]
+        raise ConfigError(f"cost={cost!r} is not finite at {tuple(bad.tolist())}")
+    return vals
+
+
+def choose_area(
+    grid: GridLevel,
+    pseudo_goal_mask,
+    h_fine,
+    *,
+    cost: Callable[[np.ndarray], np.ndarray] | None = None,
+    cap: int | None = None,
+    rule: str = "box",
+    domain_lower=None,
+    domain_upper=None,
+) -> AreaOfInterest:
+    """The next level around the best-ranked pseudo-goals, at most `cap` states (issue 11).
+
+    The ranking, seeding, cap and tie rules are in the module docstring. With ``cap=None``
+    the refinement is exactly ``refine(grid, pseudo_goal_mask, h_fine, rule=rule, ...)``.
+
+    Args:
+      grid: the current level's grid.
+      pseudo_goal_mask: bool[S] its pseudo-goals (at least one).
+      h_fine: the next level's spacing (scalar or per axis).
+      cost: ``cost(points[K, N]) -> float[K]``, lower is better (`make_cost`); None: constant.
+        It is called once, on the pseudo-goals' coordinates only.
+      cap: most states of the next level (None: no cap); at least `patch_states`.
+      rule: ``"box"`` or ``"band"`` (the patch's shape, as in `refine`).
+      domain_lower, domain_upper: the initial domain (as in `refine`).
+    Returns:
+      AreaOfInterest(refinement, seeds, in_patch, order, cost).
+    """
+    if rule not in RULES:
+        raise ConfigError(f"rule={rule!r} must be one of {RULES}")
+    pg = np.asarray(pseudo_goal_mask)
+    if pg.shape != (grid.n_vertices,) or pg.dtype != bool:
+        raise ConfigError(
+            f"pseudo_goal_mask must be bool[{grid.n_vertices}], got {pg.dtype}{list(pg.shape)}"
+        )
+    if not pg.any():
+        raise ConfigError(
+            "pseudo_goal_mask holds no pseudo-goal; there is nothing to refine around"
+        )
+    h_f = float_tuple("h_fine", h_fine, grid.ndim)
+    cap = check_cap(cap, grid.h, h_f)
+    flat = np.flatnonzero(pg)
+    vals = _costs(cost, grid.coords(flat))
+    rank = np.lexsort((flat, vals))  # cost first, then the lattice index: deterministic ties
+    order, ranked = flat[rank], vals[rank]
+
+    def patch(k: int) -> Refinement:
+        seeds = np.zeros(grid.n_vertices, dtype=bool)
+        seeds[order[:k]] = True
+        return refine(grid, seeds, h_f, rule=rule, domain_lower=domain_lower,
+                      domain_upper=domain_upper)
+
+    k = len(order)
+    best = patch(k)
+    if cap is not None and int(best.region.sum()) > cap:
+        lo, hi = 1, k - 1  # one seed always fits (check_cap): bisect for the longest prefix
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if int(patch(mid).region.sum()) <= cap:
+                lo = mid
+            else:
+                hi = mid - 1
+        k, best = lo, patch(lo)
+    seeds = np.zeros(grid.n_vertices, dtype=bool)
+    seeds[order[:k]] = True
+    # Pseudo-goals in the next box whose nearest fine vertex is in its region (maps.covers).
+    x = grid.coords(flat)
+    inside = best.grid.contains(x)
+    inside[inside] = best.region[best.grid.index(x[inside], snap="nearest")]
+    in_patch = np.zeros(grid.n_vertices, dtype=bool)
+    in_patch[flat] = inside
+    in_patch |= seeds
+    return AreaOfInterest(best, seeds, in_patch, order, ranked)

@@ -1,0 +1,176 @@
+"""Cost-chosen area of interest (issue 11): ranking, seeding, the cap, the 2-D reduction."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from multires_q.errors import ConfigError
+from multires_q.grid import GridLevel
+from multires_q.multires import build_hierarchy
+from multires_q.refine import choose_area, make_cost, patch_states, refine
+
+FAST = settings(max_examples=40, deadline=None)
+LOWER, UPPER = (10.0, 0.0), (18.0, 5.0)  # Table III
+
+
+def cl_2d(p):
+    """Synthetic lift (as in test_multires): camber dominates, thickness adds a little."""
+    return 0.11 * p[:, 1] + 0.002 * (p[:, 0] - 10.0)
+
+
+def cm_2d(p):
+    """Synthetic pitching moment: zero at t = 14, growing with |t - 14| and with camber."""
+    return 0.01 * (p[:, 0] - 14.0) - 0.02 * p[:, 1]
+
+
+# ---- 2-D, no cap: exactly today's rule -----------------------------------------------------------
+@pytest.mark.parametrize("rule", ["box", "band"])
+@pytest.mark.parametrize("cost", ["constant", "moment", "shape_distance"])
+def test_without_a_cap_every_cost_gives_todays_regions_on_the_paper_hierarchy(rule, cost):
+    levels = build_hierarchy(LOWER, UPPER, 0.5, 0.2, 3, 0.2, cl_fn=cl_2d, rule=rule)
+    fn = make_cost(cost, moment_fn=cm_2d, reference=(10.0, 0.0), scale=(8.0, 5.0))
+    for lv, nxt in zip(levels[:-1], levels[1:], strict=True):
+        area = choose_area(lv.grid, lv.pseudo_goals, nxt.grid.h, cost=fn, rule=rule,
+                           domain_lower=LOWER, domain_upper=UPPER)
+        today = refine(lv.grid, lv.pseudo_goals, nxt.grid.h, rule=rule,
+                       domain_lower=LOWER, domain_upper=UPPER)
+        assert area.refinement.grid == today.grid == nxt.grid
+        assert np.array_equal(area.refinement.region, today.region)
+        assert np.array_equal(area.refinement.region, nxt.region)
+        assert int(area.refinement.region.sum()) == nxt.n_states
+        assert np.array_equal(area.seeds, lv.pseudo_goals)
+        assert np.array_equal(area.in_patch, lv.pseudo_goals)
+
+
+def test_a_cap_that_holds_the_whole_region_changes_nothing():
+    levels = build_hierarchy(LOWER, UPPER, 0.5, 0.2, 2, 0.2, cl_fn=cl_2d)
+    lv, nxt = levels
+    area = choose_area(lv.grid, lv.pseudo_goals, nxt.grid.h, cost=make_cost("constant"),
+                       cap=nxt.n_states)
+    assert area.refinement.grid == nxt.grid and area.seeds.sum() == lv.pseudo_goals.sum()
+    smaller = choose_area(lv.grid, lv.pseudo_goals, nxt.grid.h, cap=nxt.n_states - 1)
+    assert smaller.refinement.region.sum() <= nxt.n_states - 1 < nxt.n_states
+
+
+# ---- ranking with a known best patch -------------------------------------------------------------
+def line_level():
+    """[0, 8] x [0, 4] at h 1; pseudo-goals the row m = 2 (t = 0..8), by hand."""
+    g = GridLevel((0.0, 0.0), (8.0, 4.0), 1.0)
+    return g, g.vertices()[:, 1] == 2.0
+
+
+@pytest.mark.parametrize(
+    ("cap", "seeds_t", "box"),
+    [
+        # Cost |t - 5|: order t = 5, then 4 before 6 (a tie: the lower lattice index), 3, 7, ...
+        # One seed t = 5: box t [4, 6], m [1, 3] at h 0.5: 5 x 5 = 25 states (one patch).
+        (25, [5], ((4.0, 1.0), (6.0, 3.0))),
+        (34, [5], ((4.0, 1.0), (6.0, 3.0))),  # adding t = 4 needs t [3, 6]: 7 x 5 = 35
+        (35, [4, 5], ((3.0, 1.0), (6.0, 3.0))),
+        (44, [4, 5], ((3.0, 1.0), (6.0, 3.0))),  # adding t = 6 needs t [3, 7]: 9 x 5 = 45
+        (45, [4, 5, 6], ((3.0, 1.0), (7.0, 3.0))),
+        (None, list(range(9)), ((0.0, 1.0), (8.0, 3.0))),
+    ],
+)
+def test_the_cheapest_pseudo_goals_seed_a_patch_that_fits_the_cap(cap, seeds_t, box):
+    g, pg = line_level()
+    area = choose_area(g, pg, 0.5, cost=lambda p: np.abs(p[:, 0] - 5.0), cap=cap)
+    fine = area.refinement.grid
+    assert (fine.lower, fine.upper) == box
+    assert sorted(g.coords(np.flatnonzero(area.seeds))[:, 0].tolist()) == seeds_t
+    assert g.coords(area.order)[:, 0].tolist() == [5, 4, 6, 3, 7, 2, 8, 1, 0]
+    assert area.cost.tolist() == [0, 1, 1, 2, 2, 3, 3, 4, 5]
+    assert cap is None or area.refinement.region.sum() <= cap
+    # The patch's box holds exactly the pseudo-goals inside it: those lead into the next level.
+    inside_t = g.coords(np.flatnonzero(area.in_patch))[:, 0]
+    assert inside_t.tolist() == [t for t in range(9) if box[0][0] <= t <= box[1][0]]
+
+
+def test_a_moment_cost_picks_the_pseudo_goals_of_least_moment_in_three_dimensions():
+    # c_l = m on [0, 4]^3 at h 1; pseudo-goals the plane m = 2 (25 of them); |c_m| = |t - 3| +
+    # |p - 1| has its one minimum at (t, p) = (3, 1). One patch at h 0.5 (5^3 = 125 states) is
+    # centred there; the band of that single seed is the same 5 x 5 x 5 cube.
+    g = GridLevel((0.0, 0.0, 0.0), (4.0, 4.0, 4.0), 1.0)
+    x = g.vertices()
+    pg = x[:, 1] == 2.0
+    cost = make_cost("moment", moment_fn=lambda p: np.abs(p[:, 0] - 3) + np.abs(p[:, 2] - 1))
+    for rule in ("box", "band"):
+        area = choose_area(g, pg, 0.5, cost=cost, cap=125, rule=rule)
+        assert g.coords(np.flatnonzero(area.seeds)).tolist() == [[3.0, 2.0, 1.0]]
+        assert area.refinement.grid.lower == (2.0, 1.0, 0.0)
+        assert area.refinement.grid.upper == (4.0, 3.0, 2.0)
+        assert area.refinement.region.sum() == 125
+
+
+def test_shape_distance_prefers_the_thinnest_least_cambered_goal():
+    levels = build_hierarchy(LOWER, UPPER, 0.5, 0.2, 1, 0.2, cl_fn=cl_2d)
+    lv = levels[0]
+    cost = make_cost("shape_distance", reference=(10.0, 0.0), scale=(8.0, 5.0))
+    cap = patch_states((0.5, 0.5), (0.1, 0.1))
+    assert cap == 11 * 11
+    area = choose_area(lv.grid, lv.pseudo_goals, 0.1, cost=cost, cap=cap)
+    # The pseudo-goals are the rows m = 1.5 and 2.0 (test_multires); nearest (10, 0): (10, 1.5),
+    # then (10.5, 1.5). Its patch is clipped at t = 10: t [10, 10.5] x m [1, 2], 6 x 11 states;
+    # with (10.5, 1.5) t [10, 11]: 11 x 11 = 121 fits; (11, 1.5) next would need 16 x 11.
+    assert lv.grid.coords(area.order[:3]).tolist() == [[10.0, 1.5], [10.5, 1.5], [11.0, 1.5]]
+    assert lv.grid.coords(np.flatnonzero(area.seeds)).tolist() == [[10.0, 1.5], [10.5, 1.5]]
+    assert area.refinement.grid.lower == (10.0, 1.0) and area.refinement.grid.upper == (11.0, 2.0)
+    assert area.refinement.region.sum() == 121
+
+
+# ---- the cap is respected ------------------------------------------------------------------------
+@FAST
+@given(st.integers(0, 400), st.sampled_from(["box", "band"]), st.integers(0, 2**31 - 1))
+def test_the_cap_is_respected_and_the_seeds_are_the_longest_prefix_that_fits(extra, rule, seed):
+    rng = np.random.default_rng(seed)
+    g = GridLevel((0.0, 0.0, 0.0), (4.0, 3.0, 2.0), (0.5, 0.5, 0.5))
+    x = g.vertices()
+    pg = np.abs(x[:, 0] + x[:, 1] - x[:, 2] - 2.0) <= 0.25  # a plane of pseudo-goals
+    costs = rng.integers(0, 4, g.n_vertices).astype(float)  # many ties
+    cost = lambda p: costs[g.index(p)]  # noqa: E731
+    cap = patch_states((0.5,) * 3, (0.25,) * 3) + extra
+    area = choose_area(g, pg, 0.25, cost=cost, cap=cap, rule=rule)
+    count = int(area.refinement.region.sum())
+    assert count <= cap
+    k = int(area.seeds.sum())
+    assert np.array_equal(np.flatnonzero(area.seeds), np.sort(area.order[:k]))
+    assert np.all(np.diff(area.cost) >= 0)
+    ties = np.diff(area.cost) == 0
+    assert np.all(np.diff(area.order)[ties] > 0)  # ties in lattice order
+    if k < len(area.order):  # one more seed would not fit
+        more = np.zeros_like(pg)
+        more[area.order[: k + 1]] = True
+        assert refine(g, more, 0.25, rule=rule).region.sum() > cap
+    assert np.all(area.in_patch[area.seeds]) and not np.any(area.in_patch & ~pg)
+
+
+# ---- bad input -----------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("call", "pattern"),
+    [
+        (lambda: make_cost("area"),
+         r"^cost='area' must be one of \('constant', 'moment', 'shape_distance'\)$"),
+        (lambda: make_cost("moment"), r"cost='moment' needs moment_fn"),
+        (lambda: make_cost("shape_distance"), r"cost='shape_distance' needs a reference"),
+        (lambda: make_cost("shape_distance", reference=(1, 2), scale=(1, 0)), r"scale=.* > 0"),
+        (lambda: choose_area(*line_level(), 0.5, cap=24),
+         r"^cap=24 is smaller than one patch: .* holds up to 25 states at h_fine=\(0\.5, 0\.5\)$"),
+        (lambda: choose_area(*line_level(), 0.5, cap=2.5), r"cap=2\.5 must be None or an integer"),
+        (lambda: choose_area(*line_level(), 0.5, cost="moment"), r"cost='moment' must be None or"),
+        (lambda: choose_area(*line_level(), 0.5, cost=lambda p: p), r"returned shape \(9, 2\)"),
+        (lambda: choose_area(*line_level(), 0.5, cost=lambda p: np.full(len(p), np.nan)),
+         r"cost=.* is not finite at \(0\.0, 2\.0\)"),
+        (lambda: choose_area(*line_level(), 0.5, rule="cells"), r"rule='cells' must be one of"),
+    ],
+)
+def test_bad_input_raises_one_clear_config_error(call, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        call()
+
+
+def test_a_cap_smaller_than_one_patch_fails_before_the_cost_is_called():
+    calls = []
+    with pytest.raises(ConfigError, match="smaller than one patch"):
+        choose_area(*line_level(), 0.5, cost=lambda p: calls.append(p) or p[:, 0], cap=10)
+    assert calls == []
