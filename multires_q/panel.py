@@ -614,6 +614,41 @@ def lift_table(
     return cl
 
 
+def moment_table(points, *, n_panels=DEFAULT_PANELS[-1], closed_te=True, chunk=DEFAULT_CHUNK):
+    """c_m about c/4 (nose-up positive) for many shapes: `PanelSolution.cm_c4`, in-process.
+
+    One panel count (no Richardson step: the moment only ranks pseudo-goals, issue 11's cost),
+    chunked like `lift_table`, padded to a power of two so a few compiled shapes serve every size.
+
+    Args:
+      points: [K, 4] array of (thickness %, camber %, camber_position, alpha_deg).
+      n_panels: panel count of the solve (int).
+      closed_te: closed (default) or open trailing edge.
+      chunk: airfoils per compiled batch.
+    Returns:
+      np.ndarray [K] float64 of c_m,c/4. Raises ConfigError naming shapes with unusable results.
+    """
+    n = validate_panel_count(n_panels, "n_panels")
+    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
+        raise ConfigError(f"chunk must be a positive int, got {chunk!r}")
+    pts = validate_points(points)
+    k = len(pts)
+    cm, piv, berr = np.empty(k), np.empty(k), np.empty(k)
+    size = min(int(chunk), 1 << max(k - 1, 0).bit_length())
+    for start in range(0, k, size):
+        block = pts[start : start + size]
+        m = len(block)
+        if m < size:
+            block = np.concatenate([block, np.repeat(block[-1:], size - m, axis=0)])
+        sol = solve_airfoils(*(jnp.asarray(block[:, j]) for j in range(4)), n_panels=n,
+                             closed_te=bool(closed_te))
+        cm[start : start + m] = np.asarray(sol.cm_c4)[:m]
+        piv[start : start + m] = np.asarray(sol.pivot_ratio)[:m]
+        berr[start : start + m] = np.asarray(sol.backward_error)[:m]
+    check_results(pts, cm, piv, berr)
+    return cm
+
+
 def lift_coefficient(
     thickness,
     camber,

@@ -344,3 +344,15 @@ def test_the_progress_bar_follows_the_worker_processes(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert re.search(r"c_l table: .* [1-9]\d*/256 .*airfoil", err), err  # a worker's chunks
     assert np.array_equal(cl[:32], panel.lift_table(pts[:32], chunk=32, workers=1))
+
+
+def test_moment_table_is_the_solvers_quarter_chord_moment_and_vanishes_for_symmetric_sections():
+    pts = np.array([[12.0, 2.0, 0.4, 0.0], [12.0, 0.0, 0.4, 3.0], [15.0, 4.0, 0.3, -2.0]])
+    cm = panel.moment_table(pts, n_panels=64)
+    assert cm.shape == (3,)
+    for row, got in zip(pts, cm, strict=True):
+        assert got == pytest.approx(float(_solve(*row, n_panels=64).cm_c4), rel=1e-10, abs=1e-14)
+    assert -0.07 < cm[0] < -0.04  # thin-airfoil theory: -0.053 for NACA 2412
+    assert abs(cm[1]) < 0.01  # a symmetric section has (nearly) no moment about c/4
+    with pytest.raises(ConfigError, match=r"points must have shape \[K, 4\]"):
+        panel.moment_table(pts[:, :3])
