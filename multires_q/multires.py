@@ -28,7 +28,8 @@ from multires_q.grid import (
     single_resolution_counts,
     states_bound,
 )
-from multires_q.refine import RULES, refine
+from multires_q.refine import RULES, check_cap, choose_area, refine
+from multires_q.sparse import SparseLevel, from_mask
 
 CL_SCOPES = ("box", "region")
 # Absolute slack on |c_l - goal| <= band, so that band edges such as 0.2 - 0.05 that are not exact
@@ -195,6 +196,10 @@ class Level:
         """int32[S, 2N] transitions: target index, -1 leaves the region, -2 leaves the domain."""
         return self.grid.neighbors(self.region, self.domain_lower, self.domain_upper)
 
+    def sparse(self) -> SparseLevel:
+        """The region as a `sparse.SparseLevel`: state s is the s-th region vertex (C order)."""
+        return from_mask(self.grid, self.region, self.domain_lower, self.domain_upper)
+
 
 def _evaluate_cl(cl_fn: Callable, grid: GridLevel, where: np.ndarray | None) -> np.ndarray:
     """c_l at the vertices picked by ``where`` (None: all), NaN elsewhere; float64[S], checked."""
@@ -245,6 +250,8 @@ def build_hierarchy(
     rule: str = "box",
     cl_scope: str = "box",
     check_size: Callable[[LevelSize], None] | None = None,
+    cost: Callable[[np.ndarray], np.ndarray] | None = None,
+    cap: int | None = None,
 ) -> list[Level]:
     """Build all M levels up front: pseudo-goals and regions depend only on c_l, not on learning.
 
@@ -267,6 +274,12 @@ def build_hierarchy(
       check_size: called with each level's `LevelSize` before its c_l table exists: level j's
         exact count, then level j+1's bound over level j's box, before level j's c_l is
         computed; it raises to stop the build (the experiment's size limits).
+      cost, cap: the cost-chosen area of interest (`refine.choose_area`, issue 11): a cost
+        ``points[K, N] -> float[K]`` ranking each level's pseudo-goals and a cap on the states
+        of every refined level (checked against one patch before any c_l is computed). With
+        ``cap=None`` (default) the cost cannot change anything and `refine` is used, exactly
+        as before. With a cap, level j < M keeps as its pseudo-goals only those in the chosen
+        patch (`AreaOfInterest.in_patch`), the goals that lead into level j+1.
     Returns:
       [Level j=1, ..., Level j=M].
     """
@@ -280,6 +293,11 @@ def build_hierarchy(
     if not callable(cl_fn):
         raise ConfigError(f"cl_fn={cl_fn!r} must be a callable points[K, N] -> cl[K]")
     grid = GridLevel(domain_lower, domain_upper, schedule.spacings[0])
+    if cost is not None and not callable(cost):
+        raise ConfigError(f"cost={cost!r} must be None or a callable points[K, N] -> float[K]")
+    for j in range(1, M):  # every level's cap against one patch, before any c_l
+        check_cap(cap, float_tuple("h", schedule.spacings[j - 1], grid.ndim),
+                  float_tuple("h", schedule.spacings[j], grid.ndim))
     dlo, dhi = grid.lower, grid.upper
     region = np.ones(grid.n_vertices, dtype=bool)
     levels: list[Level] = []
@@ -304,6 +322,12 @@ def build_hierarchy(
             setting = f"bands[{j - 1}]={band!r}" if bands is not None else (
                 f"delta1={delta1!r} (delta^{j}={band:.6g})")
             raise _empty_band_error(j, grid, cl, goal, band, setting)
+        if j < M and cap is not None:
+            area = choose_area(grid, pg, schedule.spacings[j], cost=cost, cap=cap, rule=rule,
+                               domain_lower=dlo, domain_upper=dhi)
+            levels.append(Level(j, grid, region, cl, float(goal), band, area.in_patch, dlo, dhi))
+            grid, region = area.refinement
+            continue
         levels.append(Level(j, grid, region, cl, float(goal), band, pg, dlo, dhi))
         if j < M:
             grid, region = refine(

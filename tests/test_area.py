@@ -174,3 +174,75 @@ def test_a_cap_smaller_than_one_patch_fails_before_the_cost_is_called():
     with pytest.raises(ConfigError, match="smaller than one patch"):
         choose_area(*line_level(), 0.5, cost=lambda p: calls.append(p) or p[:, 0], cap=10)
     assert calls == []
+
+
+# ---- the hierarchy builder behind the switch (cost, cap; default off) ----------------------------
+def cl_3d(p):
+    """Synthetic 3-D lift (as in test_multires)."""
+    return 0.11 * p[:, 1] + 0.002 * (p[:, 0] - 10.0) + 0.05 * (p[:, 2] - 0.4) ** 2
+
+
+ARGS_3D = ((10, 0, 0.2), (18, 5, 0.6), (1.0, 0.5, 0.1), 0.5, 3, 0.2)
+
+
+@pytest.mark.parametrize("rule", ["box", "band"])
+def test_a_cost_without_a_cap_builds_todays_hierarchy(rule):
+    today = build_hierarchy(LOWER, UPPER, 0.5, 0.2, 3, 0.2, cl_fn=cl_2d, rule=rule)
+    costed = build_hierarchy(LOWER, UPPER, 0.5, 0.2, 3, 0.2, cl_fn=cl_2d, rule=rule,
+                             cost=make_cost("moment", moment_fn=cm_2d))
+    for a, b in zip(today, costed, strict=True):
+        assert a.grid == b.grid
+        for name in ("region", "cl", "pseudo_goals"):
+            assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True)
+
+
+@pytest.mark.parametrize("rule", ["box", "band"])
+def test_a_capped_hierarchy_respects_the_cap_and_solves_c_l_only_where_states_exist(rule):
+    calls = []
+
+    def counting_cl(p):
+        calls.append(len(p))
+        return cl_3d(p)
+
+    cap = 2000
+    cost = make_cost("shape_distance", reference=(10, 0, 0.2), scale=(8, 5, 0.4))
+    levels = build_hierarchy(*ARGS_3D, cl_fn=counting_cl, rule=rule, cl_scope="region",
+                             cost=cost, cap=cap)
+    uncapped = build_hierarchy(*ARGS_3D, cl_fn=cl_3d, rule=rule)
+    states = [lv.n_states for lv in levels]
+    assert all(s <= cap for s in states[1:])
+    assert states[2] < uncapped[2].n_states  # the cap did bite
+    assert calls == states  # one c_l call per level, at its existing vertices only
+    for lv, nxt in zip(levels[:-1], levels[1:], strict=True):
+        # A level's goals are the band's vertices that lead into the next level's region.
+        band = np.abs(lv.cl - 0.2) <= lv.goal_band + 1e-12
+        assert lv.pseudo_goals.any() and not np.any(lv.pseudo_goals & ~band)
+        x = lv.grid.coords(np.flatnonzero(lv.pseudo_goals))
+        assert np.all(nxt.grid.contains(x))
+        assert np.all(nxt.region[nxt.grid.index(x)])
+
+
+def test_a_level_as_a_sparse_set_has_the_dense_levels_tables_renumbered():
+    levels = build_hierarchy(*ARGS_3D, cl_fn=cl_3d, rule="band", cl_scope="region",
+                             cost=make_cost("constant"), cap=2000)
+    for lv in levels:
+        s = lv.sparse()
+        members = np.flatnonzero(lv.region)
+        assert s.n_states == lv.n_states and np.array_equal(s.coords(), lv.grid.coords(members))
+        compact = np.full(lv.grid.n_vertices, -99, np.int64)
+        compact[members] = np.arange(len(members))
+        dense = lv.neighbors()[members]
+        assert np.array_equal(s.neighbors(), np.where(dense >= 0, compact[np.maximum(dense, 0)],
+                                                      dense))
+        assert np.all(np.isfinite(lv.cl[members]))
+
+
+def test_a_cap_below_one_patch_fails_before_any_c_l():
+    calls = []
+    with pytest.raises(ConfigError,
+                       match=r"^cap=100 is smaller than one patch: .* holds up to 125 states"):
+        build_hierarchy(*ARGS_3D, cl_fn=lambda p: calls.append(p) or cl_3d(p), cap=100)
+    assert calls == []
+    with pytest.raises(ConfigError, match=r"cost='moment' must be None or a callable"):
+        build_hierarchy(*ARGS_3D, cl_fn=lambda p: calls.append(p) or cl_3d(p), cost="moment")
+    assert calls == []
