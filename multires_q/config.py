@@ -50,6 +50,10 @@ class DiscretizationConfig:
     M: int = 3
     rule: str = "box"  # refinement region rule: "box" or "band"
     bands: list[float] | None = None  # +-band per level (length M); None: goal.band*g_f^(j-1)
+    # Issue 11, cost-chosen area of interest (refine.choose_area); area_cap None is today's rule.
+    area_cost: str = "constant"  # ranks pseudo-goals: constant, moment (|c_m,c/4|), shape_distance
+    area_cap: int | None = None  # most states of a refined level; None: no cap
+    area_reference: list[float] | None = None  # shape_distance's reference, one per state axis
 
 
 @dataclass
@@ -327,6 +331,7 @@ def _validate_discretization(cfg: Config) -> None:
     check_M(d.M, name="discretization.M")
     if d.rule not in RULES:
         raise ConfigError(f"discretization.rule must be one of {RULES}, got {d.rule!r}")
+    _validate_area(cfg)
     if d.bands is not None:
         if len(d.bands) != d.M:
             raise ConfigError(
@@ -339,6 +344,27 @@ def _validate_discretization(cfg: Config) -> None:
         raise ConfigError(f"goal.band must be > 0, got {cfg.goal.band}")
     if not math.isfinite(cfg.goal.value):
         raise ConfigError(f"goal.value must be finite, got {cfg.goal.value}")
+
+
+def _validate_area(cfg: Config) -> None:
+    """The cost-chosen area of interest: a known cost, its reference, a cap >= one patch."""
+    from multires_q.refine import COSTS, check_cap
+
+    d = cfg.discretization
+    if d.area_cost not in COSTS:
+        raise ConfigError(f"discretization.area_cost must be one of {COSTS}, got {d.area_cost!r}")
+    n = len(cfg.airfoil.axes)
+    if d.area_cost == "shape_distance" and (d.area_reference is None
+                                            or len(d.area_reference) != n):
+        raise ConfigError(
+            f"discretization.area_cost=shape_distance needs discretization.area_reference with "
+            f"one value per state axis ({n}), got {d.area_reference}"
+        )
+    h = [float(x) for x in d.h]
+    for _ in range(d.M - 1):  # every refinement's cap against one patch (h^j -> h^(j+1))
+        h_next = [x * d.g_f for x in h]
+        check_cap(d.area_cap, h, h_next, name="discretization.area_cap")
+        h = h_next
 
 
 def _validate_agent(ag: AgentConfig) -> None:

@@ -17,6 +17,7 @@ from multires_q import config as config_mod
 from multires_q import env, multires, qlearning, training
 from multires_q.errors import ConfigError, SizeLimitError
 from multires_q.grid import GridLevel
+from multires_q.refine import make_cost
 
 
 class LearnerSettings(NamedTuple):
@@ -93,7 +94,8 @@ def build_levels(cfg: config_mod.Config, cl_fn=None, check_size=None) -> list[mu
     `check_size` (`limits.SizeGuard`) sees every level's size before its c_l table exists.
     """
     d = cfg.discretization
-    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, config_mod.level_bands(cfg), check_size)
+    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, config_mod.level_bands(cfg), check_size,
+                      area=d.area_cap is not None)
 
 
 def single_resolution_grid(cfg: config_mod.Config, levels) -> GridLevel:
@@ -118,16 +120,42 @@ def build_single_resolution(cfg: config_mod.Config, levels, cl_fn) -> multires.L
     return _hierarchy(cfg, cl_fn, levels[-1].grid.h, 1, [levels[-1].goal_band])[0]
 
 
-def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None) -> list[multires.Level]:
-    """`multires.build_hierarchy` on the configured domain, errors naming the config settings."""
+def area_cost(cfg: config_mod.Config):
+    """The configured cost of `refine.choose_area` (issue 11), ``points[K, N] -> float[K]``.
+
+    ``moment``: |c_m,c/4| by `panel.moment_table` at the state points (the other airfoil
+    parameters fixed, as for c_l); ``shape_distance``: to `discretization.area_reference`,
+    each axis scaled by the domain's extent.
+    """
+    from multires_q.lift import LiftTable
+
+    a, d = cfg.airfoil, cfg.discretization
+
+    def moment(points):
+        """c_m,c/4 at state points [K, N]."""
+        from multires_q import panel
+
+        return panel.moment_table(LiftTable(cfg).airfoil_points(points))
+
+    scale = [hi - lo for lo, hi in zip(a.lower, a.upper, strict=True)]
+    return make_cost(d.area_cost, moment_fn=moment, reference=d.area_reference,
+                            scale=scale, setting="discretization.area_cost")
+
+
+def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[multires.Level]:
+    """`multires.build_hierarchy` on the configured domain, errors naming the config settings.
+
+    `area`: refine by the cost-chosen area of interest (`discretization.area_*`).
+    """
     from multires_q.lift import LiftTable
 
     a, d = cfg.airfoil, cfg.discretization
     cl_fn = cl_fn if cl_fn is not None else LiftTable(cfg)
+    extra = dict(cost=area_cost(cfg), cap=d.area_cap, cl_scope="region") if area else {}
     try:
         return multires.build_hierarchy(
             tuple(a.lower), tuple(a.upper), h1, d.g_f, M, cfg.goal.value,
-            bands=bands, cl_fn=cl_fn, rule=d.rule, check_size=check_size)
+            bands=bands, cl_fn=cl_fn, rule=d.rule, check_size=check_size, **extra)
     except SizeLimitError:
         raise
     except ConfigError as err:  # name the config settings behind the function's arguments
