@@ -115,7 +115,8 @@ class LevelSize(NamedTuple):
       spacing: h^j per axis.
       states: the level's vertices (exact) or at most that many (bound).
       exact: False while the level's region still depends on pseudo-goals not yet computed;
-        then `states` is Eqs. 2-11 over the parent's box (`grid.states_bound`).
+        then `states` is Eqs. 2-11 over the parent's box (`grid.states_bound`), or the
+        cap of the cost-chosen area when that is smaller.
       lower, upper: the box the count is over (the level's own box, or its parent's).
     """
 
@@ -306,8 +307,9 @@ def build_hierarchy(
             check_size(LevelSize(j, grid.h, int(region.sum()), True, grid.lower, grid.upper))
             if j < M:  # its region needs level j's pseudo-goals: bound it over level j's box
                 h_next = float_tuple("h", schedule.spacings[j], grid.ndim)
-                check_size(LevelSize(j + 1, h_next, states_bound(grid.lower, grid.upper, h_next),
-                                     False, grid.lower, grid.upper))
+                bound = states_bound(grid.lower, grid.upper, h_next)
+                bound = bound if cap is None else min(bound, cap)  # a capped level holds <= cap
+                check_size(LevelSize(j + 1, h_next, bound, False, grid.lower, grid.upper))
         cl = _evaluate_cl(cl_fn, grid, region if cl_scope == "region" else None)
         if j == 1:
             lo, hi = float(np.nanmin(cl)), float(np.nanmax(cl))

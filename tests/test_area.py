@@ -302,3 +302,27 @@ def test_the_configured_moment_cost_is_the_panel_moment_at_the_full_airfoil_poin
     state = np.array([[12.0, 2.0], [14.0, 1.0]])  # (t, m); p = 0.4 and alpha = 0 stay fixed
     want = np.abs(panel.moment_table(np.array([[12.0, 2.0, 0.4, 0.0], [14.0, 1.0, 0.4, 0.0]])))
     assert np.array_equal(cost(state), want) and np.all(want > 0.01)
+
+
+def cl_4d(p):
+    """Synthetic 4-D lift (as in test_multires): an angle-of-attack-like fourth axis."""
+    return cl_3d(p[:, :3]) + 2 * np.pi * np.deg2rad(p[:, 3])
+
+
+def test_a_capped_four_dimensional_hierarchy_stays_small_and_its_size_bound_is_the_cap():
+    from multires_q.grid import single_resolution_counts
+    from multires_q.multires import hierarchy_counts
+
+    seen = []
+    args = ((10, 0, 0.2, -2), (18, 5, 0.6, 2), (2.0, 0.5, 0.2, 1.0), 0.5, 3, 0.2)
+    cost = make_cost("shape_distance", reference=(10, 0, 0.2, -2), scale=(8, 5, 0.4, 4))
+    levels = build_hierarchy(*args, cl_fn=cl_4d, rule="band", cl_scope="region", cost=cost,
+                             cap=1500, check_size=seen.append)
+    band = build_hierarchy(*args, cl_fn=cl_4d, rule="band")
+    assert [s.states for s in seen if not s.exact] == [1500, 1500]  # bound: min(Eq. 10, cap)
+    assert [s.states for s in seen if s.exact] == [lv.n_states for lv in levels]
+    assert all(lv.n_states <= 1500 for lv in levels[1:])
+    assert hierarchy_counts(levels).states < hierarchy_counts(band).states
+    # The single-resolution count at h^3 by formula (Eqs. 10-11), 17 x 41 x 9 x 17.
+    assert single_resolution_counts(args[0], args[1], (0.5, 0.125, 0.05, 0.25)).states == (
+        17 * 41 * 9 * 17)
