@@ -65,9 +65,12 @@ import numpy as np
 
 from multires_q.errors import ConfigError
 from multires_q.grid import LATTICE_RTOL, SNAP_TOL, GridLevel, float_tuple, states_bound
+from multires_q.sparse import SparseLevel, sparse_level
 
 RULES = ("box", "band")
 COSTS = ("constant", "moment", "shape_distance")
+# Candidate fine vertices per chunk of `sparse_band` (int64 [entries, N]: 128 MiB in 4-D).
+BAND_CHUNK_ENTRIES = 1 << 22
 
 
 class Refinement(NamedTuple):
@@ -130,32 +133,13 @@ def _band_mask(coarse: GridLevel, pg: np.ndarray, fine: GridLevel) -> np.ndarray
     return q.reshape(-1)
 
 
-def refine(
-    grid: GridLevel,
-    pseudo_goal_mask,
-    h_fine,
-    *,
-    rule: str = "box",
-    domain_lower=None,
-    domain_upper=None,
-) -> Refinement:
-    """The next level: a finer grid surrounding the pseudo-goals (paper Sec. IV, Fig. 4).
+def next_grid(grid: GridLevel, pseudo_goal_mask, h_fine, *, domain_lower=None,
+              domain_upper=None) -> GridLevel:
+    """The next level's box at h_fine: the pseudo-goals' bounding box + one step (module doc).
 
-    The two region rules and the placement of a box whose length h^(j+1) does not divide
-    are described in the module docstring.
-
-    Args:
-      grid: the current level's grid.
-      pseudo_goal_mask: bool[S] pseudo-goals of the current level (at least one).
-      h_fine: spacing of the next level (scalar or per axis), each < the current spacing.
-      rule: ``"box"`` or ``"band"``.
-      domain_lower, domain_upper: the initial domain (None: the current box), used only for the
-        non-integer 1/g_f fallback placement.
-    Returns:
-      Refinement(grid, region) with region bool[S_next].
+    Both region rules use this grid; it is only tuples (nothing is enumerated). Arguments as
+    in `refine`.
     """
-    if rule not in RULES:
-        raise ConfigError(f"rule={rule!r} must be one of {RULES}")
     pg = np.asarray(pseudo_goal_mask)
     if pg.shape != (grid.n_vertices,) or pg.dtype != bool:
         raise ConfigError(
@@ -195,7 +179,105 @@ def refine(
         )
         lower.append(lo)
         upper.append(hi)
-    fine = GridLevel(tuple(lower), tuple(upper), h_f)
+    return GridLevel(tuple(lower), tuple(upper), h_f)
+
+
+def _axis_ranges(coarse: GridLevel, fine: GridLevel, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per coarse index k on one axis, the fine indices f with |u_f - k| <= 1 (as `_band_mask`).
+
+    u_f is the fine vertex in coarse lattice units; the set is contiguous (u is increasing),
+    returned as (first, last) int64[n_k + 1]; first > last where it is empty.
+    """
+    u = (fine.axis_coords(axis) - coarse.lower[axis]) / coarse.h[axis]
+    k = np.arange(coarse.steps[axis] + 1)[:, None]
+    near = (k >= u[None, :] - 1.0 - SNAP_TOL) & (k <= u[None, :] + 1.0 + SNAP_TOL)
+    any_ = near.any(axis=1)
+    first = np.where(any_, near.argmax(axis=1), 1)
+    last = np.where(any_, len(u) - 1 - near[:, ::-1].argmax(axis=1), 0)
+    return first.astype(np.int64), last.astype(np.int64)
+
+
+def _sorted_unique(a: np.ndarray) -> np.ndarray:
+    """Distinct values of a 1-D int array, sorted (a sort: numpy's hashed unique is ~10x slower
+    on millions of int64 here)."""
+    a = np.sort(a)
+    return a[np.concatenate([[True], a[1:] != a[:-1]])] if a.size else a
+
+
+def sparse_band(
+    grid: GridLevel,
+    pseudo_goal_mask,
+    h_fine,
+    *,
+    domain_lower=None,
+    domain_upper=None,
+    chunk: int | None = None,
+) -> SparseLevel:
+    """The band rule's region as a `sparse.SparseLevel`, never tabling the next level's box.
+
+    The same vertices as ``refine(..., rule="band")`` on the same grid (`next_grid`): each
+    pseudo-goal contributes the product of its per-axis fine ranges (at most
+    ceil(2 / g_f) + 1 per axis), and the union is taken `chunk` pseudo-goals at a time
+    (None: as many as keep a chunk's candidates under `BAND_CHUNK_ENTRIES`), so memory
+    scales with the band's states, not with the box.
+    """
+    fine = next_grid(grid, pseudo_goal_mask, h_fine, domain_lower=domain_lower,
+                     domain_upper=domain_upper)
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral)
+                              or chunk < 1):
+        raise ConfigError(f"chunk={chunk!r} must be None or an integer >= 1")
+    seeds = grid.multi_index(np.flatnonzero(np.asarray(pseudo_goal_mask)))
+    ranges = [_axis_ranges(grid, fine, i) for i in range(grid.ndim)]
+    width = [int(np.max(last - first + 1)) for first, last in ranges]
+    offsets = np.stack(np.meshgrid(*[np.arange(w) for w in width], indexing="ij"), -1)
+    offsets = offsets.reshape(-1, grid.ndim)  # [W, N], W = prod of per-axis widths
+    strides = np.array([math.prod(fine.shape[i + 1:]) for i in range(fine.ndim)], np.int64)
+    chunk = max(1, BAND_CHUNK_ENTRIES // len(offsets)) if chunk is None else int(chunk)
+    offset_codes = offsets @ strides  # [W]: a candidate's code is its first corner's + this
+    parts = []  # each chunk's distinct codes; seeds in lattice order keep chunks compact
+    for s in range(0, len(seeds), chunk):
+        k = seeds[s:s + chunk]
+        first = np.stack([ranges[i][0][k[:, i]] for i in range(grid.ndim)], -1)  # [C, N]
+        span = np.stack([ranges[i][1][k[:, i]] for i in range(grid.ndim)], -1) - first
+        ok = np.ones((len(k), len(offsets)), dtype=bool)
+        for i in range(grid.ndim):
+            ok &= offsets[None, :, i] <= span[:, i:i + 1]
+        parts.append(_sorted_unique(((first @ strides)[:, None] + offset_codes[None, :])[ok]))
+    codes = _sorted_unique(np.concatenate(parts))
+    keys = np.stack(np.unravel_index(codes, fine.shape), -1).astype(np.int64)
+    return sparse_level(fine, keys, domain_lower if domain_lower is not None else grid.lower,
+                        domain_upper if domain_upper is not None else grid.upper)
+
+
+def refine(
+    grid: GridLevel,
+    pseudo_goal_mask,
+    h_fine,
+    *,
+    rule: str = "box",
+    domain_lower=None,
+    domain_upper=None,
+) -> Refinement:
+    """The next level: a finer grid surrounding the pseudo-goals (paper Sec. IV, Fig. 4).
+
+    The two region rules and the placement of a box whose length h^(j+1) does not divide
+    are described in the module docstring.
+
+    Args:
+      grid: the current level's grid.
+      pseudo_goal_mask: bool[S] pseudo-goals of the current level (at least one).
+      h_fine: spacing of the next level (scalar or per axis), each < the current spacing.
+      rule: ``"box"`` or ``"band"``.
+      domain_lower, domain_upper: the initial domain (None: the current box), used only for the
+        non-integer 1/g_f fallback placement.
+    Returns:
+      Refinement(grid, region) with region bool[S_next].
+    """
+    if rule not in RULES:
+        raise ConfigError(f"rule={rule!r} must be one of {RULES}")
+    fine = next_grid(grid, pseudo_goal_mask, h_fine, domain_lower=domain_lower,
+                     domain_upper=domain_upper)
+    pg = np.asarray(pseudo_goal_mask)
     if rule == "box":
         region = np.ones(fine.n_vertices, dtype=bool)
     else:

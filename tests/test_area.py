@@ -326,3 +326,41 @@ def test_a_capped_four_dimensional_hierarchy_stays_small_and_its_size_bound_is_t
     # The single-resolution count at h^3 by formula (Eqs. 10-11), 17 x 41 x 9 x 17.
     assert single_resolution_counts(args[0], args[1], (0.5, 0.125, 0.05, 0.25)).states == (
         17 * 41 * 9 * 17)
+
+
+# ---- the band rule as a sparse set, without tabling the box --------------------------------------
+@FAST
+@given(st.integers(1, 3), st.sampled_from([0.5, 0.2, 0.3, 0.45]), st.integers(0, 2**31 - 1),
+       st.integers(1, 7))
+def test_the_sparse_band_is_the_dense_band_rules_region(ndim, g_f, seed, chunk):
+    from multires_q.refine import sparse_band
+    from multires_q.sparse import from_mask
+
+    rng = np.random.default_rng(seed)
+    h = rng.choice([0.5, 1.0, 0.3], ndim)
+    lo = rng.integers(-3, 3, ndim) * 0.1
+    n = rng.integers(1, 6, ndim)
+    g = GridLevel(tuple(lo), tuple(lo + n * h), tuple(h))
+    pg = rng.random(g.n_vertices) < 0.2
+    pg[rng.integers(g.n_vertices)] = True
+    dom = (tuple(lo - h), tuple(lo + (n + 1) * h))
+    dense = refine(g, pg, tuple(h * g_f), rule="band", domain_lower=dom[0], domain_upper=dom[1])
+    sparse = sparse_band(g, pg, tuple(h * g_f), domain_lower=dom[0], domain_upper=dom[1],
+                         chunk=chunk)
+    want = from_mask(dense.grid, dense.region, *dom)
+    assert sparse.frame == dense.grid
+    assert np.array_equal(sparse.keys, want.keys)
+    assert np.array_equal(sparse.neighbors(), want.neighbors())
+
+
+def test_the_sparse_band_of_the_paper_and_four_dimensional_hierarchies_matches_the_masks():
+    from multires_q.refine import sparse_band
+
+    for levels in (build_hierarchy(LOWER, UPPER, 0.5, 0.2, 3, 0.2, cl_fn=cl_2d, rule="band"),
+                   build_hierarchy((10, 0, 0.2, -2), (18, 5, 0.6, 2), (2.0, 0.5, 0.2, 1.0), 0.5,
+                                   3, 0.2, cl_fn=cl_4d, rule="band")):
+        for lv, nxt in zip(levels[:-1], levels[1:], strict=True):
+            s = sparse_band(lv.grid, lv.pseudo_goals, nxt.grid.h, domain_lower=lv.domain_lower,
+                            domain_upper=lv.domain_upper)
+            assert s.frame == nxt.grid and s.n_states == nxt.n_states
+            assert np.array_equal(s.keys, nxt.sparse().keys)
