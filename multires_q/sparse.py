@@ -123,12 +123,9 @@ class SparseLevel:
         on_frame = np.all((k >= 0) & (k <= np.array(self.frame.steps)), axis=-1)
         code = np.where(on_frame, (np.where(on_frame[..., None], k, 0) * _strides(self.frame))
                         .sum(-1), -1)
-        pos = np.searchsorted(self.codes, code)
-        pos_c = np.minimum(pos, max(self.n_states - 1, 0))
-        found = on_frame & (pos < self.n_states)
-        if self.n_states:
-            found &= self.codes[pos_c] == code
-        return np.where(found, pos_c, -1).astype(np.int64)
+        pos = np.minimum(np.searchsorted(self.codes, code), self.n_states - 1)  # S >= 1
+        found = on_frame & (self.codes[pos] == code)
+        return np.where(found, pos, -1).astype(np.int64)
 
     def multi_index(self, idx) -> np.ndarray:
         """State index [...] -> lattice multi-index int64[..., N]."""
@@ -178,8 +175,8 @@ class SparseLevel:
                 k = self.keys[:, i] + step
                 on_frame = (k >= 0) & (k <= n[i])
                 code = self.codes + step * strides[i]
-                pos = np.minimum(np.searchsorted(self.codes, code), max(s - 1, 0))
-                found = on_frame & (self.codes[pos] == code) if s else on_frame
+                pos = np.minimum(np.searchsorted(self.codes, code), s - 1)  # S >= 1
+                found = on_frame & (self.codes[pos] == code)
                 x = x_i + step * h[i]
                 in_domain = (x >= dlo[i] - SNAP_TOL * h[i]) & (x <= dhi[i] + SNAP_TOL * h[i])
                 out[:, col] = np.where(
