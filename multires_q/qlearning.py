@@ -11,13 +11,34 @@ Rules (documented here because they define what "an episode" and "an update" mea
   (implemented as a scatter-add of lr * delta / count). With `num_envs = 1` this is exactly
   the sequential algorithm of the paper.
 - Episode counting is exact: `episodes` means completed episodes summed over the parallel
-  environments. Training runs in chunks of `record_every` episodes; inside a chunk an
-  environment starts a new episode only while fewer than `record_every` episodes have been
-  started in the chunk (ties between environments that finish on the same step go to the
-  lower environment index), idle environments do nothing, and the chunk ends (a
-  `lax.while_loop`) when all of its episodes completed. So every chunk holds exactly
-  `record_every` whole episodes and a snapshot of Q is taken after each chunk. With
-  `num_envs > record_every` only `record_every` environments are allocated (`cfg.envs`).
+  environments, and a level runs exactly `episodes` of them. Training runs in chunks, one
+  Q snapshot after each; chunk k (0-based) is credited with the completed episodes numbered
+  k * record_every + 1 ... (k + 1) * record_every, where completed episodes are numbered in
+  the order (batched step, environment index). Two regimes, fixed by `num_envs`:
+
+  * `num_envs <= record_every` (drain; `num_envs = 1` is the paper's sequential loop):
+    inside a chunk an environment starts a new episode only while fewer than
+    `record_every` episodes have been started in the chunk (ties between environments that
+    finish on the same step go to the lower environment index), idle environments do
+    nothing, and the chunk ends (a `lax.while_loop`) when all of its episodes completed. So
+    every chunk holds exactly its `record_every` whole episodes, no episode spans two
+    chunks, and the snapshot holds exactly (k + 1) * record_every episodes' updates.
+  * `num_envs > record_every` (streaming; `LearnerConfig.streaming`): every environment
+    runs all the time and restarts as soon as its episode ends, as long as fewer than
+    `episodes` episodes have been started in the level (lower index first); episodes in
+    flight at a snapshot carry over into the next chunk (`LearnerState.stream`). Chunk k
+    ends after the batched step in which episode number (k + 1) * record_every completes,
+    and its snapshot is the table after that step: it also holds that step's other
+    completions (numbered beyond (k + 1) * record_every; they are credited to the chunks
+    their numbers fall in, and a chunk whose episodes all completed in an earlier step
+    takes no step and repeats the previous snapshot) and the transitions so far of the
+    episodes in flight. A chunk's `steps` and `iterations` are the batched steps it ran.
+    The last chunk drains: no episode starts beyond `episodes`, so the level ends with
+    every environment idle and exactly `episodes` completed.
+
+  In both regimes snapshot k sits at (k + 1) * record_every episodes on the curves' x-axis
+  (`ChunkStats.episodes`), and its `mean_return` / `success_fraction` are over exactly the
+  chunk's `record_every` credited episodes.
 - Epsilon (and the learning rate) follow optax schedules of the learner's completed-episode
   count at the start of each batched step: epsilon linear from `eps_start` to `eps_end`
   over `cfg.horizon` episodes (the level's `episodes` unless `schedule_episodes` is set),
@@ -88,7 +109,7 @@ class LearnerConfig:
     No defaults here: the experiment's live in `multires_q.config` (`params.learner_settings`).
     """
 
-    num_envs: int  # parallel episodes updating one table (capped at record_every)
+    num_envs: int  # parallel episodes updating one table (> record_every: streaming regime)
     episodes: int  # completed episodes per level (summed over envs)
     record_every: int  # episodes per chunk = snapshot interval
     q_dtype: str  # dtype of the Q table
@@ -114,12 +135,13 @@ class LearnerConfig:
 
     @property
     def envs(self) -> int:
-        """Environments actually allocated: min(num_envs, record_every).
+        """Environments allocated: all `num_envs` (no cap since the streaming regime)."""
+        return self.num_envs
 
-        A chunk holds exactly `record_every` whole episodes, so no more than that many
-        environments can ever be busy at once; larger `num_envs` would only add idle work.
-        """
-        return min(self.num_envs, self.record_every)
+    @property
+    def streaming(self) -> bool:
+        """num_envs > record_every: episodes carry over snapshots (module docstring)."""
+        return self.num_envs > self.record_every
 
     @property
     def horizon(self) -> int:
@@ -146,7 +168,7 @@ class AgentParams(NamedTuple):
 
 
 class LearnerState(NamedTuple):
-    """One learner between chunks (all its environments idle, states already reset)."""
+    """One learner between chunks (drain regime: every environment idle and reset)."""
 
     key: jax.Array
     q: jax.Array  # [S, A]
@@ -154,12 +176,28 @@ class LearnerState(NamedTuple):
     episodes: jax.Array  # int32[] completed episodes so far
     env_steps: jax.Array  # int32[] environment transitions so far
     q_b: jax.Array | None = None  # [S, A] double_q's second table (None for the others)
+    stream: StreamState | None = None  # streaming regime only (num_envs > record_every)
+
+
+class StreamState(NamedTuple):
+    """What a streaming learner carries from one snapshot to the next (leaves [num_envs])."""
+
+    active: jax.Array  # bool[n] environment is inside an episode
+    episode_return: jax.Array  # float32[n] undiscounted return so far of that episode
+    started: jax.Array  # int32[] episodes started in the level
+    snapshots: jax.Array  # int32[] chunks completed
+    # The episodes completed in the last batched step (credited to later chunks if their
+    # numbers lie beyond the chunk that ran the step): 1-based number (0: none), return,
+    # success.
+    last_number: jax.Array  # int32[n]
+    last_return: jax.Array  # float32[n]
+    last_success: jax.Array  # bool[n]
 
 
 class ChunkStats(NamedTuple):
     """Per-chunk statistics of one learner."""
 
-    episodes: jax.Array  # int32 completed episodes at the snapshot (= (k+1) * record_every)
+    episodes: jax.Array  # int32 (k+1) * record_every: the snapshot's place on the x-axis
     steps: jax.Array  # int32 environment transitions in the chunk
     iterations: jax.Array  # int32 batched steps in the chunk
     mean_return: jax.Array  # float32 mean undiscounted return of the chunk's episodes
@@ -194,6 +232,8 @@ class _ChunkCarry(NamedTuple):
     step_bits: jax.Array  # uint32[num_envs, 4]
     # sarsa: the action each environment takes at its next step (None for the others).
     pending: jax.Array | None = None
+    # streaming: the number of the chunk's last credited episode, (k + 1) * record_every.
+    bound: jax.Array | None = None
 
 
 # ----------------------------------------------------------------------------- policy
@@ -300,6 +340,18 @@ def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerCon
     env_state = EnvState(vertex=vertex, t=jnp.zeros((cfg.envs,), jnp.int32))
     q = jnp.zeros(tables.neighbors.shape, cfg.q_dtype) if q_init is None else q_init
     q = jnp.asarray(q, cfg.q_dtype)
+    stream = None
+    if cfg.streaming:
+        n = cfg.envs
+        stream = StreamState(
+            active=jnp.arange(n, dtype=jnp.int32) < cfg.episodes,
+            episode_return=jnp.zeros((n,), jnp.float32),
+            started=jnp.asarray(min(n, cfg.episodes), jnp.int32),
+            snapshots=jnp.zeros((), jnp.int32),
+            last_number=jnp.zeros((n,), jnp.int32),
+            last_return=jnp.zeros((n,), jnp.float32),
+            last_success=jnp.zeros((n,), bool),
+        )
     return LearnerState(
         key=key,
         q=q,
@@ -307,6 +359,7 @@ def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerCon
         episodes=jnp.zeros((), jnp.int32),
         env_steps=jnp.zeros((), jnp.int32),
         q_b=q if cfg.algorithm == "double_q" else None,  # both tables start alike
+        stream=stream,
     )
 
 
@@ -319,7 +372,11 @@ def _choose(q, vertex, step_bits, tables: LevelTables, n_start, epsilon) -> jax.
 
 def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, agent_params: AgentParams,
                  cfg: LearnerConfig) -> _ChunkCarry:
-    """Activate the first min(num_envs, record_every) environments for a new chunk."""
+    """Drain: activate the first min(num_envs, record_every) environments for a new chunk.
+
+    Streaming: carry the environments over and credit the chunk with the episodes of the
+    last step whose numbers fall in it.
+    """
     n, quota = cfg.envs, cfg.record_every
     zero_i = jnp.zeros((), jnp.int32)
     next_key, step_bits = rng.next_step_words(learner.key, n)
@@ -327,6 +384,26 @@ def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, agent_param
     if cfg.algorithm == "sarsa":  # the first step's actions, from its own draws
         eps = epsilon_at(agent_params, learner.episodes, cfg.horizon)
         pending = _choose(learner.q, learner.env_state.vertex, step_bits, tables, starts[1], eps)
+    if cfg.streaming:
+        st = learner.stream
+        lower = st.snapshots * quota
+        bound = lower + quota
+        credit = (st.last_number > lower) & (st.last_number <= bound)
+        return _ChunkCarry(
+            learner=learner,
+            active=st.active,
+            episode_return=st.episode_return,
+            started=st.started,
+            completed=jnp.minimum(learner.episodes - lower, quota),
+            steps=zero_i,
+            iterations=zero_i,
+            return_sum=jnp.sum(jnp.where(credit, st.last_return, 0.0)),
+            successes=jnp.sum(credit & st.last_success, dtype=jnp.int32),
+            next_key=next_key,
+            step_bits=step_bits,
+            pending=pending,
+            bound=bound,
+        )
     return _ChunkCarry(
         learner=learner,
         active=jnp.arange(n, dtype=jnp.int32) < quota,
@@ -417,6 +494,8 @@ def _agent_step(
     cfg: LearnerConfig,
 ) -> _ChunkCarry:
     """One batched step of one learner; an exact no-op once its chunk is complete."""
+    if cfg.streaming:
+        return _stream_step(carry, starts, tables, env_params, agent_params, cfg)
     learner = carry.learner
     n, quota = cfg.envs, cfg.record_every
     running = carry.completed < quota
@@ -464,23 +543,103 @@ def _agent_step(
     )
 
 
+def _chunk_running(carry: _ChunkCarry, cfg: LearnerConfig) -> jax.Array:
+    """The learner's chunk still lacks episodes (streaming: and some environment can run).
+
+    The `any(active)` guard only matters past the level's last chunk, where a streaming
+    learner has nothing left to start.
+    """
+    running = carry.completed < cfg.record_every
+    if cfg.streaming:
+        running = running & jnp.any(carry.active)
+    return running
+
+
+def _stream_step(
+    carry: _ChunkCarry,
+    starts: tuple[jax.Array, jax.Array],
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: AgentParams,
+    cfg: LearnerConfig,
+) -> _ChunkCarry:
+    """`_agent_step` of the streaming regime (module docstring); a no-op once not running."""
+    learner = carry.learner
+    n, quota = cfg.envs, cfg.record_every
+    running = _chunk_running(carry, cfg)
+    valid = carry.active & running
+    key = jnp.where(running, carry.next_key, learner.key)
+    next_key, step_bits = rng.next_step_words(key, n)
+    acted = _act(learner, carry._replace(active=valid), step_bits, starts, tables, env_params,
+                 agent_params, cfg)
+    stepped, tr = acted.stepped, acted.tr
+
+    done = valid & (tr.terminated | tr.truncated)
+    keep_old = lambda new, old: jnp.where(valid, new, old)  # noqa: E731  idle envs do nothing
+    env_state = jax.tree.map(keep_old, stepped, learner.env_state)
+    final_return = carry.episode_return + jnp.where(valid, tr.reward.astype(jnp.float32), 0.0)
+    rank = jnp.cumsum(done, dtype=jnp.int32) - 1
+    n_done = rank[-1] + 1
+    number = jnp.where(done, learner.episodes + rank + 1, 0)  # (step, env index) order
+    credit = done & (number <= carry.bound)
+    return_sum = carry.return_sum + jnp.sum(jnp.where(credit, final_return, 0.0))
+    successes = carry.successes + jnp.sum(credit & tr.success, dtype=jnp.int32)
+    restart = done & (rank < cfg.episodes - carry.started)  # the level's quota, lowest first
+    n_restart = jnp.clip(cfg.episodes - carry.started, 0, n_done)
+    n_valid = jnp.sum(valid, dtype=jnp.int32)
+    episodes = learner.episodes + n_done
+    hold = lambda new, old: jnp.where(running, new, old)  # noqa: E731
+    learner = LearnerState(
+        key=key,
+        q=acted.q,
+        env_state=env_state,
+        episodes=episodes,
+        env_steps=learner.env_steps + n_valid,
+        q_b=acted.q_b,
+        stream=learner.stream._replace(
+            last_number=hold(number, learner.stream.last_number),
+            last_return=hold(final_return, learner.stream.last_return),
+            last_success=hold(done & tr.success, learner.stream.last_success),
+        ),
+    )
+    return _ChunkCarry(
+        learner=learner,
+        active=hold((valid & ~done) | restart, carry.active),
+        episode_return=jnp.where(done, 0.0, final_return),
+        started=carry.started + n_restart,
+        completed=jnp.minimum(episodes - (carry.bound - quota), quota),
+        steps=carry.steps + n_valid,
+        iterations=carry.iterations + running.astype(jnp.int32),
+        return_sum=return_sum,
+        successes=successes,
+        next_key=next_key,
+        step_bits=step_bits,
+        pending=acted.pending,
+        bound=carry.bound,
+    )
+
+
 def _end_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> tuple[LearnerState, ChunkOutput]:
     """Snapshot the table the evaluator sees (`policy_q`) and the chunk's statistics."""
     quota = jnp.float32(cfg.record_every)
     learner = carry.learner
+    if cfg.streaming:  # the snapshot sits at the chunk's bound on the x-axis
+        learner = learner._replace(stream=learner.stream._replace(
+            active=carry.active, episode_return=carry.episode_return, started=carry.started,
+            snapshots=learner.stream.snapshots + 1))
     q = policy_q(learner)
     finite = jnp.all(jnp.isfinite(learner.q))
     if learner.q_b is not None:
         finite = finite & jnp.all(jnp.isfinite(learner.q_b))
     stats = ChunkStats(
-        episodes=carry.learner.episodes,
+        episodes=carry.bound if cfg.streaming else learner.episodes,
         steps=carry.steps,
         iterations=carry.iterations,
         mean_return=carry.return_sum / quota,
         success_fraction=carry.successes.astype(jnp.float32) / quota,
         finite=finite,
     )
-    return carry.learner, ChunkOutput(q=q, stats=stats)
+    return learner, ChunkOutput(q=q, stats=stats)
 
 
 # ----------------------------------------------------------------------------- seeds batch
@@ -563,7 +722,7 @@ def train_chunks(
         carry = jax.vmap(partial(_begin_chunk, starts=starts, tables=tables,
                                  agent_params=agent_params, cfg=cfg))(learners)
         carry = jax.lax.while_loop(
-            lambda c: jnp.any(c.completed < cfg.record_every), agent_step, carry
+            lambda c: jnp.any(jax.vmap(partial(_chunk_running, cfg=cfg))(c)), agent_step, carry
         )
         return jax.vmap(partial(_end_chunk, cfg=cfg))(carry)
 

@@ -267,3 +267,116 @@ def train_reference(
         success_fraction=np.asarray(chunk_success),
         env_steps=int(sum(chunk_steps)),
     )
+
+
+@partial(jax.jit, static_argnames=("n", "num_actions"))
+def _jax_batch_draws(key, n, num_actions, n_start):
+    """Jitted `rng.step_draws` for `n` environments of one batched step (replay mode)."""
+    key, step_key = jax.random.split(key)
+    d = rng.step_draws(step_key, (n,), num_actions, n_start)
+    return key, d.explore_u, d.random_action, d.tie_bits, d.reset_rank
+
+
+@partial(jax.jit, static_argnames=("n",))
+def _jax_first_ranks(key, n, n_start):
+    """The first resets of an `n`-environment learner (mirrors `qlearning._init_agent`)."""
+    key, reset_key = jax.random.split(key)
+    return key, rng.first_ranks(reset_key, n, n_start)
+
+
+def train_reference_streaming(
+    tables: LevelTables,
+    env_params: EnvParams,
+    agent_params: AgentParams,
+    *,
+    num_envs: int,
+    episodes: int,
+    record_every: int,
+    key: jax.Array,
+    q_dtype=np.float32,
+) -> ReferenceResult:
+    """NumPy replay of the JAX learner's streaming regime (num_envs > record_every), q_learning.
+
+    Written from the rules of the `qlearning` docstring, one batched step at a time: every
+    TD error from the pre-update table, duplicate (s, a) pairs averaged (`np.add.at`),
+    restarts while fewer than `episodes` have started (lower index first), completed
+    episodes numbered in (step, environment) order and credited to chunk (number - 1) //
+    record_every, a snapshot after the step that completes each chunk's last episode
+    (repeated when one step completes several chunks). Only float32 tables (the FMA
+    emulation below needs a wider type).
+    """
+    if num_envs <= record_every or episodes % record_every:
+        raise ConfigError(f"streaming needs num_envs ({num_envs}) > record_every "
+                          f"({record_every}) and episodes ({episodes}) a multiple of it")
+    n, quota = num_envs, record_every
+    cl = np.asarray(tables.cl)
+    neighbors = np.asarray(tables.neighbors, np.int64)
+    goal = np.asarray(tables.goal, bool)
+    start_index = np.flatnonzero(np.asarray(tables.start))
+    num_actions, n_start = neighbors.shape[1], jnp.int32(len(start_index))
+    f, c = np.dtype(q_dtype).type, cl.dtype.type
+    g, penalty, gamma = c(env_params.goal), c(env_params.boundary_penalty), f(agent_params.gamma)
+    max_steps = int(env_params.max_steps)
+    q = np.zeros(neighbors.shape, q_dtype)
+    key, ranks = _jax_first_ranks(key, n, n_start)
+    vertex = start_index[np.asarray(ranks)]
+    t = np.zeros(n, np.int64)
+    active = np.arange(n) < episodes
+    started, completed = min(n, episodes), 0
+    ep_return = np.zeros(n, np.float32)
+    snapshots, chunk_steps = [], []
+    chunk_return = np.zeros(episodes // quota)
+    chunk_success = np.zeros(episodes // quota)
+    steps = 0
+    while completed < episodes:
+        eps, lr = _jax_schedules(agent_params, jnp.int32(completed), episodes)
+        eps, lr = np.float32(eps), f(lr)
+        key, *draws = _jax_batch_draws(key, n, num_actions, n_start)
+        explore_u, random_action, tie_bits, reset_rank = (np.asarray(x) for x in draws)
+        a = np.array([_choose(q[vertex[i]], (explore_u[i], int(random_action[i]),
+                                             int(tie_bits[i])), eps) for i in range(n)])
+        target_vertex = neighbors[vertex, a]
+        blocked = target_vertex < 0
+        nxt = np.where(blocked, vertex, target_vertex)
+        reward = np.where(blocked, c(0) + penalty, np.abs(g - cl[vertex]) - np.abs(g - cl[nxt]))
+        reached = ~blocked & goal[nxt]
+        terminated = blocked | reached
+        t_next = t + 1
+        truncated = ~terminated & (t_next >= max_steps)
+        done = active & (terminated | truncated)
+        # r + gamma * v rounded once, as the fused multiply-add XLA emits in the batched
+        # kernel (the product of two float32 is exact in float64).
+        value = np.where(terminated, f(0), q[nxt].max(axis=1)).astype(np.float64)
+        target = (reward.astype(q_dtype).astype(np.float64) + np.float64(gamma) * value)
+        target = target.astype(q_dtype)
+        delta = target - q[vertex, a]
+        pair = vertex * num_actions + a
+        count = np.array([np.sum(active & (pair == pair[i])) for i in range(n)])
+        step = lr * delta / np.maximum(count, 1).astype(q_dtype)
+        np.add.at(q, (vertex[active], a[active]), step[active])
+        ep_return = ep_return + np.where(active, reward.astype(np.float32), np.float32(0))
+        steps += int(active.sum())
+        for i in np.flatnonzero(done):  # (step, environment index) order
+            completed += 1
+            k = (completed - 1) // quota
+            chunk_return[k] += ep_return[i]
+            chunk_success[k] += reached[i]
+        ep_return[done] = 0
+        fresh = start_index[reset_rank]
+        vertex = np.where(active, np.where(terminated | truncated, fresh, nxt), vertex)
+        t = np.where(active, np.where(terminated | truncated, 0, t_next), t)
+        restart = np.flatnonzero(done)[:max(0, episodes - started)]
+        started += len(restart)
+        active = active & ~done
+        active[restart] = True
+        while len(snapshots) < completed // quota:  # chunks this step completed
+            snapshots.append(q.copy())
+            chunk_steps.append(steps)
+            steps = 0
+    return ReferenceResult(
+        q=np.stack(snapshots),
+        steps=np.asarray(chunk_steps, np.int64),
+        mean_return=chunk_return / quota,
+        success_fraction=chunk_success / quota,
+        env_steps=int(sum(chunk_steps)),
+    )

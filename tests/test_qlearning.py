@@ -10,7 +10,7 @@ from multires_q import qlearning as QL
 from multires_q import training as T
 from multires_q.errors import ConfigError
 from multires_q.planning import optimal_q
-from multires_q.reference import train_reference
+from multires_q.reference import train_reference, train_reference_streaming
 
 
 def env_params_of(goal, max_steps, boundary_penalty=0.0):
@@ -120,6 +120,88 @@ def test_episode_count_is_exact_with_episodes_of_random_length(num_envs, toy, pa
                               key=jax.random.key(3))
         np.testing.assert_array_equal(out.stats.steps[0], ref.steps)
         assert int(out.state.env_steps[0]) == ref.env_steps
+
+
+def _streaming_chunks(num_envs, episodes, record_every):
+    """Hand model of the streaming rule for one-step episodes: (steps, iterations) per chunk.
+
+    Every active environment completes one episode per batched step; a step belongs to
+    the first chunk not yet complete, and ends every chunk whose last episode it completes.
+    """
+    steps, iterations = [0] * (episodes // record_every), [0] * (episodes // record_every)
+    started, completed = min(num_envs, episodes), 0
+    while completed < episodes:
+        active = started - completed  # all in flight, each finishing this step
+        chunk = completed // record_every
+        steps[chunk] += active
+        iterations[chunk] += 1
+        completed += active
+        started = min(completed + num_envs, episodes)
+    return steps, iterations
+
+
+@pytest.mark.parametrize(("num_envs", "per_call"), [(130, 9), (250, 1)])
+def test_streaming_credits_episodes_in_step_then_environment_order(num_envs, per_call,
+                                                                   paper_agent):
+    # num_envs > record_every: episodes carry over snapshots and one step can end several
+    # chunks (those chunks then take no step of their own); the level still ends with
+    # exactly `episodes` completed and every environment idle. One-step episodes again.
+    neighbors = np.array([[1, -2], [1, 1], [-2, 1]], np.int32)
+    tables = E.make_tables([0.0, 1.0, 0.5], [False, True, False], [True] * 3, neighbors)
+    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=450, record_every=50, q_dtype="float32")
+    assert cfg.streaming and cfg.envs == num_envs
+    out = T.train_level([0, 1], tables, env_params_of(1.0, 5), paper_agent, cfg,
+                        per_call=per_call)
+    steps, iterations = _streaming_chunks(num_envs, 450, 50)
+    if num_envs == 130:  # the model itself, written out: 130 | 130 | 130 | 60 per step
+        assert steps == [130, 0, 130, 0, 0, 130, 0, 60, 0]
+    np.testing.assert_array_equal(out.stats.steps, [steps] * 2)
+    np.testing.assert_array_equal(out.stats.iterations, [iterations] * 2)
+    np.testing.assert_array_equal(out.stats.episodes, [list(range(50, 451, 50))] * 2)
+    np.testing.assert_array_equal(out.state.episodes, 450)
+    np.testing.assert_array_equal(out.state.env_steps, 450)
+    assert not np.asarray(out.state.stream.active).any()
+    # Success fractions are over exactly 50 credited episodes each.
+    successes = np.asarray(out.stats.success_fraction) * 50
+    np.testing.assert_allclose(successes, np.round(successes), atol=1e-4)
+
+
+def test_streaming_matches_the_numpy_reference_step_for_step(toy, paper_agent):
+    # Episodes of random length, 37 environments, snapshots every 10: the NumPy replay of
+    # the documented rules gives the same steps per chunk, successes and tables. Seed 3
+    # inside a batch equals seed 3 alone, and splitting the level into calls (episodes in
+    # flight across them) changes nothing.
+    tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
+    env_params = env_params_of(0.5, 40)
+    cfg = QL.LearnerConfig(num_envs=37, episodes=150, record_every=10, q_dtype="float32")
+    out = T.train_level([3, 5], tables, env_params, paper_agent, cfg, per_call=4)
+    alone = T.train_level([3], tables, env_params, paper_agent, cfg)
+    for x, y in zip(jax.tree.leaves((out.q, out.stats)), jax.tree.leaves((alone.q, alone.stats)),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(x)[0], np.asarray(y)[0])
+    ref = train_reference_streaming(tables, env_params, paper_agent, num_envs=37, episodes=150,
+                                    record_every=10, key=jax.random.key(3))
+    np.testing.assert_array_equal(np.asarray(out.stats.steps[0]), ref.steps)
+    assert 0 in ref.steps  # some step completed two chunks' episodes: the repeat is covered
+    np.testing.assert_allclose(np.asarray(out.stats.success_fraction[0]), ref.success_fraction,
+                               rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(out.stats.mean_return[0]), ref.mean_return, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(out.q[0]), ref.q, rtol=1e-6, atol=1e-7)
+    assert np.abs(ref.q).max() > 0
+    assert int(out.state.env_steps[0]) == ref.env_steps
+
+
+@pytest.mark.parametrize("algorithm", ["q_learning", "sarsa", "expected_sarsa", "double_q"])
+def test_every_algorithm_runs_the_streaming_regime(algorithm, toy, paper_agent):
+    tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
+    cfg = QL.LearnerConfig(num_envs=48, episodes=120, record_every=20, q_dtype="float32",
+                           algorithm=algorithm)
+    out = T.train_level([2], tables, env_params_of(0.5, 40), paper_agent, cfg, per_call=2)
+    np.testing.assert_array_equal(out.stats.episodes[0], [20, 40, 60, 80, 100, 120])
+    assert int(out.state.episodes[0]) == 120
+    assert int(np.asarray(out.stats.steps).sum()) == int(out.state.env_steps[0])
+    assert np.asarray(out.stats.finite).all() and np.abs(np.asarray(out.q)).max() > 0
+    assert not np.asarray(out.state.stream.active).any()
 
 
 @pytest.fixture(scope="module")
