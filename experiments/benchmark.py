@@ -1,7 +1,7 @@
 """Benchmarks (speed and memory targets are checked here, not by timed tests).
 
     python experiments/benchmark.py panel      # airfoils/s, 100,651-vertex grid, peak memory
-    python experiments/benchmark.py learning   # env steps/s, num_envs in {1, 64, 4096}, NumPy
+    python experiments/benchmark.py learning   # env steps/s, num_envs 1..16384, NumPy; to 98 %
     python experiments/benchmark.py run        # the default run cold (no caches) and warm
     python experiments/benchmark.py sweep      # the paper sweep: 12 jobs x 5 seeds, wall, memory
     python experiments/benchmark.py seeds      # episodes to 98 % over many seeds (--seeds 40)
@@ -16,6 +16,7 @@ Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-read
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -66,9 +67,107 @@ def _synthetic_level(shape, lower, upper, band):
     return grid, env.make_tables(cl, goal, region, nb)
 
 
-def bench_learning(num_seeds: int = 5) -> dict:
-    """Environment steps per second of the JAX learner and of the plain NumPy loop."""
+LEARNING_ENVS = (1, 64, 4096, 16384)
+# Episodes per throughput row. The level's last wave drains (long episodes finish with few
+# environments active), so the short-episode grid gets more waves per row.
+LEARNING_EPISODES = {"level 3 size (401 x 21)": {1: 1000, 64: 2000, 4096: 32000, 16384: 131200},
+                     "single resolution (401 x 251)": {1: 1000, 64: 2000, 4096: 8000,
+                                                       16384: 32000}}
+# Sample-efficiency budgets (level-3-sized grid): a few waves of the largest batches.
+EFFICIENCY_EPISODES = {1: 5000, 64: 5000, 4096: 24000, 16384: 48000}
+THROUGHPUT_GOAL = 20e6  # env steps/s at >= 4,096 environments (issue 13)
+
+
+def _timed_training(tables, params, agent, cfg, keys, keep_q: bool = False):
+    """Train in calls of `per` chunks after one warm-up call; (state, outputs, per, call ends).
+
+    `per` divides the chunk count, so one compile serves the warm-up and every timed call.
+    Without `keep_q` the outputs keep only their statistics (the snapshots are dropped).
+    """
     import jax
+
+    from multires_q import qlearning
+
+    per = cfg.num_chunks // 4 if cfg.num_chunks % 4 == 0 else cfg.num_chunks
+    state = qlearning.init_learner(keys, tables, params, cfg)
+    jax.block_until_ready(qlearning.train_chunks(state, tables, params, agent, cfg, per)[1].q)
+    state = qlearning.init_learner(keys, tables, params, cfg)
+    jax.block_until_ready(state.q)
+    outs, ends = [], []
+    t0 = time.perf_counter()
+    for _ in range(cfg.num_chunks // per):
+        state, out = qlearning.train_chunks(state, tables, params, agent, cfg, per)
+        jax.block_until_ready(out.q)
+        ends.append(time.perf_counter() - t0)
+        outs.append(out if keep_q else out._replace(q=None))
+    return state, outs, per, ends
+
+
+def _learning_profile(tables, num_envs: int, num_seeds: int, steps: int = 50) -> dict:
+    """ms per batched step of the kernel's main pieces, each jitted alone at the run's shapes."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from multires_q import qlearning, rng
+
+    num_states, num_actions = tables.neighbors.shape
+    keys = rng.seed_keys(range(num_seeds))
+    q = jnp.zeros((num_seeds, num_states, num_actions), jnp.float32)
+    r = np.random.default_rng(0)
+    s = jnp.asarray(r.integers(0, num_states, (num_seeds, num_envs)), jnp.int32)
+    a = jnp.asarray(r.integers(0, num_actions, (num_seeds, num_envs)), jnp.int32)
+    target = jnp.asarray(r.random((num_seeds, num_envs)), jnp.float32)
+    valid = jnp.ones((num_seeds, num_envs), bool)
+
+    # Each piece takes the loop index, so XLA cannot hoist it out of the timing loop.
+    def words(i, k):
+        return rng.next_step_words(jax.random.fold_in(k, i), num_envs)[1]
+
+    def choose(i, q1, s1, bits):
+        d = rng.draws_from_bits(bits + i.astype(jnp.uint32), num_actions, 100)
+        return jax.vmap(qlearning.select_action, in_axes=(0, 0, 0, 0, None))(
+            q1[(s1 + i) % num_states], d.explore_u, d.random_action, d.tie_bits,
+            jnp.float32(0.1))
+
+    def counts(i, s1, a1):
+        return qlearning._pair_counts(((s1 + i) % num_states) * num_actions + a1,
+                                      num_states * num_actions)
+
+    def apply(i, q1, s1, a1, t1, v1):
+        return qlearning.apply_td(q1, (s1 + i) % num_states, a1, t1, v1, jnp.float32(0.5))
+
+    bits = jax.vmap(lambda k: rng.next_step_words(k, num_envs)[1])(keys)
+    pieces = {"threefry words (rng.next_step_words)": (words, (keys,)),
+              "epsilon-greedy choice (gather rows, random ties)": (choose, (q, s, bits)),
+              "duplicate counts (qlearning._pair_counts)": (counts, (s, a)),
+              "TD scatter-add with duplicate averaging (apply_td, counts included)": (
+                  apply, (q, s, a, target, valid))}
+    out = {}
+    for name, (fn, args) in pieces.items():
+        def loop(*args, fn=fn):
+            def body(i, acc):
+                res = jax.vmap(fn, in_axes=(None,) + (0,) * len(args))(i, *args)
+                return acc + jnp.sum(res.astype(jnp.float32))  # keeps every step live
+            return jax.lax.fori_loop(0, steps, body, jnp.float32(0))
+        f = jax.jit(loop)
+        jax.block_until_ready(f(*args))
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(*args))
+        out[name] = 1e3 * (time.perf_counter() - t0) / steps
+    return out
+
+
+def bench_learning(num_seeds: int = 5) -> dict:
+    """Env steps/s of the JAX learner vs the plain NumPy loop, and episodes/wall to 98 %.
+
+    Throughput: num_envs in `LEARNING_ENVS` x `num_seeds` seeds on a level-3-sized grid
+    (8,421 states) and on the 100,651-state grid, the NumPy loop as the same-run anchor.
+    Sample efficiency (`_sample_efficiency`: the default hierarchy's level 3, 8,421 states):
+    the first snapshot whose mean success (the run's evaluation protocol) reaches 98 %, in
+    episodes, env steps and learning wall time (interpolated by batched steps inside a
+    timed call); figure `benchmarks/sample_efficiency.png`.
+    """
     import numpy as np
 
     from multires_q import env, qlearning, rng
@@ -76,42 +175,156 @@ def bench_learning(num_seeds: int = 5) -> dict:
     from multires_q.config import Config
     from multires_q.reference import train_reference
 
-    agent = params_mod.learner_settings(Config()).agent  # the paper's Eq. 1 parameters
+    config = Config()
+    agent = params_mod.learner_settings(config).agent  # the paper's Eq. 1 parameters
     levels = {"level 3 size (401 x 21)": ((401, 21), (10.0, 1.3), (18.0, 1.7), 0.002),
               "single resolution (401 x 251)": ((401, 251), (10.0, 0.0), (18.0, 5.0), 0.002)}
-    rows = []
+    rows, profile = [], {}
     for name, spec in levels.items():
         grid, tables = _synthetic_level(*spec)
         params = env.EnvParams(goal=0.2, boundary_penalty=0.0,
                                max_steps=env.step_cap(grid.shape, 3.0))
-        for n_envs in (1, 64, 4096):
-            cfg = qlearning.LearnerConfig(num_envs=n_envs, episodes=1000 if n_envs == 1 else 2000,
+        t0 = time.perf_counter()
+        ref = train_reference(tables, params, agent, episodes=200, record_every=200, seed=0)
+        dt = time.perf_counter() - t0
+        numpy_rate = ref.env_steps / dt
+        rows.append({"grid": name, "states": grid.n_vertices, "impl": "numpy loop",
+                     "num_envs": 1, "seeds": 1, "episodes": 200, "env_steps": int(ref.env_steps),
+                     "seconds": dt, "env_steps_per_s": numpy_rate})
+        for n_envs in LEARNING_ENVS:
+            cfg = qlearning.LearnerConfig(num_envs=n_envs,
+                                          episodes=LEARNING_EPISODES[name][n_envs],
                                           record_every=200, q_dtype="float32")
             keys = rng.seed_keys(range(num_seeds))
-            for _attempt in ("compile", "timed"):
-                state = qlearning.init_learner(keys, tables, params, cfg)
-                t0 = time.perf_counter()
-                state, out = qlearning.train_chunks(state, tables, params, agent,
-                                                    cfg, cfg.num_chunks)
-                jax.block_until_ready(out.q)
-                dt = time.perf_counter() - t0
-            steps = int(np.asarray(out.stats.steps, np.int64).sum())
-            rows.append({"grid": name, "impl": "jax", "num_envs": n_envs,
-                         "effective_num_envs": min(n_envs, cfg.record_every), "seeds": num_seeds,
-                         "episodes": cfg.episodes, "env_steps": steps, "seconds": dt,
-                         "env_steps_per_s": steps / dt})
-        t0 = time.perf_counter()
-        ref = train_reference(tables, params, agent, episodes=200,
-                              record_every=200, seed=0)
-        dt = time.perf_counter() - t0
-        rows.append({"grid": name, "impl": "numpy loop", "num_envs": 1, "seeds": 1,
-                     "episodes": 200, "env_steps": int(ref.env_steps), "seconds": dt,
-                     "env_steps_per_s": ref.env_steps / dt})
+            _, outs, _, ends = _timed_training(tables, params, agent, cfg, keys)
+            steps = sum(int(np.asarray(o.stats.steps, np.int64).sum()) for o in outs)
+            iters = sum(int(np.asarray(o.stats.iterations).max(axis=0).sum()) for o in outs)
+            rows.append({"grid": name, "states": grid.n_vertices, "impl": "jax",
+                         "num_envs": n_envs, "regime": "streaming" if cfg.streaming else "drain",
+                         "seeds": num_seeds, "episodes": cfg.episodes, "env_steps": steps,
+                         "batched_steps": iters, "seconds": ends[-1],
+                         # env steps / (batched steps x seeds x num_envs): busy environments
+                         "active_fraction": steps / (iters * num_seeds * n_envs),
+                         "env_steps_per_s": steps / ends[-1],
+                         "vs_numpy_loop": steps / ends[-1] / numpy_rate})
+            if n_envs >= 4096:
+                profile[f"{name}, num_envs {n_envs}"] = {
+                    "full_batched_step_ms": 1e3 * ends[-1] / iters,
+                    "pieces_ms": _learning_profile(tables, n_envs, num_seeds)}
     for r in rows:
+        extra = f"  {r['vs_numpy_loop']:5.1f}x numpy" if "vs_numpy_loop" in r else ""
         print(f"{r['grid']:32s} {r['impl']:10s} num_envs={r['num_envs']:5d} seeds={r['seeds']} "
-              f"{r['env_steps']:>10,d} steps {r['seconds']:7.2f} s "
-              f"{r['env_steps_per_s']:>12,.0f} env steps/s")
-    return {"rows": rows}
+              f"{r['env_steps']:>11,d} steps {r['seconds']:7.2f} s "
+              f"{r['env_steps_per_s']:>12,.0f} env steps/s{extra}")
+    big = [r for r in rows if r["impl"] == "jax" and r["num_envs"] >= 4096]
+    best = max(r["env_steps_per_s"] for r in big)
+    print(f"goal >= {THROUGHPUT_GOAL / 1e6:.0f} M env steps/s at >= 4,096 envs: best "
+          f"{best / 1e6:.2f} M ({'met' if best >= THROUGHPUT_GOAL else 'NOT met'})")
+    for where, prof in profile.items():
+        print(f"profile {where}: one batched step {prof['full_batched_step_ms']:.2f} ms; " +
+              "; ".join(f"{k} {v:.2f} ms" for k, v in prof["pieces_ms"].items()))
+
+    efficiency = _sample_efficiency(config, agent, num_seeds)
+    _sample_efficiency_figure(efficiency, OUT / "sample_efficiency.png")
+    return {"rows": rows, "profile": profile, "goal_env_steps_per_s": THROUGHPUT_GOAL,
+            "best_env_steps_per_s_at_4096_plus": best, "sample_efficiency": efficiency}
+
+
+def _sample_efficiency(config, agent, num_seeds: int) -> list[dict]:
+    """Episodes and learning wall time to 98 % on the default hierarchy's level 3, from zero.
+
+    The level's real c_l table (panel cache `panel.cache_dir`, built if absent), the paper's
+    epsilon schedule over 5,000 episodes for every num_envs (then eps_end), the run's
+    evaluation protocol on (at most ~25) snapshots.
+    """
+    import jax.numpy as jnp
+    import numpy as np
+
+    from multires_q import env, evaluate, qlearning, rng, summary
+    from multires_q import params as params_mod
+    from multires_q.lift import LiftTable
+
+    cfg = config
+    if not Path(cfg.panel.cache_dir).is_absolute():
+        cfg = dataclasses.replace(cfg, panel=dataclasses.replace(
+            cfg.panel, cache_dir=str(ROOT / cfg.panel.cache_dir)))
+    level = params_mod.build_levels(cfg, LiftTable(cfg))[-1]
+    tables = env.level_tables(level)
+    params = params_mod.env_params(level.grid, cfg)
+    ev = cfg.evaluation
+    efficiency = []
+    for n_envs in LEARNING_ENVS:
+        lcfg = qlearning.LearnerConfig(num_envs=n_envs, episodes=EFFICIENCY_EPISODES[n_envs],
+                                       record_every=200, q_dtype="float32",
+                                       schedule_episodes=cfg.agent.episodes_per_level)
+        keys = rng.seed_keys(range(num_seeds))
+        _, outs, per, ends = _timed_training(tables, params, agent, lcfg, keys, keep_q=True)
+        q = jnp.concatenate([o.q for o in outs], axis=1)  # [seeds, chunks, S, A]
+        # Every snapshot up to 5,000 episodes, then every 2,000: the same points for all.
+        chunk_ends = np.arange(1, lcfg.num_chunks + 1) * lcfg.record_every
+        picked = np.flatnonzero((chunk_ends <= 5000) | (chunk_ends % 2000 == 0))
+        success = np.asarray(evaluate.success_rate(
+            rng.seed_keys(range(1000, 1000 + num_seeds)), tables, q[:, picked], params,
+            runs=ev.runs, random_action_prob=ev.random_action_prob))
+        curve = summary.success_curve((picked + 1) * lcfg.record_every, success)
+        to98 = summary.episodes_to_target(curve)
+        # Transitions matter too: a streaming snapshot also holds the in-flight episodes'.
+        cum_steps = np.cumsum(np.concatenate([np.asarray(o.stats.steps, np.int64) for o in outs],
+                                             axis=1), axis=1).mean(axis=0)
+        steps98 = None if to98 is None else float(cum_steps[to98 // lcfg.record_every - 1])
+        wall98 = None
+        if to98 is not None:  # learning time at that snapshot, by batched steps in its call
+            call, within = divmod(to98 // lcfg.record_every, per)
+            before = ends[call - 1] if call else 0.0
+            if call >= len(ends):
+                wall98 = ends[-1]
+            else:
+                iters = np.asarray(outs[call].stats.iterations).max(axis=0)  # seeds in lockstep
+                wall98 = before + (ends[call] - before) * iters[:within].sum() / iters.sum()
+        efficiency.append({"num_envs": n_envs, "seeds": num_seeds, "budget": lcfg.episodes,
+                           "states": int(level.grid.n_vertices),
+                           "episodes_to_98": to98, "env_steps_to_98": steps98,
+                           "wall_s_to_98": wall98, "env_steps_budget": float(cum_steps[-1]),
+                           "learn_s_budget": ends[-1], "curve": curve})
+        print(f"sample efficiency (level 3, {level.grid.n_vertices} states) num_envs={n_envs:5d}: "
+              f"episodes to 98 % {to98 if to98 is not None else 'not within ' + str(lcfg.episodes)}"
+              f" ({'-' if steps98 is None else f'{steps98:,.0f}'} env steps per learner)"
+              f", wall {'-' if wall98 is None else f'{wall98:.2f} s'} (budget {lcfg.episodes} "
+              f"episodes in {ends[-1]:.2f} s), final success {curve[-1][1]:.3f}", flush=True)
+    return efficiency
+
+
+def _sample_efficiency_figure(efficiency: list[dict], path: Path) -> None:
+    """Episodes and learning wall time to 98 % against num_envs (open marker: not reached)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    n = [e["num_envs"] for e in efficiency]
+    for ax, key, budget_key, label in (
+            (axes[0], "episodes_to_98", "budget", "completed episodes to 98 %"),
+            (axes[1], "env_steps_to_98", "env_steps_budget", "env steps per learner to 98 %"),
+            (axes[2], "wall_s_to_98", "learn_s_budget", "learning wall time to 98 % (s)")):
+        for x, e in zip(n, efficiency, strict=True):
+            reached = e[key] is not None
+            y = e[key] if reached else e[budget_key]
+            ax.plot(x, y, "o", color="C0", mfc="C0" if reached else "none")
+        ys = [e[key] for e in efficiency]
+        ax.plot([x for x, y in zip(n, ys, strict=True) if y is not None],
+                [y for y in ys if y is not None], "-", color="C0")
+        ax.set_xscale("log", base=2)
+        ax.set_yscale("log")
+        ax.set_xlabel("num_envs (parallel episodes per table)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    fig.suptitle("Default level 3 from a zero table, 5 seeds: cost to 98 % mean success "
+                 "(open marker: not reached within the budget)", fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str) -> dict:

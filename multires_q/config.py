@@ -227,7 +227,7 @@ class Config:
     multiresolution: bool = True  # False: train only the single-resolution baseline
     seed: int = 0
     num_seeds: int = 5
-    num_envs: int = 1  # 1 = the paper's sequential algorithm, exactly
+    num_envs: int = 1  # 1 = the paper's sequential algorithm, exactly; > record_every: streaming
     progress: bool = True
     resume: str | None = None
     compile_cache_dir: str | None = ".cache/jax"  # persistent XLA cache; null disables

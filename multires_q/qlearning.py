@@ -269,11 +269,22 @@ def learning_rate_at(params: AgentParams, episodes_done, episodes: int, dtype=jn
     return jnp.asarray(schedule(episodes_done), dtype)
 
 
-def _pair_counts(flat: jax.Array) -> jax.Array:
-    """For each entry of int32[K], how many entries of the batch equal it (>= 1)."""
+def _pair_counts(flat: jax.Array, size: int | None = None) -> jax.Array:
+    """For each entry of int32[K], how many entries of the batch equal it (>= 1).
+
+    `size`: the valid keys lie in [0, size) (negative keys are unique by construction).
+    The count is an exact integer whichever path computes it, so the path never changes
+    a table.
+    """
     k = flat.shape[0]
     if k <= 64:  # all-pairs compare: K^2 booleans, cheaper than a sort for small batches
         return jnp.sum(flat[:, None] == flat[None, :], axis=1, dtype=jnp.int32)
+    if size is not None and size <= 64 * k:
+        # A dense histogram over every (s, a) pair: O(S*A + K), far cheaper than a sort of
+        # a large batch (the sort dominated the batched step at 4,096 environments).
+        slot = jnp.where(flat >= 0, flat, size)  # the unique invalid keys share a dump slot
+        hist = jnp.zeros((size + 1,), jnp.int32).at[slot].add(1)
+        return jnp.where(flat >= 0, hist[slot], 1)
     ordered = jnp.sort(flat)
     right = jnp.searchsorted(ordered, flat, side="right")
     left = jnp.searchsorted(ordered, flat, side="left")
@@ -317,7 +328,7 @@ def apply_td(q, s, a, target, valid, lr):
     else:
         # Invalid entries get distinct negative keys so they never count as duplicates.
         flat = jnp.where(valid, s * num_actions + a, -1 - jnp.arange(s.shape[0], dtype=jnp.int32))
-        step = lr * delta / _pair_counts(flat).astype(q.dtype)
+        step = lr * delta / _pair_counts(flat, num_states * num_actions).astype(q.dtype)
     return q.at[rows, a].add(step, mode="drop")
 
 

@@ -59,6 +59,7 @@ def test_sweep_file_composes_into_a_multirun_over_g_f_and_M():
     ("goal.band=0.1", "goal.band", 0.1),
     ("agent.episodes_per_level=1000", "agent.episodes_per_level", 1000), ("seed=3", "seed", 3),
     ("num_seeds=2", "num_seeds", 2), ("num_envs=64", "num_envs", 64),
+    ("num_envs=16384", "num_envs", 16384),  # above record_every: the streaming regime
     ("discretization.h=[1.0,0.5]", "discretization.h", [1.0, 0.5]),
     ("experiment=smoke", "name", "smoke")])
 def test_documented_override_names_exist_and_take_effect(override, setting, value):
