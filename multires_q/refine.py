@@ -133,13 +133,8 @@ def _band_mask(coarse: GridLevel, pg: np.ndarray, fine: GridLevel) -> np.ndarray
     return q.reshape(-1)
 
 
-def next_grid(grid: GridLevel, pseudo_goal_mask, h_fine, *, domain_lower=None,
-              domain_upper=None) -> GridLevel:
-    """The next level's box at h_fine: the pseudo-goals' bounding box + one step (module doc).
-
-    Both region rules use this grid; it is only tuples (nothing is enumerated). Arguments as
-    in `refine`.
-    """
+def check_pseudo_goal_mask(grid: GridLevel, pseudo_goal_mask) -> np.ndarray:
+    """`pseudo_goal_mask` as bool[grid.n_vertices] holding at least one pseudo-goal."""
     pg = np.asarray(pseudo_goal_mask)
     if pg.shape != (grid.n_vertices,) or pg.dtype != bool:
         raise ConfigError(
@@ -149,6 +144,17 @@ def next_grid(grid: GridLevel, pseudo_goal_mask, h_fine, *, domain_lower=None,
         raise ConfigError(
             "pseudo_goal_mask holds no pseudo-goal; there is nothing to refine around"
         )
+    return pg
+
+
+def next_grid(grid: GridLevel, pseudo_goal_mask, h_fine, *, domain_lower=None,
+              domain_upper=None) -> GridLevel:
+    """The next level's box at h_fine: the pseudo-goals' bounding box + one step (module doc).
+
+    Both region rules use this grid; it is only tuples (nothing is enumerated). Arguments as
+    in `refine`.
+    """
+    pg = check_pseudo_goal_mask(grid, pseudo_goal_mask)
     h_f = float_tuple("h_fine", h_fine, grid.ndim)
     for i, (hc, hf) in enumerate(zip(grid.h, h_f, strict=True)):
         if not 0 < hf < hc:
@@ -435,15 +441,7 @@ def choose_area(
     """
     if rule not in RULES:
         raise ConfigError(f"rule={rule!r} must be one of {RULES}")
-    pg = np.asarray(pseudo_goal_mask)
-    if pg.shape != (grid.n_vertices,) or pg.dtype != bool:
-        raise ConfigError(
-            f"pseudo_goal_mask must be bool[{grid.n_vertices}], got {pg.dtype}{list(pg.shape)}"
-        )
-    if not pg.any():
-        raise ConfigError(
-            "pseudo_goal_mask holds no pseudo-goal; there is nothing to refine around"
-        )
+    pg = check_pseudo_goal_mask(grid, pseudo_goal_mask)
     h_f = float_tuple("h_fine", h_fine, grid.ndim)
     cap = check_cap(cap, grid.h, h_f)
     flat = np.flatnonzero(pg)
