@@ -28,7 +28,7 @@ from multires_q.grid import (
     single_resolution_counts,
     states_bound,
 )
-from multires_q.refine import RULES, check_cap, choose_area, refine
+from multires_q.refine import RULES, check_cap, check_cost, choose_area, refine
 from multires_q.sparse import SparseLevel, from_mask
 
 CL_SCOPES = ("box", "region")
@@ -294,8 +294,7 @@ def build_hierarchy(
     if not callable(cl_fn):
         raise ConfigError(f"cl_fn={cl_fn!r} must be a callable points[K, N] -> cl[K]")
     grid = GridLevel(domain_lower, domain_upper, schedule.spacings[0])
-    if cost is not None and not callable(cost):
-        raise ConfigError(f"cost={cost!r} must be None or a callable points[K, N] -> float[K]")
+    check_cost(cost)
     for j in range(1, M):  # every level's cap against one patch, before any c_l
         check_cap(cap, float_tuple("h", schedule.spacings[j - 1], grid.ndim),
                   float_tuple("h", schedule.spacings[j], grid.ndim))
@@ -304,12 +303,7 @@ def build_hierarchy(
     levels: list[Level] = []
     for j in range(1, M + 1):
         if check_size is not None:
-            check_size(LevelSize(j, grid.h, int(region.sum()), True, grid.lower, grid.upper))
-            if j < M:  # its region needs level j's pseudo-goals: bound it over level j's box
-                h_next = float_tuple("h", schedule.spacings[j], grid.ndim)
-                bound = states_bound(grid.lower, grid.upper, h_next)
-                bound = bound if cap is None else min(bound, cap)  # a capped level holds <= cap
-                check_size(LevelSize(j + 1, h_next, bound, False, grid.lower, grid.upper))
+            _check_sizes(check_size, j, M, grid, region, schedule, cap)
         cl = _evaluate_cl(cl_fn, grid, region if cl_scope == "region" else None)
         if j == 1:
             lo, hi = float(np.nanmin(cl)), float(np.nanmax(cl))
@@ -324,18 +318,28 @@ def build_hierarchy(
             setting = f"bands[{j - 1}]={band!r}" if bands is not None else (
                 f"delta1={delta1!r} (delta^{j}={band:.6g})")
             raise _empty_band_error(j, grid, cl, goal, band, setting)
+        goals = pg  # with a cap, level j's goals are the pseudo-goals leading into level j+1
         if j < M and cap is not None:
             area = choose_area(grid, pg, schedule.spacings[j], cost=cost, cap=cap, rule=rule,
                                domain_lower=dlo, domain_upper=dhi)
-            levels.append(Level(j, grid, region, cl, float(goal), band, area.in_patch, dlo, dhi))
-            grid, region = area.refinement
-            continue
-        levels.append(Level(j, grid, region, cl, float(goal), band, pg, dlo, dhi))
+            goals, refinement = area.in_patch, area.refinement
+        elif j < M:
+            refinement = refine(grid, pg, schedule.spacings[j], rule=rule, domain_lower=dlo,
+                                domain_upper=dhi)
+        levels.append(Level(j, grid, region, cl, float(goal), band, goals, dlo, dhi))
         if j < M:
-            grid, region = refine(
-                grid, pg, schedule.spacings[j], rule=rule, domain_lower=dlo, domain_upper=dhi
-            )
+            grid, region = refinement
     return levels
+
+
+def _check_sizes(check_size, j: int, M: int, grid: GridLevel, region, schedule, cap) -> None:
+    """`build_hierarchy`'s size hook for level j: its exact count, then level j+1's bound."""
+    check_size(LevelSize(j, grid.h, int(region.sum()), True, grid.lower, grid.upper))
+    if j < M:  # its region needs level j's pseudo-goals: bound it over level j's box
+        h_next = float_tuple("h", schedule.spacings[j], grid.ndim)
+        bound = states_bound(grid.lower, grid.upper, h_next)
+        bound = bound if cap is None else min(bound, cap)  # a capped level holds <= cap
+        check_size(LevelSize(j + 1, h_next, bound, False, grid.lower, grid.upper))
 
 
 # ---- counts of a hierarchy ----------------------------------------------------------------------

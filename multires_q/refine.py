@@ -393,12 +393,17 @@ def check_cap(cap, h, h_fine, name: str = "cap") -> int | None:
     return int(cap)
 
 
+def check_cost(cost) -> None:
+    """A cost of the area of interest: None (constant) or a callable points[K, N] -> float[K]."""
+    if cost is not None and not callable(cost):
+        raise ConfigError(f"cost={cost!r} must be None or a callable points[K, N] -> float[K]")
+
+
 def _costs(cost, points: np.ndarray) -> np.ndarray:
     """The cost callable (None: constant) at the pseudo-goals, float64[K], checked."""
+    check_cost(cost)
     if cost is None:
         return np.zeros(len(points))
-    if not callable(cost):
-        raise ConfigError(f"cost={cost!r} must be None or a callable points[K, N] -> float[K]")
     vals = np.asarray(cost(points), dtype=np.float64)
     if vals.shape != (len(points),):
         raise ConfigError(
