@@ -464,17 +464,24 @@ LEARNERS = {
 ON_POLICY = ("sarsa", "expected_sarsa")  # their fixed point is the best epsilon-soft table
 
 
-def _learner_ceilings(gammas, overrides) -> dict:
-    """`ceiling.learner_ceilings` of the default hierarchy for each discount in `gammas`."""
+def _typed_config(overrides=()):
+    """The validated typed config of configs/config.yaml with Hydra `overrides`."""
     from hydra import compose, initialize_config_dir
 
-    from multires_q import ceiling, config, params
+    from multires_q import config
+
+    config.register_configs()
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        return config.from_dictconfig(compose(config_name="config", overrides=list(overrides)))
+
+
+def _learner_ceilings(gammas, overrides) -> dict:
+    """`ceiling.learner_ceilings` of the default hierarchy for each discount in `gammas`."""
+    from multires_q import ceiling, params
     from multires_q import maps as maps_mod
     from multires_q.env import level_tables
 
-    config.register_configs()
-    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base=None):
-        cfg = config.from_dictconfig(compose("config", overrides=list(overrides)))
+    cfg = _typed_config(overrides)
     levels = params.build_levels(cfg)
     maps = maps_mod.level_maps(levels)
     tables = [level_tables(lv) for lv in levels]
@@ -565,15 +572,8 @@ def bench_dqn(overrides=(), summary: str | None = None) -> dict:
     """The DQN baseline: its sweep, its best setting on seeds 0-4, the comparison figure
     `benchmarks/dqn.png` (multiresolution numbers from `--summary` or a fresh default run)."""
     import bench_dqn
-    from hydra import compose, initialize_config_dir
 
-    from multires_q import config as config_mod
-
-    config_mod.register_configs()
-    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        cfg = config_mod.from_dictconfig(compose(config_name="config",
-                                                 overrides=list(overrides)))
-    return bench_dqn.run(cfg, summary, OUT)
+    return bench_dqn.run(_typed_config(overrides), summary, OUT)
 
 
 def _children_cpu_s() -> float:
