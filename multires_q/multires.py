@@ -193,6 +193,11 @@ class Level:
         """Number of region vertices (the level's states)."""
         return int(self.region.sum())
 
+    def coords(self, idx=None) -> np.ndarray:
+        """float64[S, N] coordinates of the level's states (``idx``: of those states only)."""
+        pts = self.grid.vertices()[self.region]
+        return pts if idx is None else pts[np.asarray(idx)]
+
     def neighbors(self) -> np.ndarray:
         """int32[S, 2N] transitions: target index, -1 leaves the region, -2 leaves the domain."""
         return self.grid.neighbors(self.region, self.domain_lower, self.domain_upper)
