@@ -128,9 +128,9 @@ def make_tables(cl, goal, region, neighbors, *, cl_dtype=np.float32) -> LevelTab
 
 
 def level_tables(level) -> LevelTables:
-    """`LevelTables` of a hierarchy level (`multires.Level`: c_l, region, pseudo-goals, Eq. 12)."""
-    cl = np.where(level.region, level.cl, 0.0)  # NaN outside the region is never read
-    return make_tables(cl, level.pseudo_goals, level.region, level.neighbors())
+    """`LevelTables` of a hierarchy level (`multires.Level`: c_l and goals per state, Eq. 12)."""
+    every = np.ones(level.n_states, dtype=bool)  # a level's states are its region
+    return make_tables(level.cl, level.pseudo_goals, every, level.neighbors())
 
 
 def pad_tables(tables: LevelTables, num_states: int) -> LevelTables:

@@ -400,28 +400,43 @@ def _key_frame(grids: Sequence[GridLevel]) -> tuple[np.ndarray, np.ndarray]:
     return origin, quantum
 
 
-def distinct_vertices(grids: Sequence[GridLevel], regions=None) -> np.ndarray:
+def distinct_vertices(grids: Sequence[GridLevel], regions=None, points=None) -> np.ndarray:
     """The distinct points of the union of the levels' region vertices, float64[K, N].
 
     Two vertices are the same point when they agree to a millionth of the finest spacing.
+
+    Args:
+      grids: each level's lattice frame.
+      regions: optional bool[S_j] masks of each grid's vertices (None: every vertex).
+      points: instead of `regions`, each level's state coordinates float[S_j, N] (sparse
+        levels: nothing is enumerated over the grids' boxes).
     """
     grids = list(grids)
     if not grids:
         raise ConfigError("grids=[] must hold at least one level")
-    regions = [None] * len(grids) if regions is None else list(regions)
-    if len(regions) != len(grids):
-        raise ConfigError(f"regions has {len(regions)} entries, grids has {len(grids)}")
-    pts = []
-    for g, r in zip(grids, regions, strict=True):
-        v = g.vertices()
-        pts.append(v if r is None else v[np.asarray(r, dtype=bool)])
-    pts = np.concatenate(pts)
+    if points is not None:
+        if regions is not None:
+            raise ConfigError("pass regions or points, not both")
+        pts = list(points)
+        if len(pts) != len(grids):
+            raise ConfigError(f"points has {len(pts)} entries, grids has {len(grids)}")
+    else:
+        regions = [None] * len(grids) if regions is None else list(regions)
+        if len(regions) != len(grids):
+            raise ConfigError(f"regions has {len(regions)} entries, grids has {len(grids)}")
+        pts = []
+        for g, r in zip(grids, regions, strict=True):
+            v = g.vertices()
+            pts.append(v if r is None else v[np.asarray(r, dtype=bool)])
+    pts = np.concatenate([np.asarray(p, dtype=np.float64) for p in pts])
     origin, quantum = _key_frame(grids)
     _, first = np.unique(lattice_keys(pts, origin, quantum), axis=0, return_index=True)
     return pts[np.sort(first)]
 
 
-def distinct_counts(grids: Sequence[GridLevel], regions=None) -> StateCounts:
-    """States and state-action pairs of a hierarchy by enumerating distinct vertices (Eqs. 8-9)."""
-    states = len(distinct_vertices(grids, regions))
+def distinct_counts(grids: Sequence[GridLevel], regions=None, points=None) -> StateCounts:
+    """States and state-action pairs of a hierarchy by enumerating distinct vertices (Eqs. 8-9).
+
+    Arguments as in `distinct_vertices`."""
+    states = len(distinct_vertices(grids, regions, points))
     return StateCounts(states, 2 * grids[0].ndim * states)

@@ -28,10 +28,11 @@ from multires_q.grid import (
     single_resolution_counts,
     states_bound,
 )
-from multires_q.refine import RULES, check_cap, check_cost, choose_area, refine
+from multires_q.refine import RULES, check_cap, check_cost, choose_area, refine_states
 from multires_q.sparse import SparseLevel, from_mask
 
-CL_SCOPES = ("box", "region")
+# Distance-matrix entries per chunk of `Level.nearest`'s search over the states.
+NEAREST_CHUNK = 1 << 22
 # Absolute slack on |c_l - goal| <= band, so that band edges such as 0.2 - 0.05 that are not exact
 # in binary still hold the vertices a reader would count in.
 BAND_ATOL = 1e-12
@@ -161,56 +162,106 @@ def readonly(a: np.ndarray) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Level:
-    """One resolution level of the hierarchy (arrays are read-only).
+    """One resolution level of the hierarchy: the vertices that exist, per state (read-only).
+
+    State s is the s-th vertex of `states` (C order on the level's lattice frame); for a level
+    that is a whole box (the box rule, the paper's) that is the box's flat vertex s. Memory
+    scales with the states, never with the frame's box (issue 11).
 
     Attributes:
       level: the paper's j, 1 = coarsest.
-      grid: its GridLevel (the bounding box grid at spacing h^j).
-      region: bool[S] vertices that belong to the level (all True for the box rule).
-      cl: float64[S] c_l at each vertex (NaN outside the region if built with cl_scope="region").
+      states: the level's vertices as a `sparse.SparseLevel` (frame, keys, domain).
+      cl: float64[S] c_l at each state.
       goal: target c_l, g.
       goal_band: delta^j.
-      pseudo_goals: bool[S], region vertices with |c_l - goal| <= delta^j.
-      domain_lower, domain_upper: the initial domain (level 1's box).
+      pseudo_goals: bool[S], the level's goals: the states with |c_l - goal| <= delta^j (with
+        a cost-chosen area, those leading into the next level's region).
     """
 
     level: int
-    grid: GridLevel
-    region: np.ndarray
+    states: SparseLevel
     cl: np.ndarray
     goal: float
     goal_band: float
     pseudo_goals: np.ndarray
-    domain_lower: tuple[float, ...]
-    domain_upper: tuple[float, ...]
 
     def __post_init__(self):
-        for name in ("region", "cl", "pseudo_goals"):
+        for name in ("cl", "pseudo_goals"):
             object.__setattr__(self, name, readonly(getattr(self, name)))
+        s = self.states.n_states
+        if self.cl.shape != (s,) or self.pseudo_goals.shape != (s,):
+            raise ConfigError(
+                f"level j={self.level}: cl {self.cl.shape} and pseudo_goals "
+                f"{self.pseudo_goals.shape} must both have shape ({s},), one entry per state"
+            )
+
+    @property
+    def grid(self) -> GridLevel:
+        """The lattice frame: spacing h^j and the box the states lie in (only tuples)."""
+        return self.states.frame
+
+    @property
+    def domain_lower(self) -> tuple[float, ...]:
+        """Lower corner of the initial domain (level 1's box)."""
+        return self.states.domain_lower
+
+    @property
+    def domain_upper(self) -> tuple[float, ...]:
+        """Upper corner of the initial domain (level 1's box)."""
+        return self.states.domain_upper
 
     @property
     def n_states(self) -> int:
-        """Number of region vertices (the level's states)."""
-        return int(self.region.sum())
+        """Number of states (vertices that exist)."""
+        return self.states.n_states
+
+    @property
+    def is_box(self) -> bool:
+        """Every vertex of the frame's box is a state (box rule): Eq. 8 applies."""
+        return self.n_states == self.grid.n_vertices
 
     def coords(self, idx=None) -> np.ndarray:
         """float64[S, N] coordinates of the level's states (``idx``: of those states only)."""
-        pts = self.grid.vertices()[self.region]
-        return pts if idx is None else pts[np.asarray(idx)]
+        return self.states.coords(idx)
 
     def neighbors(self) -> np.ndarray:
-        """int32[S, 2N] transitions: target index, -1 leaves the region, -2 leaves the domain."""
-        return self.grid.neighbors(self.region, self.domain_lower, self.domain_upper)
+        """int32[S, 2N] transitions (Eq. 12): target state, -1 leaves the region, -2 the domain."""
+        return self.states.neighbors()
 
-    def sparse(self) -> SparseLevel:
-        """The region as a `sparse.SparseLevel`: state s is the s-th region vertex (C order)."""
-        return from_mask(self.grid, self.region, self.domain_lower, self.domain_upper)
+    def snap(self, points) -> np.ndarray:
+        """int64[K]: the state at the frame's lattice point nearest each point (the point
+        clipped to the frame's box first), -1 where that lattice point is not a state."""
+        pts = np.asarray(points, dtype=np.float64)
+        return self.states.lookup(self.grid.multi_index(self.grid.index(pts, snap="nearest")))
+
+    def nearest(self, points) -> np.ndarray:
+        """int64[K]: the state nearest each point (Euclidean in the frame's lattice units).
+
+        The snapped lattice point when it is a state; otherwise a search over the states,
+        `NEAREST_CHUNK` distance entries at a time (ties: the lowest state index).
+        """
+        pts = np.asarray(points, dtype=np.float64)
+        idx = self.snap(pts)
+        miss = np.flatnonzero(idx < 0)
+        if miss.size:
+            cand_u = self.states.keys.astype(np.float64)
+            miss_u = self.grid.lattice_coords(pts[miss])
+            step = max(1, NEAREST_CHUNK // self.n_states)
+            for s in range(0, len(miss), step):
+                d2 = ((miss_u[s:s + step, None, :] - cand_u[None, :, :]) ** 2).sum(-1)
+                idx[miss[s:s + step]] = np.argmin(d2, axis=1)
+        return idx
+
+    def covers(self, points) -> np.ndarray:
+        """bool[K]: the point lies in the frame's box and its nearest lattice point is a state."""
+        pts = np.asarray(points, dtype=np.float64)
+        inside = self.grid.contains(pts)
+        return inside & (self.snap(pts) >= 0)
 
 
-def _evaluate_cl(cl_fn: Callable, grid: GridLevel, where: np.ndarray | None) -> np.ndarray:
-    """c_l at the vertices picked by ``where`` (None: all), NaN elsewhere; float64[S], checked."""
-    where = np.ones(grid.n_vertices, dtype=bool) if where is None else where
-    pts = grid.vertices()[where]
+def _evaluate_cl(cl_fn: Callable, states: SparseLevel) -> np.ndarray:
+    """c_l at the level's states only (never at a vertex that does not exist), float64[S]."""
+    pts = states.coords()
     try:
         vals = np.asarray(cl_fn(pts), dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -225,12 +276,10 @@ def _evaluate_cl(cl_fn: Callable, grid: GridLevel, where: np.ndarray | None) -> 
     if not np.all(np.isfinite(vals)):
         bad = pts[~np.isfinite(vals)][0]
         raise ConfigError(f"cl_fn={cl_fn!r} returned a non-finite c_l at {tuple(bad.tolist())}")
-    cl = np.full(grid.n_vertices, np.nan)
-    cl[where] = vals
-    return cl
+    return vals
 
 
-def _empty_band_error(j: int, grid: GridLevel, cl, goal: float, band: float,
+def _empty_band_error(j: int, states: SparseLevel, cl, goal: float, band: float,
                       setting: str) -> ConfigError:
     """The error of a level whose goal band holds no vertex: the nearest c_l, and where."""
     dist = np.abs(cl - goal)
@@ -238,7 +287,7 @@ def _empty_band_error(j: int, grid: GridLevel, cl, goal: float, band: float,
     return ConfigError(
         f"level j={j}: the goal band |c_l - {goal!r}| <= {band:.6g} ({setting}) holds no "
         f"vertex of the region; nearest c_l found is {cl[k]:.6g} (off by {dist[k]:.3g}) at "
-        f"{tuple(np.round(grid.coords(k), 12).tolist())}; widen the band or refine h1"
+        f"{tuple(np.round(states.coords(k), 12).tolist())}; widen the band or refine h1"
     )
 
 
@@ -254,7 +303,6 @@ def build_hierarchy(
     *,
     delta1: float = 0.05,
     rule: str = "box",
-    cl_scope: str = "box",
     check_size: Callable[[LevelSize], None] | None = None,
     cost: Callable[[np.ndarray], np.ndarray] | None = None,
     cap: int | None = None,
@@ -274,9 +322,6 @@ def build_hierarchy(
       cl_fn: ``cl_fn(points: float64[K, N]) -> float64[K]`` from the caller (the panel table).
       delta1: first band of the default band schedule.
       rule: region rule, ``"box"`` or ``"band"`` (see :func:`refine`).
-      cl_scope: where cl_fn is evaluated: ``"box"`` (default) every vertex of each level's grid,
-        so ``Level.cl`` is finite everywhere (``env.make_tables`` requires that); ``"region"``
-        only the region vertices, NaN elsewhere (fewer panel solves for the band rule in N-D).
       check_size: called with each level's `LevelSize` before its c_l table exists: level j's
         exact count, then level j+1's bound over level j's box, before level j's c_l is
         computed; it raises to stop the build (the experiment's size limits).
@@ -292,8 +337,6 @@ def build_hierarchy(
     schedule = make_schedule(h1, g_f, M, bands=bands, delta1=delta1)
     if rule not in RULES:
         raise ConfigError(f"rule={rule!r} must be one of {RULES}")
-    if cl_scope not in CL_SCOPES:
-        raise ConfigError(f"cl_scope={cl_scope!r} must be one of {CL_SCOPES}")
     if isinstance(goal, bool) or not isinstance(goal, numbers.Real) or not math.isfinite(goal):
         raise ConfigError(f"goal={goal!r} must be a finite number")
     if not callable(cl_fn):
@@ -304,42 +347,47 @@ def build_hierarchy(
         check_cap(cap, float_tuple("h", schedule.spacings[j - 1], grid.ndim),
                   float_tuple("h", schedule.spacings[j], grid.ndim))
     dlo, dhi = grid.lower, grid.upper
-    region = np.ones(grid.n_vertices, dtype=bool)
+    states = from_mask(grid)  # level 1: the whole domain
     levels: list[Level] = []
     for j in range(1, M + 1):
         if check_size is not None:
-            _check_sizes(check_size, j, M, grid, region, schedule, cap)
-        cl = _evaluate_cl(cl_fn, grid, region if cl_scope == "region" else None)
+            _check_sizes(check_size, j, M, states, schedule, cap)
+        cl = _evaluate_cl(cl_fn, states)  # only where states exist
         if j == 1:
-            lo, hi = float(np.nanmin(cl)), float(np.nanmax(cl))
+            lo, hi = float(np.min(cl)), float(np.max(cl))
             if not lo <= goal <= hi:
                 raise ConfigError(
                     f"goal={goal!r} is outside the c_l range [{lo:.6g}, {hi:.6g}] found on the "
                     f"level-1 vertices of the domain [{dlo}, {dhi}]"
                 )
         band = schedule.bands[j - 1]
-        pg = pseudo_goals(cl, goal, band, region)
+        pg = pseudo_goals(cl, goal, band)
         if not pg.any():
             setting = f"bands[{j - 1}]={band!r}" if bands is not None else (
                 f"delta1={delta1!r} (delta^{j}={band:.6g})")
-            raise _empty_band_error(j, grid, cl, goal, band, setting)
+            raise _empty_band_error(j, states, cl, goal, band, setting)
         goals = pg  # with a cap, level j's goals are the pseudo-goals leading into level j+1
-        if j < M and cap is not None:
-            area = choose_area(grid, pg, schedule.spacings[j], cost=cost, cap=cap, rule=rule,
-                               domain_lower=dlo, domain_upper=dhi)
-            goals, refinement = area.in_patch, area.refinement
-        elif j < M:
-            refinement = refine(grid, pg, schedule.spacings[j], rule=rule, domain_lower=dlo,
-                                domain_upper=dhi)
-        levels.append(Level(j, grid, region, cl, float(goal), band, goals, dlo, dhi))
         if j < M:
-            grid, region = refinement
+            keys = states.keys[pg]  # the pseudo-goals' lattice multi-indices on level j's frame
+            if cap is not None:
+                area = choose_area(states.frame, keys, schedule.spacings[j], cost=cost, cap=cap,
+                                   rule=rule, domain_lower=dlo, domain_upper=dhi)
+                goals = np.zeros_like(pg)
+                goals[np.flatnonzero(pg)] = area.in_patch
+                next_states = area.states
+            else:
+                next_states = refine_states(states.frame, keys, schedule.spacings[j], rule=rule,
+                                            domain_lower=dlo, domain_upper=dhi)
+        levels.append(Level(j, states, cl, float(goal), band, goals))
+        if j < M:
+            states = next_states
     return levels
 
 
-def _check_sizes(check_size, j: int, M: int, grid: GridLevel, region, schedule, cap) -> None:
+def _check_sizes(check_size, j: int, M: int, states: SparseLevel, schedule, cap) -> None:
     """`build_hierarchy`'s size hook for level j: its exact count, then level j+1's bound."""
-    check_size(LevelSize(j, grid.h, int(region.sum()), True, grid.lower, grid.upper))
+    grid = states.frame
+    check_size(LevelSize(j, grid.h, states.n_states, True, grid.lower, grid.upper))
     if j < M:  # its region needs level j's pseudo-goals: bound it over level j's box
         h_next = float_tuple("h", schedule.spacings[j], grid.ndim)
         bound = states_bound(grid.lower, grid.upper, h_next)
@@ -355,12 +403,12 @@ def level_counts(levels: Sequence[Level]) -> list[StateCounts]:
 
 def hierarchy_counts(levels: Sequence[Level]) -> StateCounts:
     """Distinct states of the whole hierarchy by enumeration (what Eqs. 8-9 count)."""
-    return distinct_counts([lv.grid for lv in levels], [lv.region for lv in levels])
+    return distinct_counts([lv.grid for lv in levels], points=[lv.coords() for lv in levels])
 
 
 def hierarchy_counts_formula(levels: Sequence[Level]) -> StateCounts:
     """The paper's Eqs. 8-9 on the level boxes (box rule with integer 1/g_f; see grid module)."""
-    if not all(lv.region.all() for lv in levels):
+    if not all(lv.is_box for lv in levels):
         raise ConfigError(
             "Eq. 8 does not apply to masked regions (rule='band'); use hierarchy_counts"
         )

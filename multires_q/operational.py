@@ -47,10 +47,10 @@ class FlightTables(NamedTuple):
     lower: jax.Array  # float64[M, N] box lower corner of each level
     spacing: jax.Array  # float64[M, N]
     steps: jax.Array  # int32[M, N] spacings per axis (vertices - 1)
-    strides: jax.Array  # int32[M, N] C-order flat-index strides
-    coords: jax.Array  # float64[M, S_max, N] vertex coordinates (padding: 0)
-    region: jax.Array  # bool[M, S_max]
-    cl: jax.Array  # float64[M, S_max] panel c_l at every box vertex (padding: 0)
+    strides: jax.Array  # int64[M, N] C-order flat-index strides of each level's lattice frame
+    codes: jax.Array  # int64[M, S_max] each state's frame flat index, increasing (padding: max)
+    coords: jax.Array  # float64[M, S_max, N] state coordinates (padding: 0)
+    cl: jax.Array  # float64[M, S_max] panel c_l at every state (padding: 0)
 
 
 class FlightConfig(NamedTuple):
@@ -112,25 +112,39 @@ def flight_tables(levels, maps: LevelMaps) -> FlightTables:
         lower=jnp.asarray([lv.grid.lower for lv in levels], jnp.float64),
         spacing=jnp.asarray([lv.grid.h for lv in levels], jnp.float64),
         steps=jnp.asarray([lv.grid.steps for lv in levels], jnp.int32),
-        strides=jnp.asarray(np.stack(strides), jnp.int32),
-        coords=jnp.asarray(np.stack([pad(lv.grid.vertices()) for lv in levels]), jnp.float64),
-        region=jnp.asarray(np.stack([pad(lv.region, False) for lv in levels])),
-        cl=jnp.asarray(np.stack([pad(np.nan_to_num(lv.cl)) for lv in levels]), jnp.float64),
+        strides=jnp.asarray(np.stack(strides), jnp.int64),
+        codes=jnp.asarray(np.stack([pad(lv.states.codes, np.iinfo(np.int64).max)
+                                    for lv in levels]), jnp.int64),
+        coords=jnp.asarray(np.stack([pad(lv.coords()) for lv in levels]), jnp.float64),
+        cl=jnp.asarray(np.stack([pad(lv.cl) for lv in levels]), jnp.float64),
     )
 
 
-def nearest_vertex(ft: FlightTables, level, x) -> jax.Array:
-    """Flat index of the vertex of `level`'s grid nearest x (the rule of `GridLevel.index`)."""
+def state_at(ft: FlightTables, level, multi) -> tuple[jax.Array, jax.Array]:
+    """The state of `level` at lattice multi-index `multi` int[N]: (index int32, exists bool).
+
+    One `searchsorted` on the level's sorted frame codes (`sparse.SparseLevel.lookup`).
+    """
+    code = jnp.sum(multi.astype(jnp.int64) * ft.strides[level])
+    codes = ft.codes[level]
+    pos = jnp.minimum(jnp.searchsorted(codes, code), codes.shape[0] - 1)
+    return pos.astype(jnp.int32), codes[pos] == code
+
+
+def nearest_vertex(ft: FlightTables, level, x) -> tuple[jax.Array, jax.Array]:
+    """The state at `level`'s lattice point nearest x (the rule of `GridLevel.index`), and
+    whether that lattice point is a state: (index int32, exists bool)."""
     u = (x - ft.lower[level]) / ft.spacing[level]
     k = jnp.clip(jnp.floor(u + 0.5), 0, ft.steps[level]).astype(jnp.int32)
-    return jnp.sum(k * ft.strides[level]).astype(jnp.int32)
+    return state_at(ft, level, k)
 
 
 def interpolate_cl(ft: FlightTables, x) -> jax.Array:
-    """c_l at one shape x float[N]: multilinear in the finest level whose box contains x."""
+    """c_l at one shape x float[N]: multilinear in the finest level whose box contains x and
+    whose cell around x has all 2^N corners among its states (level 1 is a whole box)."""
     num_levels, n = ft.lower.shape
     value = jnp.asarray(0.0, jnp.float64)
-    for j in range(num_levels):  # finer levels overwrite: the finest containing box wins
+    for j in range(num_levels):  # finer levels overwrite: the finest covering cell wins
         u = (x - ft.lower[j]) / ft.spacing[j]
         inside = jnp.all((u >= -1e-9) & (u <= ft.steps[j] + 1e-9))
         u = jnp.clip(u, 0.0, ft.steps[j])
@@ -140,7 +154,9 @@ def interpolate_cl(ft: FlightTables, x) -> jax.Array:
         for corner in itertools.product((0, 1), repeat=n):
             c = jnp.asarray(corner, jnp.int32)
             weight = jnp.prod(jnp.where(c == 1, w, 1.0 - w))
-            v = v + weight * ft.cl[j, jnp.sum((i0 + c) * ft.strides[j])]
+            idx, exists = state_at(ft, j, i0 + c)
+            inside = inside & exists
+            v = v + weight * ft.cl[j, idx]
         value = jnp.where(inside | (j == 0), v, value)
     return value
 
@@ -173,8 +189,8 @@ def fly(ft: FlightTables, q, key, state: FlightState, p: FlightParams, config: F
             here = s.vertex
         else:
             due = s.since >= p.decision_interval - 1e-9 * p.dt
-            near = nearest_vertex(ft, s.level, s.act.x)
-            here = jnp.where(ft.region[s.level, near], near, s.vertex)
+            near, exists = nearest_vertex(ft, s.level, s.act.x)
+            here = jnp.where(exists, near, s.vertex)
         decide = due & ~s.done
         level, vertex, t, done, success = _decide(ft, q, key, p, s._replace(vertex=here))
         level = jnp.where(decide, level, s.level)

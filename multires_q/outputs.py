@@ -80,7 +80,7 @@ def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results,
     `q_initial[j]` is level j's initial table, [S_j, A] or [seeds, S_j, A] (None: zeros).
     """
     lv1 = levels[0]
-    pts = lv1.grid.vertices()
+    pts = lv1.coords()
     header = ",".join(cfg.airfoil.axes) + ",cl"
     rows = [",".join(f"{v:.6g}" for v in p) + f",{c:.8f}" for p, c in zip(pts, lv1.cl, strict=True)]
     write_text(run_dir / "cl_level1.csv", header + "\n" + "\n".join(rows) + "\n")
@@ -100,7 +100,10 @@ def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results,
 
 
 def q_table_arrays(levels, results, base, level_maps) -> dict:
-    """Final Q, snapshots, success, regions, pseudo-goals and maps per level; the baseline's."""
+    """Final Q, snapshots, success, state keys, pseudo-goals and maps per level; the baseline's.
+
+    ``level<j>_keys`` int64[S_j, N]: state s sits at lower + keys[s] h of that level's box
+    (summary.json ``levels``), so state s is box vertex s where the level is a whole box."""
     arrays = {}
     for lv, res in zip(levels, results, strict=False):
         arrays[f"level{lv.level}_q"] = res.q_final
@@ -108,7 +111,7 @@ def q_table_arrays(levels, results, base, level_maps) -> dict:
             arrays[f"level{lv.level}_snapshots"] = res.snapshots
         arrays[f"level{lv.level}_episodes"] = res.episodes
         arrays[f"level{lv.level}_success"] = res.success
-        arrays[f"level{lv.level}_region"] = lv.region
+        arrays[f"level{lv.level}_keys"] = lv.states.keys  # lattice multi-index of each state
         arrays[f"level{lv.level}_pseudo_goals"] = lv.pseudo_goals
         arrays[f"level{lv.level}_up"] = level_maps.up[lv.level - 1]
         arrays[f"level{lv.level}_down"] = level_maps.down[lv.level - 1]

@@ -151,7 +151,7 @@ def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[mu
 
     a, d = cfg.airfoil, cfg.discretization
     cl_fn = cl_fn if cl_fn is not None else LiftTable(cfg)
-    extra = dict(cost=area_cost(cfg), cap=d.area_cap, cl_scope="region") if area else {}
+    extra = dict(cost=area_cost(cfg), cap=d.area_cap) if area else {}
     try:
         return multires.build_hierarchy(
             tuple(a.lower), tuple(a.upper), h1, d.g_f, M, cfg.goal.value,

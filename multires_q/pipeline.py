@@ -122,7 +122,7 @@ def train_levels(cfg, run_dir: Path, fingerprint: str, seeds, levels, tables, en
                 tables[j], env_params[j], settings.agent, settings.config,
                 params.eval_settings(cfg), train_keys=train_keys,
                 eval_keys=purpose_keys(seeds, Purpose.EVAL, lv.level), q_init=q_init,
-                keep_snapshots=lv.grid.n_vertices <= cfg.agent.snapshot_max_states,
+                keep_snapshots=lv.n_states <= cfg.agent.snapshot_max_states,
                 progress=training.Progress(f"level {lv.level}/{len(levels)}", cfg.progress))
             training.save_checkpoint(path, res, fingerprint, result_config(cfg), train_keys)
         curve = summary_mod.success_curve(res.episodes, res.success)

@@ -142,8 +142,8 @@ def plot_levels(levels, path, *, labels=("thickness (%)", "camber (%)"), dpi: in
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for lvl in levels:
         colour = _LEVEL_COLOURS[(lvl.level - 1) % len(_LEVEL_COLOURS)]
-        pts = lvl.grid.vertices()[np.asarray(lvl.region)]
-        goal = lvl.grid.vertices()[np.asarray(lvl.pseudo_goals)]
+        pts = lvl.coords()
+        goal = lvl.coords(np.flatnonzero(lvl.pseudo_goals))
         ax.scatter(pts[:, 0], pts[:, 1], s=1.5, color=colour, alpha=0.35, lw=0)
         ax.scatter(goal[:, 0], goal[:, 1], s=4, color=colour, marker="s",
                    label=f"level {lvl.level}: pseudo-goals (±{lvl.goal_band:g})")

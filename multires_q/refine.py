@@ -65,12 +65,12 @@ import numpy as np
 
 from multires_q.errors import ConfigError
 from multires_q.grid import LATTICE_RTOL, SNAP_TOL, GridLevel, float_tuple, states_bound
-from multires_q.sparse import SparseLevel, sparse_level
+from multires_q.sparse import SparseLevel, from_mask, sparse_level
 
 RULES = ("box", "band")
 COSTS = ("constant", "moment", "shape_distance")
-# Candidate fine vertices per chunk of `sparse_band` (int64 [entries, N]: 128 MiB in 4-D).
-BAND_CHUNK_ENTRIES = 1 << 22
+# Candidate fine vertices per chunk of `sparse_band` (int64 codes: 8 MiB, plus their sort).
+BAND_CHUNK_ENTRIES = 1 << 20
 
 
 class Refinement(NamedTuple):
@@ -133,18 +133,40 @@ def _band_mask(coarse: GridLevel, pg: np.ndarray, fine: GridLevel) -> np.ndarray
     return q.reshape(-1)
 
 
-def check_pseudo_goal_mask(grid: GridLevel, pseudo_goal_mask) -> np.ndarray:
-    """`pseudo_goal_mask` as bool[grid.n_vertices] holding at least one pseudo-goal."""
-    pg = np.asarray(pseudo_goal_mask)
-    if pg.shape != (grid.n_vertices,) or pg.dtype != bool:
-        raise ConfigError(
-            f"pseudo_goal_mask must be bool[{grid.n_vertices}], got {pg.dtype}{list(pg.shape)}"
-        )
-    if not pg.any():
+def pseudo_goal_keys(grid: GridLevel, pseudo_goals) -> np.ndarray:
+    """The pseudo-goals as lattice multi-indices int64[K, N] of `grid`, at least one.
+
+    `pseudo_goals` is a bool[grid.n_vertices] mask of a dense level, or the lattice
+    multi-indices int[K, N] of a sparse level's pseudo-goals (nothing is then tabled over
+    the grid's box).
+    """
+    pg = np.asarray(pseudo_goals)
+    if pg.dtype == bool:
+        if pg.shape != (grid.n_vertices,):
+            raise ConfigError(
+                f"pseudo_goal_mask must be bool[{grid.n_vertices}], got {pg.dtype}{list(pg.shape)}"
+            )
+        keys = grid.multi_index(np.flatnonzero(pg))
+    else:
+        if pg.ndim != 2 or pg.shape[1] != grid.ndim or not np.issubdtype(pg.dtype, np.integer):
+            raise ConfigError(
+                f"pseudo-goals must be bool[{grid.n_vertices}] or int[K, {grid.ndim}] lattice "
+                f"multi-indices, got {pg.dtype}{list(pg.shape)}"
+            )
+        keys = pg.astype(np.int64)
+        if keys.size and np.any((keys < 0) | (keys > np.array(grid.steps))):
+            raise ConfigError(f"pseudo-goal keys must lie in 0..{grid.steps} on every axis")
+    if len(keys) == 0:
         raise ConfigError(
             "pseudo_goal_mask holds no pseudo-goal; there is nothing to refine around"
         )
-    return pg
+    return keys
+
+
+def _flat(grid: GridLevel, keys: np.ndarray) -> np.ndarray:
+    """C-order flat indices int64[K] of lattice multi-indices (no enumeration of the box)."""
+    strides = np.array([math.prod(grid.shape[i + 1:]) for i in range(grid.ndim)], np.int64)
+    return keys @ strides
 
 
 def next_grid(grid: GridLevel, pseudo_goal_mask, h_fine, *, domain_lower=None,
@@ -154,7 +176,7 @@ def next_grid(grid: GridLevel, pseudo_goal_mask, h_fine, *, domain_lower=None,
     Both region rules use this grid; it is only tuples (nothing is enumerated). Arguments as
     in `refine`.
     """
-    pg = check_pseudo_goal_mask(grid, pseudo_goal_mask)
+    multi = pseudo_goal_keys(grid, pseudo_goal_mask)
     h_f = float_tuple("h_fine", h_fine, grid.ndim)
     for i, (hc, hf) in enumerate(zip(grid.h, h_f, strict=True)):
         if not 0 < hf < hc:
@@ -170,7 +192,6 @@ def next_grid(grid: GridLevel, pseudo_goal_mask, h_fine, *, domain_lower=None,
         else float_tuple("domain_upper", domain_upper, grid.ndim)
     )
 
-    multi = grid.multi_index(np.flatnonzero(pg))
     a = np.maximum(multi.min(axis=0) - 1, 0)  # one current-level step outward, clipped to the box
     b = np.minimum(multi.max(axis=0) + 1, np.array(grid.steps))
     corner_lo = grid.coords_from_multi(a)
@@ -225,14 +246,22 @@ def sparse_band(
     pseudo-goal contributes the product of its per-axis fine ranges (at most
     ceil(2 / g_f) + 1 per axis), and the union is taken `chunk` pseudo-goals at a time
     (None: as many as keep a chunk's candidates under `BAND_CHUNK_ENTRIES`), so memory
-    scales with the band's states, not with the box.
+    scales with the band's states, not with the box. `pseudo_goal_mask` as in
+    `pseudo_goal_keys`.
     """
     fine = next_grid(grid, pseudo_goal_mask, h_fine, domain_lower=domain_lower,
                      domain_upper=domain_upper)
     if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, numbers.Integral)
                               or chunk < 1):
         raise ConfigError(f"chunk={chunk!r} must be None or an integer >= 1")
-    seeds = grid.multi_index(np.flatnonzero(np.asarray(pseudo_goal_mask)))
+    codes = _band_codes(grid, pseudo_goal_keys(grid, pseudo_goal_mask), fine, chunk)
+    keys = np.stack(np.unravel_index(codes, fine.shape), -1).astype(np.int64)
+    return sparse_level(fine, keys, domain_lower if domain_lower is not None else grid.lower,
+                        domain_upper if domain_upper is not None else grid.upper)
+
+
+def _band_codes(grid: GridLevel, seeds: np.ndarray, fine: GridLevel, chunk: int | None):
+    """Sorted distinct flat codes on `fine` of the band around `seeds` (keys on `grid`)."""
     ranges = [_axis_ranges(grid, fine, i) for i in range(grid.ndim)]
     width = [int(np.max(last - first + 1)) for first, last in ranges]
     offsets = np.stack(np.meshgrid(*[np.arange(w) for w in width], indexing="ij"), -1)
@@ -249,10 +278,7 @@ def sparse_band(
         for i in range(grid.ndim):
             ok &= offsets[None, :, i] <= span[:, i:i + 1]
         parts.append(_sorted_unique(((first @ strides)[:, None] + offset_codes[None, :])[ok]))
-    codes = _sorted_unique(np.concatenate(parts))
-    keys = np.stack(np.unravel_index(codes, fine.shape), -1).astype(np.int64)
-    return sparse_level(fine, keys, domain_lower if domain_lower is not None else grid.lower,
-                        domain_upper if domain_upper is not None else grid.upper)
+    return _sorted_unique(np.concatenate(parts))
 
 
 def refine(
@@ -283,29 +309,60 @@ def refine(
         raise ConfigError(f"rule={rule!r} must be one of {RULES}")
     fine = next_grid(grid, pseudo_goal_mask, h_fine, domain_lower=domain_lower,
                      domain_upper=domain_upper)
-    pg = np.asarray(pseudo_goal_mask)
     if rule == "box":
         region = np.ones(fine.n_vertices, dtype=bool)
     else:
+        pg = np.zeros(grid.n_vertices, dtype=bool)
+        pg[_flat(grid, pseudo_goal_keys(grid, pseudo_goal_mask))] = True
         region = _band_mask(grid, pg, fine)
     return Refinement(fine, region)
+
+
+def refine_states(
+    grid: GridLevel,
+    pseudo_goals,
+    h_fine,
+    *,
+    rule: str = "box",
+    domain_lower=None,
+    domain_upper=None,
+) -> SparseLevel:
+    """`refine`'s next level as the set of vertices that exist (`sparse.SparseLevel`).
+
+    The same vertices in the same order as ``refine(...)``'s region: the box rule's whole box
+    (state s = box vertex s), the band rule's band by `sparse_band` (never tabling the box).
+    `pseudo_goals` as in `pseudo_goal_keys`; other arguments as in `refine`.
+    """
+    if rule not in RULES:
+        raise ConfigError(f"rule={rule!r} must be one of {RULES}")
+    dlo = domain_lower if domain_lower is not None else grid.lower
+    dhi = domain_upper if domain_upper is not None else grid.upper
+    if rule == "band":
+        return sparse_band(grid, pseudo_goals, h_fine, domain_lower=dlo, domain_upper=dhi)
+    fine = next_grid(grid, pseudo_goals, h_fine, domain_lower=domain_lower,
+                     domain_upper=domain_upper)
+    return from_mask(fine, None, dlo, dhi)
 
 
 # ---- cost-chosen area of interest (issue 11) ----------------------------------------------------
 class AreaOfInterest(NamedTuple):
     """The chosen patch: the next level, and which pseudo-goals of this level it serves.
 
+    `seeds` and `in_patch` take the form the pseudo-goals were given in: a bool mask over the
+    grid's vertices, or bool[K] over the given multi-indices.
+
     Attributes:
-      refinement: the next level's grid and region (`refine` of the seeds).
-      seeds: bool[S] the pseudo-goals that seeded the patch (a prefix of `order`).
-      in_patch: bool[S] the seeds and the pseudo-goals in the next level's box whose nearest
-        fine vertex is in its region (`maps.covers`' test): the goals that lead into the next
-        level.
-      order: int64[K] the pseudo-goals' flat indices, best (lowest cost) first.
+      states: the next level's vertices (`refine_states` of the seeds).
+      seeds: the pseudo-goals that seeded the patch (a prefix of `order`).
+      in_patch: the seeds and the pseudo-goals in the next level's box whose nearest fine
+        vertex is one of its states (`multires.Level.covers`' test): the goals that lead into
+        the next level.
+      order: int64[K] the pseudo-goals' flat C-order indices on the grid, best (lowest cost)
+        first.
       cost: float64[K] their costs, in `order`.
     """
 
-    refinement: Refinement
+    states: SparseLevel
     seeds: np.ndarray
     in_patch: np.ndarray
     order: np.ndarray
@@ -430,11 +487,13 @@ def choose_area(
     """The next level around the best-ranked pseudo-goals, at most `cap` states (issue 11).
 
     The ranking, seeding, cap and tie rules are in the module docstring. With ``cap=None``
-    the refinement is exactly ``refine(grid, pseudo_goal_mask, h_fine, rule=rule, ...)``.
+    the next level is exactly `refine_states` (``refine``'s region) of every pseudo-goal. Patch
+    sizes are counted (box: Eqs. 2-6 on the next box; band: `sparse_band`), never tabled.
 
     Args:
       grid: the current level's grid.
-      pseudo_goal_mask: bool[S] its pseudo-goals (at least one).
+      pseudo_goal_mask: its pseudo-goals (at least one), as in `pseudo_goal_keys`: a bool
+        mask over the grid's vertices or int[K, N] lattice multi-indices.
       h_fine: the next level's spacing (scalar or per axis).
       cost: ``cost(points[K, N]) -> float[K]``, lower is better (`make_cost`); None: constant.
         It is called once, on the pseudo-goals' coordinates only.
@@ -442,42 +501,49 @@ def choose_area(
       rule: ``"box"`` or ``"band"`` (the patch's shape, as in `refine`).
       domain_lower, domain_upper: the initial domain (as in `refine`).
     Returns:
-      AreaOfInterest(refinement, seeds, in_patch, order, cost).
+      AreaOfInterest(states, seeds, in_patch, order, cost).
     """
     if rule not in RULES:
         raise ConfigError(f"rule={rule!r} must be one of {RULES}")
-    pg = check_pseudo_goal_mask(grid, pseudo_goal_mask)
+    as_mask = np.asarray(pseudo_goal_mask).dtype == bool
+    keys = pseudo_goal_keys(grid, pseudo_goal_mask)
     h_f = float_tuple("h_fine", h_fine, grid.ndim)
     cap = check_cap(cap, grid.h, h_f)
-    flat = np.flatnonzero(pg)
-    vals = _costs(cost, grid.coords(flat))
+    flat = _flat(grid, keys)
+    vals = _costs(cost, grid.coords_from_multi(keys))
     rank = np.lexsort((flat, vals))  # cost first, then the lattice index: deterministic ties
     order, ranked = flat[rank], vals[rank]
+    where = dict(domain_lower=domain_lower, domain_upper=domain_upper)
 
-    def patch(k: int) -> Refinement:
-        seeds = np.zeros(grid.n_vertices, dtype=bool)
-        seeds[order[:k]] = True
-        return refine(grid, seeds, h_f, rule=rule, domain_lower=domain_lower,
-                      domain_upper=domain_upper)
+    def size(k: int) -> int:  # the patch of the k best seeds, counted without tabling a box
+        if rule == "box":
+            return next_grid(grid, keys[rank[:k]], h_f, **where).n_vertices
+        seeds = keys[rank[:k]]
+        return len(_band_codes(grid, seeds, next_grid(grid, seeds, h_f, **where), None))
 
     k = len(order)
-    best = patch(k)
-    if cap is not None and int(best.region.sum()) > cap:
+    if cap is not None and size(k) > cap:
         lo, hi = 1, k - 1  # one seed always fits (check_cap): bisect for the longest prefix
         while lo < hi:
             mid = (lo + hi + 1) // 2
-            if int(patch(mid).region.sum()) <= cap:
+            if size(mid) <= cap:
                 lo = mid
             else:
                 hi = mid - 1
-        k, best = lo, patch(lo)
-    seeds = np.zeros(grid.n_vertices, dtype=bool)
-    seeds[order[:k]] = True
-    # Pseudo-goals in the next box whose nearest fine vertex is in its region (maps.covers).
-    x = grid.coords(flat)
-    inside = best.grid.contains(x)
-    inside[inside] = best.region[best.grid.index(x[inside], snap="nearest")]
-    in_patch = np.zeros(grid.n_vertices, dtype=bool)
-    in_patch[flat] = inside
-    in_patch |= seeds
-    return AreaOfInterest(best, seeds, in_patch, order, ranked)
+        k = lo
+    best = refine_states(grid, keys[rank[:k]], h_f, rule=rule, **where)
+    seeded = np.zeros(len(keys), dtype=bool)
+    seeded[rank[:k]] = True
+    # Pseudo-goals in the next box whose nearest fine vertex is a state there (Level.covers).
+    x = grid.coords_from_multi(keys)
+    inside = best.frame.contains(x)
+    near = best.frame.multi_index(best.frame.index(x[inside], snap="nearest"))
+    inside[inside] = best.lookup(near) >= 0
+    inside |= seeded
+    if as_mask:
+        seeds = np.zeros(grid.n_vertices, dtype=bool)
+        seeds[flat[seeded]] = True
+        in_patch = np.zeros(grid.n_vertices, dtype=bool)
+        in_patch[flat[inside]] = True
+        return AreaOfInterest(best, seeds, in_patch, order, ranked)
+    return AreaOfInterest(best, seeded, inside, order, ranked)

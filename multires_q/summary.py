@@ -102,7 +102,7 @@ def resolution_fields(levels, base: LevelResult | None, base_learner,
     single_counts = single_resolution_counts(levels[0].domain_lower, levels[0].domain_upper,
                                              levels[-1].grid.h)
     multi = counts_fields(counts)
-    if all(lv.region.all() for lv in levels):
+    if all(lv.is_box for lv in levels):
         multi["states_eq8"] = int(multires.hierarchy_counts_formula(levels).states)
     multi["paper"] = PAPER_TABLE_IV["multiresolution"]
     multi["fraction_of_single"] = counts.states / single_counts.states

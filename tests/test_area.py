@@ -11,6 +11,14 @@ from multires_q.multires import build_hierarchy
 from multires_q.refine import choose_area, make_cost, patch_states, refine
 
 FAST = settings(max_examples=40, deadline=None)
+
+
+def region(level) -> np.ndarray:
+    """A level's (or a sparse set's) states as a dense mask over its frame (small tests only)."""
+    states = getattr(level, "states", level)
+    mask = np.zeros(states.frame.n_vertices, dtype=bool)
+    mask[states.codes] = True
+    return mask
 LOWER, UPPER = (10.0, 0.0), (18.0, 5.0)  # Table III
 
 
@@ -35,10 +43,10 @@ def test_without_a_cap_every_cost_gives_todays_regions_on_the_paper_hierarchy(ru
                            domain_lower=LOWER, domain_upper=UPPER)
         today = refine(lv.grid, lv.pseudo_goals, nxt.grid.h, rule=rule,
                        domain_lower=LOWER, domain_upper=UPPER)
-        assert area.refinement.grid == today.grid == nxt.grid
-        assert np.array_equal(area.refinement.region, today.region)
-        assert np.array_equal(area.refinement.region, nxt.region)
-        assert int(area.refinement.region.sum()) == nxt.n_states
+        assert area.states.frame == today.grid == nxt.grid
+        assert np.array_equal(region(area.states), today.region)
+        assert np.array_equal(region(area.states), region(nxt))
+        assert area.states.n_states == nxt.n_states
         assert np.array_equal(area.seeds, lv.pseudo_goals)
         assert np.array_equal(area.in_patch, lv.pseudo_goals)
 
@@ -48,9 +56,9 @@ def test_a_cap_that_holds_the_whole_region_changes_nothing():
     lv, nxt = levels
     area = choose_area(lv.grid, lv.pseudo_goals, nxt.grid.h, cost=make_cost("constant"),
                        cap=nxt.n_states)
-    assert area.refinement.grid == nxt.grid and area.seeds.sum() == lv.pseudo_goals.sum()
+    assert area.states.frame == nxt.grid and area.seeds.sum() == lv.pseudo_goals.sum()
     smaller = choose_area(lv.grid, lv.pseudo_goals, nxt.grid.h, cap=nxt.n_states - 1)
-    assert smaller.refinement.region.sum() <= nxt.n_states - 1 < nxt.n_states
+    assert smaller.states.n_states <= nxt.n_states - 1 < nxt.n_states
 
 
 # ---- ranking with a known best patch -------------------------------------------------------------
@@ -76,12 +84,12 @@ def line_level():
 def test_the_cheapest_pseudo_goals_seed_a_patch_that_fits_the_cap(cap, seeds_t, box):
     g, pg = line_level()
     area = choose_area(g, pg, 0.5, cost=lambda p: np.abs(p[:, 0] - 5.0), cap=cap)
-    fine = area.refinement.grid
+    fine = area.states.frame
     assert (fine.lower, fine.upper) == box
     assert sorted(g.coords(np.flatnonzero(area.seeds))[:, 0].tolist()) == seeds_t
     assert g.coords(area.order)[:, 0].tolist() == [5, 4, 6, 3, 7, 2, 8, 1, 0]
     assert area.cost.tolist() == [0, 1, 1, 2, 2, 3, 3, 4, 5]
-    assert cap is None or area.refinement.region.sum() <= cap
+    assert cap is None or area.states.n_states <= cap
     # The patch's box holds exactly the pseudo-goals inside it: those lead into the next level.
     inside_t = g.coords(np.flatnonzero(area.in_patch))[:, 0]
     assert inside_t.tolist() == [t for t in range(9) if box[0][0] <= t <= box[1][0]]
@@ -98,9 +106,9 @@ def test_a_moment_cost_picks_the_pseudo_goals_of_least_moment_in_three_dimension
     for rule in ("box", "band"):
         area = choose_area(g, pg, 0.5, cost=cost, cap=125, rule=rule)
         assert g.coords(np.flatnonzero(area.seeds)).tolist() == [[3.0, 2.0, 1.0]]
-        assert area.refinement.grid.lower == (2.0, 1.0, 0.0)
-        assert area.refinement.grid.upper == (4.0, 3.0, 2.0)
-        assert area.refinement.region.sum() == 125
+        assert area.states.frame.lower == (2.0, 1.0, 0.0)
+        assert area.states.frame.upper == (4.0, 3.0, 2.0)
+        assert area.states.n_states == 125
 
 
 def test_shape_distance_prefers_the_thinnest_least_cambered_goal():
@@ -115,8 +123,8 @@ def test_shape_distance_prefers_the_thinnest_least_cambered_goal():
     # with (10.5, 1.5) t [10, 11]: 11 x 11 = 121 fits; (11, 1.5) next would need 16 x 11.
     assert lv.grid.coords(area.order[:3]).tolist() == [[10.0, 1.5], [10.5, 1.5], [11.0, 1.5]]
     assert lv.grid.coords(np.flatnonzero(area.seeds)).tolist() == [[10.0, 1.5], [10.5, 1.5]]
-    assert area.refinement.grid.lower == (10.0, 1.0) and area.refinement.grid.upper == (11.0, 2.0)
-    assert area.refinement.region.sum() == 121
+    assert area.states.frame.lower == (10.0, 1.0) and area.states.frame.upper == (11.0, 2.0)
+    assert area.states.n_states == 121
 
 
 # ---- the cap is respected ------------------------------------------------------------------------
@@ -131,7 +139,7 @@ def test_the_cap_is_respected_and_the_seeds_are_the_longest_prefix_that_fits(ext
     cost = lambda p: costs[g.index(p)]  # noqa: E731
     cap = patch_states((0.5,) * 3, (0.25,) * 3) + extra
     area = choose_area(g, pg, 0.25, cost=cost, cap=cap, rule=rule)
-    count = int(area.refinement.region.sum())
+    count = area.states.n_states
     assert count <= cap
     k = int(area.seeds.sum())
     assert np.array_equal(np.flatnonzero(area.seeds), np.sort(area.order[:k]))
@@ -192,7 +200,8 @@ def test_a_cost_without_a_cap_builds_todays_hierarchy(rule):
                              cost=make_cost("moment", moment_fn=cm_2d))
     for a, b in zip(today, costed, strict=True):
         assert a.grid == b.grid
-        for name in ("region", "cl", "pseudo_goals"):
+        assert np.array_equal(a.states.keys, b.states.keys)
+        for name in ("cl", "pseudo_goals"):
             assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True)
 
 
@@ -206,8 +215,7 @@ def test_a_capped_hierarchy_respects_the_cap_and_solves_c_l_only_where_states_ex
 
     cap = 2000
     cost = make_cost("shape_distance", reference=(10, 0, 0.2), scale=(8, 5, 0.4))
-    levels = build_hierarchy(*ARGS_3D, cl_fn=counting_cl, rule=rule, cl_scope="region",
-                             cost=cost, cap=cap)
+    levels = build_hierarchy(*ARGS_3D, cl_fn=counting_cl, rule=rule, cost=cost, cap=cap)
     uncapped = build_hierarchy(*ARGS_3D, cl_fn=cl_3d, rule=rule)
     states = [lv.n_states for lv in levels]
     assert all(s <= cap for s in states[1:])
@@ -217,24 +225,25 @@ def test_a_capped_hierarchy_respects_the_cap_and_solves_c_l_only_where_states_ex
         # A level's goals are the band's vertices that lead into the next level's region.
         band = np.abs(lv.cl - 0.2) <= lv.goal_band + 1e-12
         assert lv.pseudo_goals.any() and not np.any(lv.pseudo_goals & ~band)
-        x = lv.grid.coords(np.flatnonzero(lv.pseudo_goals))
+        x = lv.coords(np.flatnonzero(lv.pseudo_goals))
         assert np.all(nxt.grid.contains(x))
-        assert np.all(nxt.region[nxt.grid.index(x)])
+        assert np.all(nxt.snap(x) >= 0)
 
 
-def test_a_level_as_a_sparse_set_has_the_dense_levels_tables_renumbered():
-    levels = build_hierarchy(*ARGS_3D, cl_fn=cl_3d, rule="band", cl_scope="region",
-                             cost=make_cost("constant"), cap=2000)
+@pytest.mark.parametrize("rule", ["box", "band"])
+def test_a_sparse_levels_tables_are_the_dense_box_tables_renumbered(rule):
+    levels = build_hierarchy(*ARGS_3D, cl_fn=cl_3d, rule=rule, cost=make_cost("constant"),
+                             cap=2000)
+    assert rule == "box" or not levels[2].is_box  # the band rule's last level is a real subset
     for lv in levels:
-        s = lv.sparse()
-        members = np.flatnonzero(lv.region)
-        assert s.n_states == lv.n_states and np.array_equal(s.coords(), lv.grid.coords(members))
+        members = lv.states.codes  # state s is box vertex members[s]
+        assert np.array_equal(lv.coords(), lv.grid.coords(members))
         compact = np.full(lv.grid.n_vertices, -99, np.int64)
         compact[members] = np.arange(len(members))
-        dense = lv.neighbors()[members]
-        assert np.array_equal(s.neighbors(), np.where(dense >= 0, compact[np.maximum(dense, 0)],
-                                                      dense))
-        assert np.all(np.isfinite(lv.cl[members]))
+        dense = lv.grid.neighbors(region(lv), lv.domain_lower, lv.domain_upper)[members]
+        assert np.array_equal(lv.neighbors(), np.where(dense >= 0, compact[np.maximum(dense, 0)],
+                                                       dense))
+        assert np.all(np.isfinite(lv.cl)) and lv.cl.shape == (lv.n_states,)
 
 
 def test_a_cap_below_one_patch_fails_before_any_c_l():
@@ -316,8 +325,8 @@ def test_a_capped_four_dimensional_hierarchy_stays_small_and_its_size_bound_is_t
     seen = []
     args = ((10, 0, 0.2, -2), (18, 5, 0.6, 2), (2.0, 0.5, 0.2, 1.0), 0.5, 3, 0.2)
     cost = make_cost("shape_distance", reference=(10, 0, 0.2, -2), scale=(8, 5, 0.4, 4))
-    levels = build_hierarchy(*args, cl_fn=cl_4d, rule="band", cl_scope="region", cost=cost,
-                             cap=1500, check_size=seen.append)
+    levels = build_hierarchy(*args, cl_fn=cl_4d, rule="band", cost=cost, cap=1500,
+                             check_size=seen.append)
     band = build_hierarchy(*args, cl_fn=cl_4d, rule="band")
     assert [s.states for s in seen if not s.exact] == [1500, 1500]  # bound: min(Eq. 10, cap)
     assert [s.states for s in seen if s.exact] == [lv.n_states for lv in levels]
@@ -360,7 +369,12 @@ def test_the_sparse_band_of_the_paper_and_four_dimensional_hierarchies_matches_t
                    build_hierarchy((10, 0, 0.2, -2), (18, 5, 0.6, 2), (2.0, 0.5, 0.2, 1.0), 0.5,
                                    3, 0.2, cl_fn=cl_4d, rule="band")):
         for lv, nxt in zip(levels[:-1], levels[1:], strict=True):
-            s = sparse_band(lv.grid, lv.pseudo_goals, nxt.grid.h, domain_lower=lv.domain_lower,
+            seeds = lv.states.keys[lv.pseudo_goals]  # a sparse level's pseudo-goals as keys
+            s = sparse_band(lv.grid, seeds, nxt.grid.h, domain_lower=lv.domain_lower,
                             domain_upper=lv.domain_upper)
             assert s.frame == nxt.grid and s.n_states == nxt.n_states
-            assert np.array_equal(s.keys, nxt.sparse().keys)
+            assert np.array_equal(s.keys, nxt.states.keys)
+            if lv.is_box:  # the same set from the dense mask
+                mask = sparse_band(lv.grid, lv.pseudo_goals, nxt.grid.h,
+                                   domain_lower=lv.domain_lower, domain_upper=lv.domain_upper)
+                assert np.array_equal(mask.keys, s.keys)

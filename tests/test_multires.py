@@ -21,6 +21,7 @@ from multires_q.multires import (
     single_resolution_counts_of,
 )
 from multires_q.refine import refine
+from multires_q.sparse import from_mask
 
 FAST = settings(max_examples=40, deadline=None)
 LOWER, UPPER = (10.0, 0.0), (18.0, 5.0)  # Table III: thickness, camber (% chord)
@@ -182,22 +183,30 @@ def test_level_neighbours_separate_region_edges_from_domain_edges():
     assert np.all(nb[~at_t_max, 0] >= 0)
 
 
-def test_band_rule_cl_is_finite_on_the_box_unless_asked_for_the_region_only():
+def region_mask(lv) -> np.ndarray:
+    """The level's states as a dense mask over its frame's box (small test levels only)."""
+    mask = np.zeros(lv.grid.n_vertices, dtype=bool)
+    mask[lv.states.codes] = True
+    return mask
+
+
+def test_c_l_is_solved_only_at_the_states_that_exist():
     calls = []
 
     def counting_cl(p):
         calls.append(len(p))
         return cl_2d(p)
 
-    lv = paper("band", cl_fn=counting_cl)[2]
-    assert np.all(np.isfinite(lv.cl)) and int((~lv.region).sum()) == 10426 - 6026
-    assert calls == [17 * 11, 81 * 16, 401 * 26]  # every vertex of every box, one call per level
-    calls[:] = []
-    lv_r = paper("band", cl_fn=counting_cl, cl_scope="region")[2]
-    assert np.all(np.isfinite(lv_r.cl[lv_r.region])) and np.all(np.isnan(lv_r.cl[~lv_r.region]))
-    np.testing.assert_array_equal(lv_r.cl[lv_r.region], lv.cl[lv.region])
-    assert np.array_equal(lv_r.pseudo_goals, lv.pseudo_goals)
-    assert calls == [187, 1296, 6026]  # the region only: level 2's is its whole box
+    levels = paper("band", cl_fn=counting_cl)
+    lv = levels[2]
+    assert calls == [187, 1296, 6026]  # the band's states only: level 2's is its whole box
+    assert lv.grid.n_vertices == 10426 and lv.n_states == 6026 and not lv.is_box
+    assert lv.cl.shape == lv.pseudo_goals.shape == (6026,) and np.all(np.isfinite(lv.cl))
+    np.testing.assert_array_equal(lv.cl, cl_2d(lv.coords()))
+    box = paper("box")[2]  # the box rule on the same frame: the band is a subset, same values
+    assert box.grid == lv.grid and box.is_box
+    np.testing.assert_array_equal(box.cl[lv.states.codes], lv.cl)
+    np.testing.assert_array_equal(box.pseudo_goals[lv.states.codes], lv.pseudo_goals)
 
 
 # ---- properties of refinement -------------------------------------------------------------------
@@ -211,9 +220,9 @@ rules = st.sampled_from(["box", "band"])
 def test_refinement_contains_pseudo_goals_and_the_coarse_vertices_it_overlaps(goal, g_f, rule, M):
     levels = paper(rule, goal=goal, g_f=g_f, M=M, delta1=0.06)
     for coarse, fine in zip(levels[:-1], levels[1:], strict=True):
-        pg_x = coarse.grid.coords(np.flatnonzero(coarse.pseudo_goals))
+        pg_x = coarse.coords(np.flatnonzero(coarse.pseudo_goals))
         k = fine.grid.index(pg_x, snap="exact")  # every pseudo-goal is a fine vertex...
-        assert np.all(fine.region[k])  # ...inside the next region
+        assert np.all(fine.states.lookup(fine.grid.multi_index(k)) >= 0)  # ...and a state there
         inside = fine.grid.contains(coarse.grid.vertices())
         fine.grid.index(
             coarse.grid.vertices()[inside], snap="exact"
@@ -246,14 +255,14 @@ def test_band_rule_never_holds_more_states_than_the_box_rule(goal, g_f):
 def test_band_region_is_exactly_the_fine_vertices_within_one_coarse_step_of_a_pseudo_goal():
     levels = paper("band")
     coarse, fine = levels[1], levels[2]
-    pg = coarse.grid.coords(np.flatnonzero(coarse.pseudo_goals))  # [P, 2]
+    pg = coarse.coords(np.flatnonzero(coarse.pseudo_goals))  # [P, 2]
     v = fine.grid.vertices()
     d = np.abs(v[:, None, :] - pg[None, :, :]) / np.array(coarse.grid.h)
     brute = np.any(np.all(d <= 1 + 1e-9, axis=-1), axis=1)
-    assert np.array_equal(fine.region, brute)
+    assert np.array_equal(region_mask(fine), brute)
     i, k = fine.grid.multi_index(np.arange(fine.grid.n_vertices)).T
-    assert np.array_equal(fine.region, band_level3_region(i, k))  # the hand table
-    assert int(fine.region.sum()) == 6026
+    assert np.array_equal(region_mask(fine), band_level3_region(i, k))  # the hand table
+    assert fine.n_states == 6026
 
 
 def test_non_integer_refinement_factor_counts_only_coinciding_vertices():
@@ -293,8 +302,8 @@ def test_any_refinement_factor_keeps_every_pseudo_goal_within_a_fine_step(goal, 
     for j in range(len(levels) - 1):
         pg = np.flatnonzero(levels[j].pseudo_goals)
         tgt = maps.up[j][pg]
-        assert np.all(levels[j + 1].region[tgt])
-        gap = np.abs(levels[j + 1].grid.coords(tgt) - levels[j].grid.coords(pg))
+        assert np.all((tgt >= 0) & (tgt < levels[j + 1].n_states))
+        gap = np.abs(levels[j + 1].coords(tgt) - levels[j].coords(pg))
         assert np.all(gap <= np.array(levels[j + 1].grid.h) + 1e-9)
 
 
@@ -317,7 +326,7 @@ def test_level_maps_point_at_the_same_or_nearest_vertex(rule):
         pg = levels[j].pseudo_goals
         assert np.all(maps.up[j][~pg] == -1)
         np.testing.assert_allclose(
-            levels[j + 1].grid.coords(maps.up[j][pg]), levels[j].grid.coords(np.flatnonzero(pg))
+            levels[j + 1].coords(maps.up[j][pg]), levels[j].coords(np.flatnonzero(pg))
         )
     # Down maps by hand (regions 1 and 2 are whole boxes under both rules, see the band counts):
     # the nearest coarse vertex, coarse spacing = 5 fine spacings, so a fine index a maps to
@@ -325,12 +334,17 @@ def test_level_maps_point_at_the_same_or_nearest_vertex(rule):
     # -> level 2 (81 x 16 from (10, 1.0)): ((i + 2) // 5, 5 + (k + 2) // 5). Level 2 (i, k) at
     # (10 + 0.1 i, 1.0 + 0.1 k) -> level 1 (17 x 11 from (10, 0)): ((i + 2) // 5, 2 + (k + 2) // 5).
     for j, width, offset in ((2, 16, 5), (1, 11, 2)):
-        i, k = levels[j].grid.multi_index(np.arange(levels[j].grid.n_vertices)).T
+        i, k = levels[j].states.keys.T  # each state's lattice index on its level's box
         expected = width * ((i + 2) // 5) + offset + (k + 2) // 5
         assert maps.down[j].dtype == np.int32
         np.testing.assert_array_equal(maps.down[j], expected)
-    # e.g. (10.04, 1.56) -> (10.0, 1.6) and (10.06, 1.5) -> (10.1, 1.5) on level 2
-    assert maps.down[2][levels[2].grid.index([[10.04, 1.56], [10.06, 1.5]])].tolist() == [6, 21]
+    # e.g. (10.04, 1.56) -> (10.0, 1.6) and (10.06, 1.5) -> (10.1, 1.5) on level 2 (both are
+    # states of level 3 under the box rule; the band leaves them out)
+    there = levels[2].snap([[10.04, 1.56], [10.06, 1.5]])
+    if rule == "box":
+        assert maps.down[2][there].tolist() == [6, 21]
+    else:
+        assert there.tolist() == [-1, -1]
 
 
 def test_down_map_is_the_nearest_region_vertex_under_a_mask():
@@ -338,44 +352,44 @@ def test_down_map_is_the_nearest_region_vertex_under_a_mask():
     # (6026 of 10426 vertices); regions 1 and 2 are whole boxes and would test no mask at all.
     levels = paper("band", M=4)
     fine, coarse = levels[3], levels[2]
-    assert int(coarse.region.sum()) == 6026
-    sample = fine.grid.vertices()[::97]
-    assert (~coarse.region[coarse.grid.index(sample)]).sum() > 50  # plain snapping misses these
-    # brute force over the level-3 region, in lattice units
-    cand = np.flatnonzero(coarse.region)
-    cu = coarse.grid.lattice_coords(coarse.grid.coords(cand))
+    assert coarse.n_states == 6026 and coarse.grid.n_vertices == 10426
+    sample = fine.grid.vertices()[::97]  # points of level 4's box, in and out of its band
+    assert (coarse.snap(sample) < 0).sum() > 50  # plain snapping misses these
+    # brute force over the level-3 states, in lattice units
+    cu = coarse.grid.lattice_coords(coarse.coords())
     fu = coarse.grid.lattice_coords(sample)
     best = ((fu[:, None, 0] - cu[None, :, 0]) ** 2 + (fu[:, None, 1] - cu[None, :, 1]) ** 2).min(1)
-    got = level_maps(levels).down[3][::97]
-    assert np.all(coarse.region[got])
-    got_d = ((fu - coarse.grid.lattice_coords(coarse.grid.coords(got))) ** 2).sum(-1)
+    got = coarse.nearest(sample)
+    assert np.all((got >= 0) & (got < coarse.n_states))
+    got_d = ((fu - coarse.grid.lattice_coords(coarse.coords(got))) ** 2).sum(-1)
     np.testing.assert_allclose(got_d, best)
+    np.testing.assert_array_equal(level_maps(levels).down[3], coarse.nearest(fine.coords()))
 
 
 def test_down_map_skips_coarse_vertices_outside_the_region_by_hand():
-    # Coarse: x = 0, 1, 2, 3, 4 with region {0, 3, 4}; fine: x = 0, 0.4, .., 4.0, all in region.
-    # Nearest region vertex: x <= 1.2 -> 0 (plain snapping would give 1 at 0.8 and 1.2), 1.6 .. 3.2
-    # -> 3 (|1.6 - 3| = 1.4 < 1.6; 2.0 and 2.4 would snap to 2), 3.6 and 4.0 -> 4.
+    # Coarse: x = 0, 1, 2, 3, 4 with states {0, 3, 4} (state indices 0, 1, 2); fine: x = 0, 0.4,
+    # .., 4.0, all states. Nearest state: x <= 1.2 -> x = 0 (plain snapping would give 1 at 0.8
+    # and 1.2), 1.6 .. 3.2 -> x = 3 (|1.6 - 3| = 1.4 < 1.6; 2.0 and 2.4 would snap to 2), 3.6 and
+    # 4.0 -> x = 4.
     coarse_grid, fine_grid = GridLevel((0.0,), (4.0,), 1.0), GridLevel((0.0,), (4.0,), 0.4)
-    coarse_region = np.array([True, False, False, True, True])
-    coarse = Level(
-        1, coarse_grid, coarse_region, np.zeros(5), 0.0, 0.1, np.arange(5) == 4, (0.0,), (4.0,)
-    )
-    fine = Level(
-        2, fine_grid, np.ones(11, bool), np.zeros(11), 0.0, 0.1, np.arange(11) == 10, (0.0,), (4.0,)
-    )
+    coarse_states = from_mask(coarse_grid, np.array([True, False, False, True, True]))
+    coarse = Level(1, coarse_states, np.zeros(3), 0.0, 0.1, np.arange(3) == 2)
+    fine = Level(2, from_mask(fine_grid, None, (0.0,), (4.0,)), np.zeros(11), 0.0, 0.1,
+                 np.arange(11) == 10)
     maps = level_maps([coarse, fine])
-    assert maps.down[1].tolist() == [0, 0, 0, 0, 3, 3, 3, 3, 3, 4, 4]
-    assert maps.up[0].tolist() == [-1, -1, -1, -1, 10]  # the goal x = 4 is fine vertex 10
+    assert maps.down[1].tolist() == [0, 0, 0, 0, 1, 1, 1, 1, 1, 2, 2]
+    assert maps.up[0].tolist() == [-1, -1, 10]  # the goal x = 4 is fine state 10
+    with pytest.raises(ConfigError, match=r"must both have shape \(3,\), one entry per state"):
+        Level(1, coarse_states, np.zeros(5), 0.0, 0.1, np.arange(5) == 4)
 
 
 @pytest.mark.parametrize("rule", ["box", "band"])
 def test_locate_picks_the_finest_covering_level(rule):
     levels = paper(rule)
-    fine_v = levels[2].grid.vertices()[levels[2].region]
+    fine_v = levels[2].coords()
     li, vi = locate(levels, fine_v)
     assert np.all(li == 2)
-    np.testing.assert_allclose(levels[2].grid.coords(vi), fine_v)
+    np.testing.assert_allclose(levels[2].coords(vi), fine_v)
     li, vi = locate(levels, np.array([[12.0, 0.25], [12.0, 1.2], [18.0, 5.0]]))
     assert li.tolist() == [0, 1, 0] and li.dtype == np.int32
     rng = np.random.default_rng(0)
@@ -395,7 +409,7 @@ def test_locate_picks_the_finest_covering_level(rule):
     for j, lv in enumerate(levels):
         sel = li == j
         assert np.all(covers(lv, pts[sel]))
-        assert np.all(np.abs(lv.grid.coords(vi[sel]) - pts[sel]) <= np.array(lv.grid.h) / 2 + 1e-12)
+        assert np.all(np.abs(lv.coords(vi[sel]) - pts[sel]) <= np.array(lv.grid.h) / 2 + 1e-12)
 
 
 # ---- N-D ----------------------------------------------------------------------------------------
@@ -453,7 +467,7 @@ def test_three_and_four_dimensional_hierarchies_build(rule):
         per_level, total, single = ND_BY_HAND[rule, n]
         assert all(lv.grid.ndim == n and lv.pseudo_goals.any() for lv in levels)
         assert [lv.grid.shape for lv in levels] == box_shapes[n]
-        assert levels[-1].neighbors().shape == (levels[-1].grid.n_vertices, 2 * n)
+        assert levels[-1].neighbors().shape == (levels[-1].n_states, 2 * n)
         states = [c.states for c in level_counts(levels)]
         for got, want in zip(states, per_level, strict=True):
             assert want is None or got == want
@@ -499,7 +513,6 @@ def _build(**kw):
         (dict(h1=0.3), r"h\[0\]=0\.3 does not divide .*8\.0.*leaving 0\.2 over"),
         (dict(domain_upper=(10.0, 5.0)), r"lower\[0\]=10\.0 must be < upper\[0\]=10\.0"),
         (dict(rule="cells"), r"rule='cells' must be one of"),
-        (dict(cl_scope="all"), r"cl_scope='all' must be one of"),
         (dict(goal=float("inf")), r"goal=inf must be a finite number"),
         (dict(cl_fn=None), r"cl_fn=None must be a callable"),
         (dict(cl_fn=lambda p: p), r"cl_fn=.* returned shape \(187, 2\) for points \(187, 2\)"),

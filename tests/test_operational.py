@@ -59,9 +59,11 @@ def test_nearest_vertex_is_the_grids_nearest_snap(hier):
     rng = np.random.default_rng(1)
     pts = rng.uniform([9.0, -1.0], [19.0, 6.0], (500, 2))
     for j, lv in enumerate(hier.levels):
-        got = jax.jit(jax.vmap(op.nearest_vertex, in_axes=(None, None, 0)))(
+        got, exists = jax.jit(jax.vmap(op.nearest_vertex, in_axes=(None, None, 0)))(
             hier.ft, j, jnp.asarray(pts))
-        np.testing.assert_array_equal(np.asarray(got), lv.grid.index(pts, snap="nearest"))
+        want = lv.snap(pts)  # the state at the nearest lattice point (whole boxes: all exist)
+        np.testing.assert_array_equal(np.asarray(exists), want >= 0)
+        np.testing.assert_array_equal(np.asarray(got)[want >= 0], want[want >= 0])
 
 
 def test_interpolated_cl_is_exact_for_a_bilinear_landscape_and_reads_the_finest_box(hier):
@@ -72,9 +74,49 @@ def test_interpolated_cl_is_exact_for_a_bilinear_landscape_and_reads_the_finest_
     np.testing.assert_allclose(got, bilinear_cl(pts), rtol=0, atol=1e-12)
     # At level-3 vertices the value is that level's table entry (to rounding of the weights).
     fine = hier.levels[-1]
-    idx = rng.choice(fine.grid.n_vertices, 50, replace=False)
-    at = np.asarray(interp(hier.ft, jnp.asarray(fine.grid.coords(idx))))
+    idx = rng.choice(fine.n_states, 50, replace=False)
+    at = np.asarray(interp(hier.ft, jnp.asarray(fine.coords(idx))))
     np.testing.assert_allclose(at, fine.cl[idx], rtol=0, atol=1e-15)
+
+
+def test_on_a_sparse_hierarchy_interpolation_uses_the_finest_cell_whose_corners_all_exist():
+    """Band rule: level 3 is a strict subset of its box. A point whose level-3 cell lacks a
+    corner is interpolated on level 2 (a whole box here), one whose cell is whole on level 3."""
+
+    def curved_cl(p):  # not multilinear, so the level the value comes from shows
+        return 0.115 * p[:, 1] + 0.002 * (p[:, 0] - 14.0) + 0.01 * np.sin(3.0 * p[:, 0])
+
+    levels = multires.build_hierarchy((10.0, 0.0), (18.0, 5.0), 0.5, 0.2, 3, 0.2,
+                                      cl_fn=curved_cl, rule="band")
+    fine, mid = levels[2], levels[1]
+    assert not fine.is_box and mid.is_box
+    ft = op.flight_tables(levels, maps_mod.level_maps(levels))
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(fine.grid.lower, fine.grid.upper, (600, 2))
+    got = np.asarray(jax.jit(jax.vmap(op.interpolate_cl, in_axes=(None, 0)))(
+        ft, jnp.asarray(pts)))
+
+    def bilinear(lv, x):  # by hand: the cell's 4 corners, each looked up among the states
+        u = (x - np.array(lv.grid.lower)) / np.array(lv.grid.h)
+        i0 = np.minimum(np.floor(u), np.array(lv.grid.steps) - 1).astype(np.int64)
+        w = u - i0
+        value, whole = 0.0, True
+        for c in ((0, 0), (0, 1), (1, 0), (1, 1)):
+            s = int(lv.states.lookup(i0 + np.array(c)))
+            whole &= s >= 0
+            value += np.prod(np.where(np.array(c) == 1, w, 1 - w)) * (lv.cl[s] if s >= 0 else 0)
+        return value, whole
+
+    n_whole = 0
+    for x, g in zip(pts, got, strict=True):
+        v3, whole = bilinear(fine, x)
+        n_whole += whole
+        np.testing.assert_allclose(g, v3 if whole else bilinear(mid, x)[0], rtol=0, atol=1e-12)
+    assert 50 < n_whole < len(pts) - 50  # both cases occur
+    near, exists = jax.vmap(op.nearest_vertex, in_axes=(None, None, 0))(ft, 2, jnp.asarray(pts))
+    want = fine.snap(pts)
+    np.testing.assert_array_equal(np.asarray(exists), want >= 0)
+    np.testing.assert_array_equal(np.asarray(near)[want >= 0], want[want >= 0])
 
 
 def test_flights_follow_the_monte_carlo_at_epsilon_zero_run_for_run_and_settle(hier):

@@ -329,7 +329,7 @@ def grid_airfoil(config: config_mod.Config | None = None, level: int = 1, cl_fn=
     lift = LiftTable(cfg)
     lv = params_mod.build_levels(cfg, cl_fn if cl_fn is not None else lift)[level - 1]
     return GridAirfoil(level_env.level_tables(lv), params_mod.env_params(lv.grid, cfg),
-                       coords=lv.grid.vertices(), airfoil_points=lift.airfoil_points)
+                       coords=lv.coords(), airfoil_points=lift.airfoil_points)
 
 
 def continuous_airfoil(config: config_mod.Config | None = None, spacing=None,
