@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from multires_q import config as config_mod
-from multires_q import dqn, params, summary
+from multires_q import dqn, limits, params, summary
 from multires_q.envs.gymnax_env import continuous_airfoil
 from multires_q.io import write_json
 from multires_q.provenance import config_fingerprint, prepare_run_dir, provenance, result_config
@@ -108,6 +108,7 @@ def run_dqn_experiment(cfg: config_mod.Config, run_dir, cl_fn=None) -> dict:
     """Train and test the configured DQN on the run's seeds; write summary.json."""
     t_start = time.perf_counter()
     config_mod.validate(cfg)
+    limits.check_dqn(cfg)  # the c_l table's size and memory, before any work
     run_dir = prepare_run_dir(cfg, run_dir)
     env, env_params = build_env(cfg, cl_fn)
     tc, p = settings(cfg.dqn)

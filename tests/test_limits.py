@@ -210,3 +210,18 @@ def test_a_goal_sequence_over_its_states_limit_fails_before_any_work(tmp_path, c
     line = _in_process_error(tmp_path, capsys, "operational.goals=[0.2,0.4]",
                              "operational.dwell_s=[10.0,10.0]", "limits.max_states_per_level=356")
     assert "level 2 of 2 (h = 0.5, 0.25): at most 357 states" in line
+
+
+def test_a_dqn_baseline_over_its_states_limit_fails_before_any_work(tmp_path, capsys):
+    # experiment=dqn_baseline reads the whole domain's c_l table at h^M: the smoke config's is
+    # [10, 18] x [0, 5] at (0.5, 0.25), 17 x 21 = 357 states.
+    line = _in_process_error(tmp_path, capsys, "dqn.enabled=true",
+                             "limits.max_states_per_level=356")
+    assert line.startswith("multires_q: error: experiment=dqn_baseline: its c_l table ("
+                           "dqn.cl_source=table, h = 0.5, 0.25 over [10, 18] x [0, 5]): "
+                           "357 states, estimated memory")
+    assert "over limits.max_states_per_level=356" in line and "dqn.cl_source=solver" in line
+    assert not any((tmp_path / "run").iterdir())  # nothing was written
+    (tmp_path / "run").rmdir()
+    line = _in_process_error(tmp_path, capsys, "dqn.enabled=true", "limits.max_memory_gib=1e-6")
+    assert "over the memory limit 1e-06 GiB (limits.max_memory_gib)" in line
