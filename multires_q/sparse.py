@@ -252,3 +252,17 @@ def from_points(frame: GridLevel, points, domain_lower=None, domain_upper=None) 
         raise ConfigError(f"points has shape {pts.shape}; expected [K, {frame.ndim}]")
     flat = frame.index(pts, snap="exact")
     return sparse_level(frame, frame.multi_index(flat), domain_lower, domain_upper)
+
+
+def box_values(frame: GridLevel, keys, values, fill: float = np.nan) -> np.ndarray:
+    """Per-state `values` [S] at lattice `keys` int[S, N], laid out on the frame's whole box:
+    float64[frame.n_vertices], `fill` where no state is (figures of small levels only: this
+    tables the box)."""
+    k = np.asarray(keys)
+    v = np.asarray(values, dtype=np.float64)
+    if k.ndim != 2 or k.shape[1] != frame.ndim or v.shape != (len(k),):
+        raise ConfigError(f"keys {k.shape} and values {v.shape} must be [S, {frame.ndim}] and [S]")
+    out = np.full(frame.n_vertices, fill, dtype=np.float64)
+    out[(k.astype(np.int64) * _strides(frame)).sum(-1)] = v
+    return out
+

@@ -200,3 +200,14 @@ G = GridLevel((0.0, 0.0), (1.0, 1.0), 0.5)
 def test_bad_input_raises_one_config_error_naming_the_argument(call, pattern):
     with pytest.raises(ConfigError, match=pattern):
         call()
+
+
+def test_box_values_lay_per_state_values_out_on_the_frame():
+    from multires_q.sparse import box_values
+
+    frame = GridLevel((0.0, 0.0), (2.0, 1.0), 1.0)  # 3 x 2 vertices
+    s = from_mask(frame, np.array([True, False, False, True, True, False]))
+    out = box_values(frame, s.keys, [1.0, 2.0, 3.0])
+    np.testing.assert_array_equal(out, [1.0, np.nan, np.nan, 2.0, 3.0, np.nan])
+    with pytest.raises(ConfigError, match=r"keys \(3, 2\) and values \(2,\) must be"):
+        box_values(frame, s.keys, [1.0, 2.0])
