@@ -8,6 +8,7 @@
     python experiments/benchmark.py learners   # the four learners over 40 seeds, their ceilings
     python experiments/benchmark.py dqn        # DQN sweep + best vs the multiresolution agent
     python experiments/benchmark.py operational  # flights added to a warm run; goal sequence cold
+    python experiments/benchmark.py ndim       # three_dof and four_dof cold: wall, memory, success
     python experiments/benchmark.py all        # panel, learning, run
 
 Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-readable).
@@ -627,12 +628,120 @@ def bench_operational() -> dict:
     return out
 
 
+# ---- three and four morphing dimensions (issue 11) ----------------------------------------------
+NDIM_TARGETS = {"three_dof": {"composite_min": 0.97, "wall_max_s": 300.0},
+                "four_dof": {"composite_min": 0.95, "wall_max_s": 900.0, "states_max": 200_000,
+                             "peak_rss_max_gib": 8.0}}
+NDIM_FIGURES = ("fig6_success.png", "fig7_value_policy_slice.png", "patches.png")
+
+
+def _tree_rss_mib(pid: int) -> float:
+    """Resident memory of a process and all its descendants now (MiB, from /proc)."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            status = Path(f"/proc/{p}/status").read_text()
+            total += int(re.search(r"VmRSS:\s+(\d+)", status).group(1))
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo += [int(c) for c in (task / "children").read_text().split()]
+        except (OSError, AttributeError):  # exited meanwhile, or a kernel thread
+            continue
+    return total / 1024
+
+
+def _measured_run(cmd: list[str]) -> tuple[float, float, float]:
+    """Run `cmd`; (wall s, peak RSS of its whole process tree sampled every 0.2 s, MiB,
+    largest single process's peak RSS, MiB, from getrusage in a wrapper process)."""
+    wrapper = ("import resource, subprocess, sys; rc = subprocess.run(sys.argv[1:]).returncode; "
+               "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, file=sys.stderr); "
+               "sys.exit(rc)")
+    t0 = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-c", wrapper, *cmd], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    peak_tree = 0.0
+    while proc.poll() is None:
+        peak_tree = max(peak_tree, _tree_rss_mib(proc.pid))
+        time.sleep(0.2)
+    wall = time.perf_counter() - t0
+    err = proc.stderr.read()
+    if proc.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {err[-2000:]}")
+    return wall, peak_tree, int(err.strip().splitlines()[-1]) / 1024
+
+
+def _ndim_row(name: str, summary: dict, wall: float, peak_tree: float, peak_one: float) -> dict:
+    """One experiment's measured numbers and whether its targets hold."""
+    multi, single = summary["multiresolution"], summary["single_resolution"]
+    optimal = summary["optimal_policy"] or {}
+    comp = summary["composite_success"]
+    row = {"experiment": name, "wall_s": wall, "peak_tree_rss_mib": peak_tree,
+           "peak_process_rss_mib": peak_one, "load_average_1min_end": os.getloadavg()[0],
+           "timings_s": summary["timings_s"], "composite_success": comp,
+           "composite_ceiling": optimal.get("composite"),
+           "final_goal_band": summary["final_goal_band"],
+           "levels": [{k: lv[k] for k in ("level", "spacing", "lower", "upper", "states",
+                                          "state_action_pairs", "pseudo_goals", "episodes",
+                                          "episodes_to_98", "optimal_policy_success")}
+                      | {"final_success": (lv["success_curve"] or [[None, None]])[-1][1]}
+                      for lv in summary["levels"]],
+           "states": multi["states"], "state_action_pairs": multi["state_action_pairs"],
+           "single_resolution_states_eq10": single["states"],
+           "single_resolution_state_action_pairs_eq11": single["state_action_pairs"],
+           "single_resolution_trained": single["trained"],
+           "state_action_pairs_fraction_of_single": multi[
+               "state_action_pairs_fraction_of_single"],
+           "config": {k: summary["config"][k] for k in ("airfoil", "discretization", "agent")}
+           | {"num_envs": summary["config"]["num_envs"], "num_seeds": len(summary["seeds"])}}
+    t = NDIM_TARGETS.get(name, {})
+    met = {"composite": comp["mean"] >= t["composite_min"]} if "composite_min" in t else {}
+    if "wall_max_s" in t:
+        met["wall"] = wall < t["wall_max_s"]
+    if "states_max" in t:
+        met["states"] = multi["states"] < t["states_max"]
+    if "peak_rss_max_gib" in t:
+        met["memory"] = peak_tree / 1024 < t["peak_rss_max_gib"]
+    row["targets"], row["targets_met"] = t, met
+    return row
+
+
+def bench_ndim(num_seeds: int = 5, overrides=()) -> dict:
+    """`experiment=three_dof` and `four_dof` end to end, cold: a fresh panel cache each and no
+    XLA cache (`compile_cache_dir=null`); wall time, peak memory (the run's whole process
+    tree, and its largest process), composite success with its ceiling, states per level
+    against the single-resolution count by formula. Copies each run's Fig. 6, value/policy
+    slice and patches figures to docs/img/<experiment>_*.png."""
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        for name in NDIM_TARGETS:
+            run_dir = tmp / name
+            cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), f"experiment={name}",
+                   "progress=false", f"num_seeds={num_seeds}", f"hydra.run.dir={run_dir}",
+                   f"panel.cache_dir={tmp / (name + '_panel')}", "compile_cache_dir=null",
+                   *overrides]
+            wall, peak_tree, peak_one = _measured_run(cmd)
+            summary = json.loads((run_dir / "summary.json").read_text())
+            rows[name] = row = _ndim_row(name, summary, wall, peak_tree, peak_one)
+            for fig in NDIM_FIGURES:
+                shutil.copyfile(run_dir / fig, ROOT / "docs" / "img" / f"{name}_{fig}")
+            comp, ceil = row["composite_success"], row["composite_ceiling"] or {}
+            print(f"{name}: {wall:.0f} s wall, peak {peak_tree / 1024:.2f} GiB (tree), "
+                  f"composite {comp['mean']:.3f} [{comp['lower']:.3f}, {comp['upper']:.3f}] "
+                  f"(Q* ceiling {ceil.get('mean', float('nan')):.3f}), states "
+                  f"{[lv['states'] for lv in row['levels']]} = {row['states']:,} vs "
+                  f"{row['single_resolution_states_eq10']:,} single resolution; targets "
+                  f"{row['targets_met']}")
+    return {"cold": "fresh panel cache per experiment, compile_cache_dir=null",
+            "overrides": list(overrides), "num_seeds": num_seeds, "experiments": rows}
+
+
 def main(argv=None) -> int:
     """Run the chosen benchmarks and write their JSON next to the repo."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "seeds", "dqn",
-                                         "learners", "operational", "all"])
+                                         "learners", "operational", "ndim", "all"])
     parser.add_argument("overrides", nargs="*",
                         help="seeds, dqn: Hydra overrides of the default config (seeds: "
                              "written to benchmarks/seeds_<overrides>.json)")
@@ -656,6 +765,8 @@ def main(argv=None) -> int:
             result = bench_dqn(args.overrides, args.summary)
         elif name == "operational":
             result = bench_operational()
+        elif name == "ndim":
+            result = bench_ndim(num_seeds=args.seeds or 5, overrides=args.overrides)
         elif name == "seeds":
             result = bench_seeds(num_seeds=args.seeds or 40, overrides=args.overrides)
             if args.overrides:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -85,7 +86,7 @@ def write_level_outputs(run_dir: Path, cfg: config_mod.Config, levels, results,
     rows = [",".join(f"{v:.6g}" for v in p) + f",{c:.8f}" for p, c in zip(pts, lv1.cl, strict=True)]
     write_text(run_dir / "cl_level1.csv", header + "\n" + "\n".join(rows) + "\n")
     if levels[0].grid.ndim != 2:
-        return
+        return write_ndim_outputs(run_dir, cfg, levels, results, q_initial)
     labels = axis_labels(cfg)
     plots.plot_levels(levels, run_dir / "levels.png", labels=labels)
     x, y, cl = display_grid(cfg, levels)
@@ -148,3 +149,88 @@ def write_flight_outputs(run_dir: Path, cfg: config_mod.Config, levels, report,
                        segments=report.segments)
     save_npz(run_dir / f"{name}.npz", times=report.times, x=report.x, cmd=report.cmd,
              cl=report.cl, goal=np.broadcast_to(np.asarray(report.goal), report.times.shape))
+
+
+# ---- three and more state variables (issue 11) --------------------------------------------------
+class ValueSlice(NamedTuple):
+    """V and pi of one level on the 2-D slice of its states through one pseudo-goal.
+
+    Attributes:
+      axes: the two state axes spanned (i, j); fixed: {axis: value} of every other axis.
+      x, y: the slice's lattice coordinates along axes i and j.
+      value, policy, cl: float64/int64/float64 [len(x), len(y)]; NaN (policy
+        plots.POLICY_UNVISITED) where the level has no state.
+    """
+
+    axes: tuple[int, int]
+    fixed: dict
+    x: np.ndarray
+    y: np.ndarray
+    value: np.ndarray
+    policy: np.ndarray
+    cl: np.ndarray
+
+
+def value_policy_slice(level, q_final, q_initial, axes=(0, 1)) -> ValueSlice:
+    """Fig. 7 for N >= 3: V (Eq. 14) and pi (Eq. 15) of `level` on a 2-D slice of its states.
+
+    The slice spans `axes` and fixes every other axis at the coordinates of the level's
+    pseudo-goal nearest the centre of its box (distance scaled by the box's extent per axis;
+    ties: the lowest state index), so it passes through the chosen patch and holds a goal.
+
+    Args:
+      level: a `multires.Level`; q_final, q_initial: its learned and initial tables [S, A].
+      axes: the two state axes of the slice.
+    """
+    pts = level.coords()
+    lo, hi = np.asarray(level.grid.lower), np.asarray(level.grid.upper)
+    h = np.asarray(level.grid.h)
+    goals = np.flatnonzero(level.pseudo_goals)
+    scaled = (pts[goals] - (lo + hi) / 2) / np.where(hi > lo, hi - lo, 1.0)
+    anchor = pts[goals[int(np.argmin((scaled ** 2).sum(-1)))]]
+    others = [k for k in range(level.grid.ndim) if k not in axes]
+    on = np.all(np.abs(pts[:, others] - anchor[others]) <= 1e-6 * h[others], axis=1)
+    sel = np.flatnonzero(on)
+    a, b = axes
+    ij = np.rint((pts[sel][:, [a, b]] - lo[[a, b]]) / h[[a, b]]).astype(np.int64)
+    base = ij.min(axis=0)
+    ij -= base
+    shape = tuple(int(n) + 1 for n in ij.max(axis=0))
+    x = lo[a] + h[a] * (base[0] + np.arange(shape[0]))
+    y = lo[b] + h[b] * (base[1] + np.arange(shape[1]))
+    q, q0 = np.asarray(q_final)[sel], np.asarray(q_initial)[sel]
+    pol = q.argmax(axis=-1).astype(np.int64)
+    pol[np.all(q == q0, axis=-1)] = plots.POLICY_UNVISITED
+    pol[np.asarray(level.pseudo_goals)[sel]] = plots.POLICY_GOAL
+    value, policy, cl = np.full(shape, np.nan), np.full(shape, plots.POLICY_UNVISITED), \
+        np.full(shape, np.nan)
+    value[ij[:, 0], ij[:, 1]] = q.max(axis=-1)
+    policy[ij[:, 0], ij[:, 1]] = pol
+    cl[ij[:, 0], ij[:, 1]] = np.asarray(level.cl)[sel]
+    fixed = {k: float(anchor[k]) for k in others}
+    return ValueSlice((a, b), fixed, x, y, value, policy, cl)
+
+
+def write_ndim_outputs(run_dir: Path, cfg: config_mod.Config, levels, results,
+                       q_initial) -> None:
+    """The N-D figures (N >= 3): `patches.png` (where every level sits, pairwise projections)
+    and `fig7_value_policy_slice.png` (V and pi of the final level on a slice through its
+    patch, `value_policy_slice` of seed 0). Nothing for N = 1."""
+    if levels[0].grid.ndim < 3:
+        return
+    labels = axis_labels(cfg)
+    plots.plot_patches(levels, run_dir / "patches.png", labels=labels,
+                       domain_lower=cfg.airfoil.lower, domain_upper=cfg.airfoil.upper,
+                       goal=cfg.goal.value)
+    if not results:
+        return
+    res, q0 = results[-1], q_initial[len(results) - 1]
+    first = np.broadcast_to(0.0 if q0 is None else np.asarray(q0), res.q_final.shape)[0]
+    sl = value_policy_slice(levels[len(results) - 1], res.q_final[0], first)
+    fixed = ", ".join(f"{cfg.airfoil.axes[k]} = {v:.6g}" for k, v in sl.fixed.items())
+    plots.plot_value_policy(
+        sl.x, sl.y, sl.value, sl.policy, sl.cl, cfg.goal.value,
+        run_dir / "fig7_value_policy_slice.png", labels=[labels[k] for k in sl.axes],
+        action_names=action_names(cfg),
+        title=f"level {len(results)} (seed {0}), slice through its goal nearest the box "
+              f"centre: {fixed}")

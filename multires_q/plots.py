@@ -91,11 +91,12 @@ POLICY_UNVISITED = -2  # a row the learner never updated (still its initial valu
 
 
 def plot_value_policy(x, y, value, policy, cl, goal, path, *, labels=("thickness (%)",
-                      "camber (%)"), action_names, dpi: int = 120) -> None:
+                      "camber (%)"), action_names, dpi: int = 120, title=None) -> None:
     """Fig. 7 analogue: V(s) = max_a Q (Eq. 14) and the greedy policy (Eq. 15) with c_l = g.
 
     `policy` holds the greedy action index, or POLICY_GOAL / POLICY_UNVISITED, which get
-    their own colours (black, light grey) instead of the colour of an action.
+    their own colours (black, light grey) instead of the colour of an action. `title`: an
+    optional figure title (the N-D slice names its fixed coordinates).
     """
     fig, (ax_v, ax_p) = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
     extent = (x[0], x[-1], y[0], y[-1])
@@ -109,13 +110,15 @@ def plot_value_policy(x, y, value, policy, cl, goal, path, *, labels=("thickness
                 interpolation="nearest")
     handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(len(names))]
     ax_p.legend(handles, names, loc="upper right", fontsize=7, framealpha=0.9)
-    for ax, title in ((ax_v, "(a) value function"), (ax_p, "(b) greedy policy")):
+    for ax, panel_title in ((ax_v, "(a) value function"), (ax_p, "(b) greedy policy")):
         cs = ax.contour(x, y, cl.T, levels=[goal], colors="w", linewidths=1.2,
                         linestyles="-" if ax is ax_v else "--")
         ax.clabel(cs, fmt=lambda v: f"c_l = {v:g}", fontsize=8)
         ax.set_xlabel(labels[0])
-        ax.set_title(title)
+        ax.set_title(panel_title)
     ax_v.set_ylabel(labels[1])
+    if title is not None:
+        fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     save_figure(fig, path, dpi=dpi)
     plt.close(fig)
@@ -281,3 +284,53 @@ def plot_flights(times, x, cmd, cl, goal, band, path, *, labels, cl_map=None,
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
     plt.close(fig)
+
+
+def plot_patches(levels, path, *, labels, domain_lower, domain_upper, goal: float,
+                 dpi: int = 110) -> None:
+    """Where the levels sit in an N-D domain: every pair of state variables, one panel each.
+
+    Each panel projects every level's states (dots) and its pseudo-goals (squares: the goals
+    that lead into the next level) onto two axes over the level-1 domain, with each level's
+    box outlined; the whole level-1 goal band (|c_l - g| <= delta^1, grey crosses) shows the
+    goal surface the patches were chosen from.
+    """
+    import itertools
+
+    ndim = levels[0].grid.ndim
+    pairs = list(itertools.combinations(range(ndim), 2))
+    cols = min(3, len(pairs))
+    rows = -(-len(pairs) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.9 * rows), squeeze=False)
+    first = levels[0]
+    band = np.abs(np.asarray(first.cl) - goal) <= first.goal_band + 1e-12
+    for ax, (a, b) in zip(axes.flat, pairs, strict=False):
+        ax.scatter(*_projected(first.coords()[band], a, b), s=16, marker="x", color="0.5",
+                   lw=0.8, label=f"level 1 goal band (±{first.goal_band:g})")
+        for lvl in levels:
+            colour = _LEVEL_COLOURS[(lvl.level - 1) % len(_LEVEL_COLOURS)]
+            pts = lvl.coords()
+            ax.scatter(*_projected(pts, a, b), s=1.5, color=colour, alpha=0.3, lw=0)
+            ax.scatter(*_projected(pts[np.asarray(lvl.pseudo_goals)], a, b), s=5, marker="s",
+                       color=colour, label=f"level {lvl.level}: {lvl.n_states:,} states, goals")
+            lo, hi = lvl.grid.lower, lvl.grid.upper
+            ax.add_patch(plt.Rectangle((lo[a], lo[b]), hi[a] - lo[a], hi[b] - lo[b],
+                                       fill=False, ec=colour, lw=1.2))
+        ax.set_xlim(domain_lower[a], domain_upper[a])
+        ax.set_ylim(domain_lower[b], domain_upper[b])
+        ax.set_xlabel(labels[a])
+        ax.set_ylabel(labels[b])
+    for ax in list(axes.flat)[len(pairs):]:
+        ax.set_visible(False)
+    axes.flat[0].legend(fontsize=7, loc="best")
+    fig.suptitle("Levels projected on each pair of state variables (boxes: each level's box)",
+                 fontsize=10)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=dpi)
+    plt.close(fig)
+
+
+def _projected(points, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct (points[:, a], points[:, b]) pairs, as two arrays (fewer markers to draw)."""
+    pair = np.unique(np.asarray(points)[:, [a, b]], axis=0)
+    return pair[:, 0], pair[:, 1]

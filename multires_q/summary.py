@@ -106,6 +106,9 @@ def resolution_fields(levels, base: LevelResult | None, base_learner,
         multi["states_eq8"] = int(multires.hierarchy_counts_formula(levels).states)
     multi["paper"] = PAPER_TABLE_IV["multiresolution"]
     multi["fraction_of_single"] = counts.states / single_counts.states
+    # Issue 11: the paper's "almost 90 %" reduction, as the fraction of state-action pairs kept.
+    multi["state_action_pairs_fraction_of_single"] = (counts.state_actions
+                                                      / single_counts.state_actions)
     single = counts_fields(single_counts)
     single["paper"] = PAPER_TABLE_IV["single_resolution"]
     single["trained"] = base is not None
@@ -158,14 +161,23 @@ def build_summary(cfg: config_mod.Config, *, fingerprint: str, seeds, levels, le
 
 def table_iv(summary: dict) -> tuple[str, str]:
     """Table IV (states and state-action pairs) as Markdown and CSV, ours next to the paper's."""
+    ndim = len(summary["levels"][0]["spacing"])
     rows = [("Multiresolution (this run)", summary["multiresolution"]),
             ("Multiresolution (paper)", PAPER_TABLE_IV["multiresolution"]),
             ("Single-resolution (this run)", summary["single_resolution"]),
             ("Single-resolution (paper)", PAPER_TABLE_IV["single_resolution"])]
+    if ndim != 2:  # the paper's rows are its 2-D example: no comparison in N-D (issue 11)
+        rows = [rows[0], (f"Single-resolution, by formula (Eqs. 10-11, {ndim}-D)", rows[2][1])]
     rows += [(f"  level {lv['level']} (h = {', '.join(f'{h:g}' for h in lv['spacing'])})",
               lv) for lv in summary["levels"]]
     md = ["| | States | State-Action Pairs |", "|---|---:|---:|"]
     md += [f"| {name} | {r['states']:,} | {r['state_action_pairs']:,} |" for name, r in rows]
     csv = ["row,states,state_action_pairs"]
     csv += [f"\"{name.strip()}\",{r['states']},{r['state_action_pairs']}" for name, r in rows]
+    if ndim != 2:
+        multi = summary["multiresolution"]
+        frac = multi["state_action_pairs_fraction_of_single"]
+        md += ["", f"State-action pairs kept: {frac:.3g} of single resolution "
+                   f"({1 / frac:,.0f} times fewer)."]
+        csv += [f"\"fraction of single resolution\",{multi['fraction_of_single']:.6g},{frac:.6g}"]
     return "\n".join(md) + "\n", "\n".join(csv) + "\n"
