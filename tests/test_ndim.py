@@ -1,0 +1,146 @@
+"""Three and four morphing dimensions (issue 11): the experiment configs, the N-D outputs."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from multires_q import config as config_mod
+from multires_q import outputs, plots
+from multires_q.errors import ConfigError
+from multires_q.multires import build_hierarchy
+from multires_q.refine import make_cost, patch_states
+
+ROOT = Path(__file__).resolve().parents[1]
+config_mod.register_configs()
+
+
+def _typed(*overrides: str) -> config_mod.Config:
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        return config_mod.from_dictconfig(compose(config_name="config",
+                                                  overrides=list(overrides)))
+
+
+@pytest.mark.parametrize(("name", "axes"), [
+    ("three_dof", ["thickness", "camber", "camber_position"]),
+    ("four_dof", ["thickness", "camber", "camber_position", "alpha_deg"])])
+def test_the_experiment_configs_compose_into_capped_paper_schedules(name, axes):
+    cfg = _typed(f"experiment={name}")
+    d = cfg.discretization
+    assert cfg.airfoil.axes == axes and len(d.h) == len(axes) and cfg.goal.value == 0.2
+    assert config_mod.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
+    h_next = [x * d.g_f for x in d.h]
+    assert d.area_cap >= patch_states(d.h, h_next) == round(2 / d.g_f + 1) ** len(axes)
+
+
+@pytest.mark.parametrize(("override", "pattern"), [
+    ("airfoil.axes=[thickness,camber,camber,alpha_deg]", r"must not repeat an axis"),
+    ("airfoil.upper=[18.0,5.0,0.6,40.0]", r"alpha_deg must lie in \[-30, 30\].* 40\.0"),
+    ("airfoil.lower=[10.0,0.0,0.0,-2.0]", r"camber_position .* must be in \(0, 1\)"),
+    ("discretization.area_cap=10000", r"area_cap=10000 is smaller than one patch: .* 14641 "),
+    ("discretization.area_cost=lift", r"area_cost must be one of .* got 'lift'"),
+])
+def test_bad_four_dimensional_input_fails_before_any_work_with_one_line(override, pattern):
+    with pytest.raises(ConfigError, match=pattern) as info:
+        _typed("experiment=four_dof", override)
+    assert "\n" not in str(info.value)
+
+
+def _cl_3d(p):
+    """Synthetic 3-D lift (test_area's): c_l = 0.2 is a tilted sheet across the domain."""
+    return 0.11 * p[:, 1] + 0.002 * (p[:, 0] - 10.0) + 0.05 * (p[:, 2] - 0.4) ** 2
+
+
+def test_the_value_policy_slice_holds_exactly_the_final_levels_states_through_a_goal():
+    levels = build_hierarchy((10, 0, 0.2), (18, 5, 0.6), (1.0, 0.5, 0.1), 0.5, 3, 0.2,
+                             cl_fn=_cl_3d, cl_scope="region", cap=2000,
+                             cost=make_cost("shape_distance", reference=(14, 2.5, 0.4)))
+    lv = levels[-1]
+    q = np.random.default_rng(0).random((lv.n_states, 6)).astype(np.float32)
+    q0 = np.zeros_like(q)
+    q0[:5] = q[:5]  # five rows never updated
+    sl = outputs.value_policy_slice(lv, q, q0)
+    pts = lv.coords()
+    anchor = pts[np.flatnonzero(lv.pseudo_goals)]
+    on = np.isclose(pts[:, 2], sl.fixed[2])
+    assert sl.axes == (0, 1) and list(sl.fixed) == [2]
+    assert np.any(np.isclose(anchor[:, 2], sl.fixed[2]))  # the slice passes through a goal
+    assert np.isfinite(sl.value).sum() == on.sum()
+    for s in np.flatnonzero(on):
+        i = int(np.argmin(np.abs(sl.x - pts[s, 0])))
+        j = int(np.argmin(np.abs(sl.y - pts[s, 1])))
+        assert np.isclose(sl.x[i], pts[s, 0]) and np.isclose(sl.y[j], pts[s, 1])
+        assert sl.value[i, j] == q[s].max() and sl.cl[i, j] == lv.cl[s]
+        expected = (plots.POLICY_GOAL if lv.pseudo_goals[s] else
+                    plots.POLICY_UNVISITED if s < 5 else int(q[s].argmax()))
+        assert sl.policy[i, j] == expected
+    assert np.any(sl.policy == plots.POLICY_GOAL)
+
+
+TINY_3D = ["experiment=three_dof", "progress=false", "num_seeds=2", "num_envs=4",
+           "discretization.h=[2.0,1.0,0.1]", "discretization.g_f=0.5", "discretization.M=2",
+           "discretization.area_cap=300", "agent.episodes_per_level=200",
+           "agent.record_every=100", "evaluation.runs=64", "evaluation.ceiling_runs=200",
+           "operational.enabled=false", "baseline.enabled=false"]
+
+
+@pytest.fixture(scope="module")
+def tiny_3d_run(tmp_path_factory, panel_cache):
+    run_dir = tmp_path_factory.mktemp("three_dof") / "run"
+    cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), *TINY_3D,
+           f"hydra.run.dir={run_dir}", f"panel.cache_dir={panel_cache}"]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, PYTHONHASHSEED="0"))
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return run_dir
+
+
+def test_a_tiny_three_dimensional_run_writes_the_n_d_figures_and_not_the_2_d_ones(tiny_3d_run):
+    for name in ("patches.png", "fig7_value_policy_slice.png", "fig6_success.png",
+                 "table4.md", "q_tables.npz"):
+        assert (tiny_3d_run / name).stat().st_size > 0, name
+    for name in ("levels.png", "cl_map.png", "fig7_value_policy.png"):
+        assert not (tiny_3d_run / name).exists(), name
+
+
+def test_a_tiny_three_dimensional_run_counts_states_against_the_single_resolution_formula(
+        tiny_3d_run):
+    s = json.loads((tiny_3d_run / "summary.json").read_text())
+    multi, single = s["multiresolution"], s["single_resolution"]
+    # Eqs. 10-11 by hand: (8/1 + 1)(5/0.5 + 1)(0.4/0.05 + 1) vertices, 2N = 6 actions each.
+    assert single["states"] == 9 * 11 * 9 and single["state_action_pairs"] == 6 * 9 * 11 * 9
+    assert [lv["states"] for lv in s["levels"]][1] <= 300
+    assert multi["state_action_pairs_fraction_of_single"] == pytest.approx(
+        multi["state_action_pairs"] / single["state_action_pairs"])
+    assert s["composite_success"]["mean"] is not None and s["optimal_policy"]["composite"]
+    assert all(len(lv["success_curve"]) == 2 for lv in s["levels"])
+    md = (tiny_3d_run / "table4.md").read_text()
+    assert "(paper)" not in md and "Single-resolution, by formula (Eqs. 10-11, 3-D)" in md
+    frac = multi["state_action_pairs_fraction_of_single"]
+    assert f"State-action pairs kept: {frac:.3g} of single resolution" in md
+    assert math.isclose(frac, multi["fraction_of_single"])  # every state has 2N actions
+
+
+@pytest.mark.slow
+def test_a_tiny_four_dimensional_run_goes_through_the_pipeline(tmp_path, panel_cache):
+    run_dir = tmp_path / "run"
+    tiny = [o for o in TINY_3D if not o.startswith(("experiment=", "discretization."))]
+    cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "experiment=four_dof", *tiny,
+           "discretization.h=[4.0,1.0,0.2,1.0]", "discretization.g_f=0.5", "discretization.M=2",
+           "discretization.area_cap=1000", f"hydra.run.dir={run_dir}",
+           f"panel.cache_dir={panel_cache}"]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["complete"] and len(s["levels"]) == 2 and s["levels"][1]["states"] <= 1000
+    # (8/2 + 1)(5/0.5 + 1)(0.4/0.1 + 1)(6/0.5 + 1) states at the finest spacing, 8 actions.
+    assert s["single_resolution"]["states"] == 5 * 11 * 5 * 13
+    assert (run_dir / "patches.png").exists() and (run_dir / "fig7_value_policy_slice.png").exists()
