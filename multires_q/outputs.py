@@ -202,8 +202,8 @@ def value_policy_slice(level, q_final, q_initial, axes=(0, 1)) -> ValueSlice:
     pol = q.argmax(axis=-1).astype(np.int64)
     pol[np.all(q == q0, axis=-1)] = plots.POLICY_UNVISITED
     pol[np.asarray(level.pseudo_goals)[sel]] = plots.POLICY_GOAL
-    value, policy, cl = np.full(shape, np.nan), np.full(shape, plots.POLICY_UNVISITED), \
-        np.full(shape, np.nan)
+    value, cl = np.full(shape, np.nan), np.full(shape, np.nan)
+    policy = np.full(shape, plots.POLICY_UNVISITED)
     value[ij[:, 0], ij[:, 1]] = q.max(axis=-1)
     policy[ij[:, 0], ij[:, 1]] = pol
     cl[ij[:, 0], ij[:, 1]] = np.asarray(level.cl)[sel]
@@ -232,5 +232,5 @@ def write_ndim_outputs(run_dir: Path, cfg: config_mod.Config, levels, results,
         sl.x, sl.y, sl.value, sl.policy, sl.cl, cfg.goal.value,
         run_dir / "fig7_value_policy_slice.png", labels=[labels[k] for k in sl.axes],
         action_names=action_names(cfg),
-        title=f"level {len(results)} (seed {0}), slice through its goal nearest the box "
+        title=f"level {len(results)} (seed 0), slice through its goal nearest the box "
               f"centre: {fixed}")
