@@ -70,6 +70,9 @@ class EnvConfig:
 
     boundary_penalty: float = 0.0  # added to the (zero) Eq. 13 reward of a step out of the region
     step_cap_factor: float = 3.0  # step cap = factor x grid diameter in steps (truncation)
+    # Added to the reward of a step onto a pseudo-goal; 0 = Eq. 13 alone (the paper's). Issue 11:
+    # with a capped area of interest it draws an agent along the goal surface into the patch.
+    goal_reward: float = 0.0
 
 
 @dataclass
@@ -410,6 +413,9 @@ def _validate_run(cfg: Config) -> None:
     _in_range("evaluation.random_action_prob", ev.random_action_prob, 0, 1)
     if not cfg.env.step_cap_factor > 0:
         raise ConfigError(f"env.step_cap_factor must be > 0, got {cfg.env.step_cap_factor}")
+    if not (math.isfinite(cfg.env.goal_reward) and cfg.env.goal_reward >= 0):
+        raise ConfigError(f"env.goal_reward must be a finite number >= 0, got "
+                          f"{cfg.env.goal_reward}")
     if not math.isfinite(cfg.env.boundary_penalty):
         raise ConfigError(f"env.boundary_penalty must be finite, got {cfg.env.boundary_penalty}")
     if b.episodes is not None:

@@ -6,7 +6,8 @@ environment never calls the panel solver; it only gathers from these tables, so 
 is a handful of integer gathers and can be vmapped over thousands of episodes.
 
 Episode rules (issue 4):
-- reaching a pseudo-goal: `terminated`, success;
+- reaching a pseudo-goal: `terminated`, success; the reward is Eq. 13's plus
+  `EnvParams.goal_reward` (0 by default);
 - a step that would leave the level's region (-1) or the whole domain (-2): `terminated`,
   failure; the state stays and the reward is the Eq. 13 reward of staying (0) plus
   `EnvParams.boundary_penalty`;
@@ -44,6 +45,9 @@ class EnvParams(NamedTuple):
     goal: float | jax.Array  # g in Eq. 13 (target c_l)
     boundary_penalty: float | jax.Array  # added to the reward of a boundary step
     max_steps: int | jax.Array  # step cap per episode (truncation, not terminal)
+    # Added to the reward of a step onto a pseudo-goal (0: Eq. 13 alone). With a capped area of
+    # interest (issue 11) it is what draws an agent along the goal surface into the patch.
+    goal_reward: float | jax.Array = 0.0
 
 
 class EnvState(NamedTuple):
@@ -192,6 +196,8 @@ def step_to(
     eq13 = jnp.abs(g - tables.cl[state.vertex]) - jnp.abs(g - tables.cl[m.next_vertex])
     penalty = jnp.asarray(params.boundary_penalty, tables.cl.dtype)
     reward = jnp.where(m.blocked, jnp.zeros_like(eq13) + penalty, eq13)
+    bonus = jnp.asarray(params.goal_reward, tables.cl.dtype)
+    reward = jnp.where(m.reached_goal, reward + bonus, reward)  # eq13 is never -0.0: + 0 is exact
     terminated = m.blocked | m.reached_goal
     t = state.t + 1
     truncated = ~terminated & (t >= params.max_steps)

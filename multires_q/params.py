@@ -66,7 +66,8 @@ def learner_settings(cfg: config_mod.Config, *, baseline: bool = False) -> Learn
 def env_params(grid: GridLevel, cfg: config_mod.Config) -> env.EnvParams:
     """The environment parameters of one grid: goal (Eq. 13), boundary penalty, step cap."""
     return env.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
-                         max_steps=env.step_cap(grid.shape, cfg.env.step_cap_factor))
+                         max_steps=env.step_cap(grid.shape, cfg.env.step_cap_factor),
+                         goal_reward=cfg.env.goal_reward)
 
 
 def eval_settings(cfg: config_mod.Config) -> training.EvalSettings:

@@ -60,6 +60,8 @@ def level_model(tables: LevelTables, params: EnvParams):
     g = float(params.goal)
     reward = np.where(blocked, float(params.boundary_penalty),
                       np.abs(g - cl)[:, None] - np.abs(g - cl[nxt]))  # Eq. 13
+    if float(params.goal_reward):  # a step onto a pseudo-goal (env.step_to)
+        reward = reward + float(params.goal_reward) * (~blocked & goal[nxt])
     return reward, nxt, ~(blocked | goal[nxt])
 
 

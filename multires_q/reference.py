@@ -164,6 +164,8 @@ def _episode(learner: _Learner, vertex, stream: _Stream, level: dict, eps, lr,
         else:
             reward = np.abs(g - cl[vertex]) - np.abs(g - cl[nxt])  # Eq. 13
         reached = (not blocked) and bool(level["goal"][nxt])
+        if reached:
+            reward = reward + level["goal_reward"]
         terminated = blocked or reached
         t += 1
         truncated = (not terminated) and t >= level["max_steps"]
@@ -236,6 +238,7 @@ def train_reference(
     level = {"cl": cl, "goal": np.asarray(tables.goal, bool), "neighbors": neighbors,
              "start_index": start_index, "goal_value": c(env_params.goal),
              "penalty": c(env_params.boundary_penalty), "gamma": f(agent_params.gamma),
+             "goal_reward": c(env_params.goal_reward),
              "max_steps": int(env_params.max_steps)}
     horizon = episodes if schedule_episodes is None else schedule_episodes
     stream = _Stream(key, seed, agent_params, horizon, neighbors.shape[1], len(start_index), f)
@@ -340,6 +343,7 @@ def train_reference_streaming(
         nxt = np.where(blocked, vertex, target_vertex)
         reward = np.where(blocked, c(0) + penalty, np.abs(g - cl[vertex]) - np.abs(g - cl[nxt]))
         reached = ~blocked & goal[nxt]
+        reward = np.where(reached, reward + c(env_params.goal_reward), reward)
         terminated = blocked | reached
         t_next = t + 1
         truncated = ~terminated & (t_next >= max_steps)

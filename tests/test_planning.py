@@ -38,3 +38,15 @@ def test_optimal_q_is_the_closed_form_on_a_chain(penalty, toy):
     assert q[0, 1] == penalty  # the step out of the domain: reward only, no bootstrap
     with pytest.raises(ConfigError, match="gamma"):
         P.optimal_q(tables, E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=100), 1.0)
+
+
+def test_a_goal_reward_adds_its_discounted_value_to_q_star_on_a_chain(toy):
+    """Same chain with a reward b on the step onto the goal: Q*(i, right) gains gamma^(d-1) b."""
+    length, gamma, b = 6, 0.9, 2.0
+    idx = np.arange(length)
+    tables = toy.chain_level(length)
+    q = P.optimal_q(tables, E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=100,
+                                        goal_reward=b), gamma)
+    delta, d = 1 / (length - 1), length - 1 - idx
+    v = delta * (1 - gamma ** d) / (1 - gamma) + gamma ** (d - 1.0) * b
+    np.testing.assert_allclose(q[:-1, 0], v[:-1], rtol=1e-6)

@@ -234,11 +234,14 @@ def test_different_seeds_give_different_tables(small_level, paper_agent):
     assert not np.array_equal(q[0], q[1])
 
 
-@pytest.mark.parametrize(("penalty", "q0", "horizon"), [(-0.25, None, None), (0.0, 1e-7, None),
-                                                       (0.0, 1e-7, 15)])
-def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, horizon, toy):
+@pytest.mark.parametrize(("penalty", "q0", "horizon", "goal_reward"),
+                         [(-0.25, None, None, 0.0), (0.0, 1e-7, None, 0.0),
+                          (0.0, 1e-7, 15, 0.0), (0.0, 1e-7, None, 1.0)])
+def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, horizon, goal_reward,
+                                                           toy):
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
-    env_params = E.EnvParams(goal=0.5, boundary_penalty=penalty, max_steps=12)
+    env_params = E.EnvParams(goal=0.5, boundary_penalty=penalty, max_steps=12,
+                             goal_reward=goal_reward)
     agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
     cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10, q_dtype="float32",
                            schedule_episodes=horizon)
