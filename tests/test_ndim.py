@@ -61,7 +61,7 @@ def _cl_3d(p):
 
 def test_the_value_policy_slice_holds_exactly_the_final_levels_states_through_a_goal():
     levels = build_hierarchy((10, 0, 0.2), (18, 5, 0.6), (1.0, 0.5, 0.1), 0.5, 3, 0.2,
-                             cl_fn=_cl_3d, cl_scope="region", cap=2000,
+                             cl_fn=_cl_3d, cap=2000,
                              cost=make_cost("shape_distance", reference=(14, 2.5, 0.4)))
     lv = levels[-1]
     q = np.random.default_rng(0).random((lv.n_states, 6)).astype(np.float32)
