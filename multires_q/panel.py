@@ -1,13 +1,16 @@
 """Constant-strength doublet panel method (Dirichlet, Katz & Plotkin) for NACA 4-digit sections.
 
 One airfoil first (`solve_nodes`, `solve_airfoil`), then `jax.vmap` (`solve_airfoils`), jitted once
-at the outside. Lift tables for many shapes (`lift_table`) are chunked and spread over two worker
-processes; the default lift method is Richardson extrapolation over two panel counts.
+at the outside. Lift tables for many shapes (`lift_table`) run in batches sized to the CPU cache
+(or to device memory on an accelerator), in this process or, for big tables on a CPU, over one
+worker process per usable core (`plan_table` decides); the default lift method is Richardson
+extrapolation over two panel counts.
 """
 
 import functools
 import math
 import os
+import threading
 from typing import NamedTuple
 
 import jax
@@ -32,7 +35,22 @@ from multires_q.errors import ConfigError  # noqa: E402
 # alpha=5), against 1.3e-2 for a plain 128-panel solve. See tests/test_panel.py.
 DEFAULT_PANELS = (64, 128)
 DEFAULT_ORDER = 1.6
-DEFAULT_CHUNK = 512
+DEFAULT_CHUNK = 512  # moment_table's batch; lift tables size theirs with `plan_table`
+# CPU batches of one panel count hold about this many bytes of influence matrices (B * N^2 * 8):
+# measured on this 2-core CPU (2 MiB L2 per core), B = 128 at 64 panels and 32 at 128 ran 1.7x
+# faster per airfoil than B = 512, whose 64 MiB of matrices stream through memory (issue 13).
+CPU_BATCH_BYTES = 4 << 20
+# On an accelerator, a batch may use this fraction of the device's memory, at about
+# DEVICE_BYTES_PER_ENTRY bytes per influence-matrix entry (matrix, LU factors, the residual's
+# copies and the fused assembly's temporaries, with margin), capped at MAX_DEVICE_BATCH.
+DEVICE_MEMORY_FRACTION = 0.25
+DEVICE_BYTES_PER_ENTRY = 64
+DEFAULT_DEVICE_MEMORY = 4 << 30  # assumed when the device does not report its memory
+MAX_DEVICE_BATCH = 16384
+# A CPU table goes to worker processes (one per usable core) only from this many points: a
+# fresh worker costs ~2-3 s (Python, JAX, compile) before its first airfoil, while this
+# process's batched LU already spreads over XLA's intra-op threads.
+WORKER_MIN_POINTS = 16384
 # A table's progress bar appears once it has run this long (short tables stay silent).
 PROGRESS_DELAY_S = 3.0
 METHOD_VERSION = "doublet-dirichlet/midpoint-collocation/richardson/v1"
@@ -348,27 +366,117 @@ def check_results(pts, cl, pivot_ratio, backward_error):
         )
 
 
-def _lift_chunks(pts, n_panels, order, closed_te, chunk, on_chunk=None):
-    """Evaluate c_l for validated points in this process, chunk by chunk (fixed chunk shape).
+class TablePlan(NamedTuple):
+    """How a lift table runs: in this process or over workers, and its batch per panel count."""
 
-    `on_chunk(m)` is called after each chunk with the number of points it finished.
+    in_process: bool  # True: this process (on its default device); False: worker processes
+    workers: int  # worker processes (1 when in_process)
+    batches: tuple[int, ...]  # airfoils per compiled batch, one per panel count
+
+
+def _floor_pow2(x: float) -> int:
+    """Largest power of two <= x (at least 1)."""
+    return 1 << max(int(x), 1).bit_length() - 1
+
+
+def plan_table(backend: str, device_memory: int | None, n_points: int, cpu_count: int,
+               n_panels=DEFAULT_PANELS, chunk: int | None = None) -> TablePlan:
+    """Pure choice of where a lift table runs and in what batches.
+
+    On an accelerator ('gpu', 'cuda', 'rocm', 'tpu') everything runs in this process on the
+    device (worker processes would each claim it), in batches that fit DEVICE_MEMORY_FRACTION
+    of `device_memory` bytes (DEFAULT_DEVICE_MEMORY if unknown). On a CPU the batches fit
+    CPU_BATCH_BYTES of matrices, and the table goes to `cpu_count` workers once it has
+    WORKER_MIN_POINTS points. `chunk` caps every batch.
+
+    Args:
+      backend: `jax.default_backend()`.
+      device_memory: bytes of the default device's memory (None on a CPU or if unknown).
+      n_points: points in the table.
+      cpu_count: usable CPU cores.
+      n_panels: panel counts of the solve (tuple of ints).
+      chunk: optional cap on airfoils per batch.
+
+    Returns:
+      TablePlan(in_process, workers, batches).
+    """
+    counts = tuple(n_panels) if isinstance(n_panels, tuple | list) else (int(n_panels),)
+    cap = MAX_DEVICE_BATCH if chunk is None else int(chunk)
+    if backend in ("gpu", "cuda", "rocm", "tpu"):
+        memory = device_memory if device_memory else DEFAULT_DEVICE_MEMORY
+        budget = DEVICE_MEMORY_FRACTION * memory
+        batches = tuple(min(cap, MAX_DEVICE_BATCH, _floor_pow2(budget / (DEVICE_BYTES_PER_ENTRY
+                                                                          * n * n)))
+                        for n in counts)
+        return TablePlan(True, 1, batches)
+    batches = tuple(min(cap, _floor_pow2(CPU_BATCH_BYTES / (8 * n * n))) for n in counts)
+    cores = max(int(cpu_count), 1)
+    if cores > 1 and n_points >= WORKER_MIN_POINTS:
+        return TablePlan(False, cores, batches)
+    return TablePlan(True, 1, batches)
+
+
+def usable_cpus() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _device_memory() -> int | None:
+    """Bytes of memory of the default device, or None where it does not say (a CPU)."""
+    try:
+        stats = jax.devices()[0].memory_stats()
+    except Exception:  # backends without memory_stats
+        return None
+    return int(stats["bytes_limit"]) if stats and "bytes_limit" in stats else None
+
+
+# jaxlib's batched LU (`lapack_dgetrf_ffi`) splits its batch over XLA's intra-op threads and
+# blocks a pool thread until the pieces finish: two such solves at once in one process, from two
+# threads, deadlocked (gdb: both pool threads in ParallelBatchMap's BlockingCounter::Wait, jax
+# 0.10.2, 2 cores). This process runs one panel batch at a time; parallelism is inside the LU
+# (XLA's pool) or over worker processes.
+_SOLVE_LOCK = threading.Lock()
+
+
+def _coefficients_blocks(block, n, size, closed_te):
+    """LiftCoefficients (NumPy) at one panel count for the rows of `block`, `size` at a time.
+
+    The last rows are padded to `size` (one compiled shape per table and panel count); each
+    airfoil's numbers do not depend on its batch (tested).
+    """
+    k = len(block)
+    parts = []
+    for start in range(0, k, size):
+        rows = block[start : start + size]
+        m = len(rows)
+        if m < size:  # pad to the compiled shape instead of recompiling
+            rows = np.concatenate([rows, np.repeat(rows[-1:], size - m, axis=0)])
+        geometry = tuple(jnp.asarray(rows[:, j]) for j in range(3))
+        with _SOLVE_LOCK:
+            out = _coefficients_batch(*geometry, n_panels=n, closed_te=closed_te)
+            parts.append([np.asarray(v)[:m] for v in out])
+    return LiftCoefficients(*(np.concatenate(v) for v in zip(*parts, strict=True)))
+
+
+def _lift_chunks(pts, n_panels, order, closed_te, batches, on_chunk=None):
+    """Evaluate c_l for validated points in this process, batch by batch (`batches[i]` airfoils
+    per compiled batch at `n_panels[i]`).
+
+    `on_chunk(m)` is called after each block of max(batches) points with the number it finished.
     """
     k = pts.shape[0]
     out, piv, berr = np.empty(k), np.empty(k), np.empty(k)
-    # Small tables: pad to a power of two so a few compiled shapes serve every size.
-    size = min(chunk, 1 << max(k - 1, 0).bit_length())
-    for start in range(0, k, size):
-        block = pts[start : start + size]
+    # Small tables: a power of two at least k, so a few compiled shapes serve every size.
+    batches = tuple(min(b, 1 << max(k - 1, 0).bit_length()) for b in batches)
+    step = max(batches)
+    for start in range(0, k, step):
+        block = pts[start : start + step]
         m = block.shape[0]
-        if m < size:  # pad to the compiled shape instead of recompiling
-            block = np.concatenate([block, np.repeat(block[-1:], size - m, axis=0)])
-        geometry = tuple(jnp.asarray(block[:, j]) for j in range(3))
-        levels = [
-            LiftCoefficients(
-                *map(np.asarray, _coefficients_batch(*geometry, n_panels=n, closed_te=closed_te))
-            )
-            for n in n_panels
-        ]
+        levels = [_coefficients_blocks(block, n, b, closed_te)
+                  for n, b in zip(n_panels, batches, strict=True)]
         if len(levels) == 1:
             a_cos, a_sin = levels[0].a_cos, levels[0].a_sin
         else:
@@ -376,9 +484,9 @@ def _lift_chunks(pts, n_panels, order, closed_te, chunk, on_chunk=None):
             a_cos = richardson(levels[0].a_cos, levels[1].a_cos, ratio, order)
             a_sin = richardson(levels[0].a_sin, levels[1].a_sin, ratio, order)
         alpha = np.deg2rad(block[:, 3])
-        out[start : start + m] = (a_cos * np.cos(alpha) + a_sin * np.sin(alpha))[:m]
-        piv[start : start + m] = np.max([lv.pivot_ratio for lv in levels], axis=0)[:m]
-        berr[start : start + m] = np.max([lv.backward_error for lv in levels], axis=0)[:m]
+        out[start : start + m] = a_cos * np.cos(alpha) + a_sin * np.sin(alpha)
+        piv[start : start + m] = np.max([lv.pivot_ratio for lv in levels], axis=0)
+        berr[start : start + m] = np.max([lv.backward_error for lv in levels], axis=0)
         if on_chunk is not None:
             on_chunk(m)
     return out, piv, berr
@@ -407,6 +515,16 @@ _ARM_PARENT_DEATH = (
 )
 
 
+# Then the package without its __init__ (which imports the learners, SciPy's stats, ...): a
+# worker needs only panel, airfoil and errors, and its start-up is the time it cannot solve.
+_BARE_PACKAGE = (
+    "import types\n"
+    "_pkg = types.ModuleType('multires_q')\n"
+    "_pkg.__path__ = [{package!r}]\n"
+    "sys.modules['multires_q'] = _pkg\n"
+)
+
+
 def _watch_parent_pipe() -> None:
     """Exit when stdin reaches end of file: its only writer is the parent, gone or giving up.
 
@@ -425,7 +543,7 @@ def _watch_parent_pipe() -> None:
     threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
 
-def worker_main(in_path, out_path, n_panels, order, closed_te, chunk, watch_parent=False):
+def worker_main(in_path, out_path, n_panels, order, closed_te, batches, watch_parent=False):
     """Entry point of a worker process: solve the slab in `in_path`, write results to `out_path`.
 
     Prints the number of points of each finished chunk on stdout (the parent's progress bar).
@@ -440,7 +558,7 @@ def worker_main(in_path, out_path, n_panels, order, closed_te, chunk, watch_pare
         sys.stdout.write(f"{m}\n")
         sys.stdout.flush()
 
-    cl, piv, berr = _lift_chunks(pts, tuple(n_panels), order, closed_te, chunk, report)
+    cl, piv, berr = _lift_chunks(pts, tuple(n_panels), order, closed_te, tuple(batches), report)
     np.savez(out_path, cl=cl, piv=piv, berr=berr)
 
 
@@ -475,7 +593,7 @@ def remove_stale_worker_dirs(tmpdir: str | None = None) -> list[str]:
     return removed
 
 
-def _lift_pool(pts, n_panels, order, closed_te, chunk, workers, on_chunk=None):
+def _lift_pool(pts, n_panels, order, closed_te, batches, workers, on_chunk=None):
     """Split the points over `workers` fresh Python processes (one core each).
 
     Plain subprocesses rather than multiprocessing: spawn re-imports the caller's __main__, which
@@ -509,10 +627,11 @@ def _lift_pool(pts, n_panels, order, closed_te, chunk, workers, on_chunk=None):
                 out_path = os.path.join(tmp, f"out{w}.npz")
                 err_path = os.path.join(tmp, f"err{w}.txt")
                 np.save(in_path, pts[rows])
-                code = _ARM_PARENT_DEATH.format(parent_pid=os.getpid()) + (
+                code = _ARM_PARENT_DEATH.format(parent_pid=os.getpid()) + _BARE_PACKAGE.format(
+                    package=os.path.join(root, "multires_q")) + (
                     "from multires_q.panel import worker_main\n"
                     f"worker_main({in_path!r}, {out_path!r}, {list(n_panels)!r}, {order!r}, "
-                    f"{closed_te!r}, {chunk!r}, watch_parent=True)\n"
+                    f"{closed_te!r}, {list(batches)!r}, watch_parent=True)\n"
                 )
                 with open(err_path, "wb") as err_file:
                     proc = subprocess.Popen(
@@ -569,20 +688,22 @@ def lift_table(
     n_panels=DEFAULT_PANELS,
     order=DEFAULT_ORDER,
     closed_te=True,
-    chunk=DEFAULT_CHUNK,
+    chunk=None,
     workers=None,
     progress=False,
 ):
-    """c_l for many shapes, memory-bounded by chunking, on both cores for big tables.
+    """c_l for many shapes, in cache- or memory-sized batches, on every core for big tables.
 
     Args:
       points: [K, 4] array of (thickness %, camber %, camber_position, alpha_deg).
       n_panels: int (plain solve) or (N1, N2) pair (Richardson extrapolation, default).
       order: convergence order used by the extrapolation.
       closed_te: closed (default) or open trailing edge.
-      chunk: airfoils per compiled batch (bounds memory; 512 uses ~0.1 GB at 160 panels).
-      workers: processes to use; None = 2 when K >= 8 * chunk (worth the ~3 s start-up of a
-        fresh process), else 1 (in-process).
+      chunk: optional cap on airfoils per compiled batch; None = `plan_table`'s batches
+        (CPU: about CPU_BATCH_BYTES of matrices, 128 airfoils at 64 panels, 32 at 128;
+        accelerator: a quarter of device memory). The numbers do not depend on it.
+      workers: processes to use; None = `plan_table`'s choice (in-process on an accelerator
+        and for tables under WORKER_MIN_POINTS; else one per usable core), 1 = this process.
       progress: show a progress bar (airfoils/s and ETA, also while workers solve) on stderr
         once the table has taken more than PROGRESS_DELAY_S seconds.
 
@@ -591,25 +712,30 @@ def lift_table(
     """
     n_panels = _normalize_panels(n_panels)
     order = _validate_order(order)
-    if isinstance(chunk, bool) or not isinstance(chunk, int | np.integer) or chunk < 1:
-        raise ConfigError(f"chunk must be a positive int, got {chunk!r}")
+    if chunk is not None and (isinstance(chunk, bool) or not isinstance(chunk, int | np.integer)
+                              or chunk < 1):
+        raise ConfigError(f"chunk must be None or a positive int, got {chunk!r}")
     pts = validate_points(points)
-    if workers is None:
-        workers = 2 if len(pts) >= 8 * chunk else 1
-    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+    if workers is not None and (isinstance(workers, bool)
+                                or not isinstance(workers, int | np.integer) or workers < 1):
         raise ConfigError(f"workers must be a positive int, got {workers!r}")
     if len(pts) == 0:
         return np.empty(0)
+    backend = jax.default_backend()
+    plan = plan_table(backend, _device_memory() if backend != "cpu" else None, len(pts),
+                      usable_cpus(), n_panels, chunk)
+    if workers is None:
+        workers = 1 if plan.in_process else plan.workers
     from tqdm import tqdm
 
     with tqdm(total=len(pts), desc="c_l table", unit="airfoil", disable=not progress,
               delay=PROGRESS_DELAY_S, leave=False, dynamic_ncols=True) as bar:
         if workers == 1:
-            cl, piv, berr = _lift_chunks(pts, n_panels, order, bool(closed_te), int(chunk),
+            cl, piv, berr = _lift_chunks(pts, n_panels, order, bool(closed_te), plan.batches,
                                          bar.update)
         else:
-            cl, piv, berr = _lift_pool(pts, n_panels, order, bool(closed_te), int(chunk),
-                                       workers, bar.update)
+            cl, piv, berr = _lift_pool(pts, n_panels, order, bool(closed_te), plan.batches,
+                                       int(workers), bar.update)
     check_results(pts, cl, piv, berr)
     return cl
 

@@ -212,6 +212,7 @@ def test_lift_coefficient_broadcasts_and_returns_numpy():
         ({"n_panels": (128, 64)}, "n_panels"),
         ({"order": -1.0}, "order"),
         ({"chunk": 0}, "chunk"),
+        ({"chunk": 2.5}, "chunk"),
         ({"workers": 0}, "workers"),
     ],
 )
@@ -296,7 +297,7 @@ def test_panel_workers_die_within_two_seconds_of_a_sigkilled_parent():
 
     script = ("import numpy as np; from multires_q import panel; "
               "pts = np.tile([[12.0, 2.0, 0.4, 0.0]], (4096, 1)); "
-              "pts[:, 0] = np.linspace(10, 18, 4096); panel.lift_table(pts, chunk=64)")
+              "pts[:, 0] = np.linspace(10, 18, 4096); panel.lift_table(pts, chunk=64, workers=2)")
     parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     try:
