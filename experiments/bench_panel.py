@@ -1,84 +1,293 @@
-"""Panel-solver benchmark: airfoils/s at the default setting, full 100,651-vertex grid, peak memory.
+"""Panel-solver benchmark: cold tables in fresh processes, the old code, XFOIL, accuracy.
 
-Usage: .venv/bin/python experiments/bench_panel.py [--quick]
+Usage: .venv/bin/python experiments/bench_panel.py [--quick] [--before PATH]
+
+Every timing is a fresh Python process that imports multires_q and solves one table
+(`panel.lift_table`), so start-up, compilation and worker processes are all inside it:
+  - "cold": no XLA compilation cache (what a first-ever run pays);
+  - "cold process, warm compile cache": a fresh process whose persistent XLA cache a previous
+    run filled (what `make run` gets after its first run: cli.py's `.cache/jax`).
+The tables: the default run's level-3 box (t 10-18 %, m 1.3-1.7 %, step 0.02: 8,421 vertices)
+and its finest grid (t 10-18, m 0-5, step 0.02: 100,651 vertices). `--before PATH` times the
+same cold processes on another checkout (the code before this change) and checks that both
+give the same bits. XFOIL (Debian's `xfoil`, inviscid, one process per usable core, start-up
+included) is the same-run anchor on a sample of the level-3 box; it is skipped, and the JSON
+says why, where `xfoil` or a C compiler (for the FPE-trap shim) is missing.
 """
 
 import argparse
 import json
-import resource
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
-import jax
+import numpy as np
 
-jax.config.update("jax_enable_x64", True)
-
-import numpy as np  # noqa: E402
-
-from multires_q import panel  # noqa: E402
-
-
-def grid_points(t_step=0.02, m_step=0.02, p=0.4, alpha=0.0):
-    """Vertices of the paper's finest grid: t 10..18 %, m 0..5 % (401 x 251 at step 0.02)."""
-    t = 10.0 + t_step * np.arange(round(8.0 / t_step) + 1)
-    m = m_step * np.arange(round(5.0 / m_step) + 1)
-    tt, mm = np.meshgrid(t, m, indexing="ij")
-    k = tt.size
-    return np.stack([tt.ravel(), mm.ravel(), np.full(k, p), np.full(k, alpha)], axis=-1)
+ROOT = Path(__file__).resolve().parents[1]
+LEVEL3 = {"t": (10.0, 18.0), "m": (1.3, 1.7), "step": 0.02}  # the default run's level 3 box
+XFOIL_AIRFOILS = 1000  # sample of the level-3 box solved by XFOIL
+TARGETS = {"level3_cold_airfoils_per_s": 4000.0, "grid_airfoils_per_s": 5000.0,
+           "xfoil_ratio": 18.0, "accuracy_max_abs": 0.002}
 
 
-def _peak_mb():
-    """Peak resident memory of this process and of its largest finished child, in MiB."""
-    self_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    child_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    return self_mb, child_mb
+def box_points(t_range, m_range, step, p=0.4, alpha=0.0):
+    """Vertices (t, m, p, alpha) of a t x m box at one spacing, t-major like the grid levels."""
+    from multires_q.grid import GridLevel
+
+    grid = GridLevel((t_range[0], m_range[0]), (t_range[1], m_range[1]), (step, step))
+    tm = grid.vertices()
+    k = len(tm)
+    return np.column_stack([tm, np.full(k, p), np.full(k, alpha)])
 
 
-def run(n=4096, quick=False, repeats=3):
-    """Time n grid vertices (in-process, 2 workers) and the full grid; return the numbers."""
-    points = grid_points()
-    rng = np.random.default_rng(0)
-    batch = points[rng.choice(len(points), size=min(n, len(points)), replace=False)]
-    panel.lift_table(batch[: panel.DEFAULT_CHUNK], workers=1)  # compile outside the timing
-    one = []
-    for _ in range(1 if quick else repeats):
-        t0 = time.perf_counter()
-        panel.lift_table(batch, workers=1)
-        one.append(time.perf_counter() - t0)
-    result = {
-        "n_panels": list(panel.DEFAULT_PANELS),
-        "order": panel.DEFAULT_ORDER,
-        "batch": len(batch),
-        "airfoils_per_s_one_process": len(batch) / min(one),
-    }
-    if not quick:
-        two = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            panel.lift_table(batch, workers=2)
-            two.append(time.perf_counter() - t0)
-        result["airfoils_per_s_two_workers"] = len(batch) / min(two)  # incl. worker start-up
-        t0 = time.perf_counter()
-        cl = panel.lift_table(points)
-        full = time.perf_counter() - t0
-        result.update(
-            grid_vertices=len(points),
-            grid_seconds=full,
-            grid_airfoils_per_s=len(points) / full,
-            grid_cl_min=float(cl.min()),
-            grid_cl_max=float(cl.max()),
-        )
-    self_mb, child_mb = _peak_mb()
-    result.update(
-        peak_rss_mb_self=self_mb,
-        peak_rss_mb_child=child_mb,
-        peak_rss_mb_total_bound=self_mb + 2 * child_mb,
-    )
+def grid_points():
+    """The paper's finest grid: t 10..18 %, m 0..5 % at step 0.02 (401 x 251 = 100,651)."""
+    return box_points((10.0, 18.0), (0.0, 5.0), 0.02)
+
+
+def level3_points():
+    """The default run's level-3 box: 401 x 21 = 8,421 vertices."""
+    return box_points(LEVEL3["t"], LEVEL3["m"], LEVEL3["step"])
+
+
+# A fresh process: imports, one table, timings from the interpreter's start (time.time() at
+# exec vs the parent's clock is unreliable; the child measures from its own first line, and
+# the parent measures the whole process including interpreter start-up).
+_CHILD = """
+import time
+t0 = time.perf_counter()
+import json, sys
+import numpy as np
+from multires_q import panel
+t1 = time.perf_counter()
+pts = np.load(sys.argv[1])
+t2 = time.perf_counter()
+cl = panel.lift_table(pts)
+t3 = time.perf_counter()
+np.save(sys.argv[2], cl)
+import resource
+rss = {who: resource.getrusage(getattr(resource, "RUSAGE_" + who)).ru_maxrss / 1024 ** 2
+       for who in ("SELF", "CHILDREN")}  # GiB (Linux reports KiB)
+print(json.dumps({"import_s": t1 - t0, "table_s": t3 - t2, "peak_rss_gib_self": rss["SELF"],
+                  "peak_rss_gib_largest_worker": rss["CHILDREN"]}))
+"""
+
+
+def _cold(code_root: Path, pts_path: Path, out_path: Path, compile_cache: Path | None) -> dict:
+    """One fresh process solving the table at pts_path with the code at code_root."""
+    env = dict(os.environ, PYTHONPATH=str(code_root))
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    if compile_cache is not None:
+        env["JAX_COMPILATION_CACHE_DIR"] = str(compile_cache)
+        env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"  # as cli.py sets it
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(pts_path), str(out_path)],
+                          env=env, capture_output=True, text=True, cwd=code_root)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"cold table process failed: {proc.stderr[-2000:]}")
+    child = json.loads(proc.stdout.strip().splitlines()[-1])
+    k = len(np.load(pts_path))
+    return {"vertices": k, "process_wall_s": wall, "import_s": child["import_s"],
+            "table_s": child["table_s"], "airfoils_per_s_table": k / child["table_s"],
+            "airfoils_per_s_process": k / wall, "peak_rss_gib_self": child["peak_rss_gib_self"],
+            "peak_rss_gib_largest_worker": child["peak_rss_gib_largest_worker"]}
+
+
+def _cold_set(code_root: Path, tables: dict, tmp: Path, tag: str, with_cache: bool) -> dict:
+    """Cold rows for each table: no compile cache, then (optionally) a warm compile cache."""
+    rows = {}
+    for name, pts_path in tables.items():
+        out = tmp / f"{tag}_{name}.npy"
+        rows[name] = {"cold": _cold(code_root, pts_path, out, None)}
+        if with_cache:
+            cache = tmp / f"{tag}_{name}_jax"
+            _cold(code_root, pts_path, tmp / "fill.npy", cache)  # fills the compile cache
+            rows[name]["cold_process_warm_compile_cache"] = _cold(code_root, pts_path,
+                                                                  tmp / "again.npy", cache)
+        print(f"  {tag} {name}: " + ", ".join(
+            f"{kind} {row['airfoils_per_s_table']:,.0f}/s ({row['table_s']:.2f} s table, "
+            f"{row['process_wall_s']:.2f} s process)" for kind, row in rows[name].items()),
+            flush=True)
+    return rows
+
+
+def _xfoil_setup(tmp: Path) -> tuple[str | None, str | None]:
+    """(xfoil path, FPE shim path) or (None, why not)."""
+    xfoil = shutil.which("xfoil")
+    if xfoil is None:
+        return None, "xfoil not found on PATH (Debian: apt-get install xfoil)"
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:
+        return None, "no C compiler for the FPE-trap shim (gcc)"
+    src = tmp / "nofpe.c"
+    # gfortran's trap setup makes Debian's xfoil die with SIGFPE at start (../shared/notes).
+    src.write_text("void _gfortran_set_fpe(int x) { (void)x; }\n")
+    shim = tmp / "nofpe.so"
+    proc = subprocess.run([cc, "-shared", "-fPIC", "-o", str(shim), str(src)],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        return None, f"building the FPE shim failed: {proc.stderr[-300:]}"
+    return xfoil, str(shim)
+
+
+def _xfoil_script(files, alphas, polars) -> str:
+    """XFOIL commands: graphics off, then per airfoil LOAD, PANE, OPER, a polar file, ALFA.
+
+    PDEL 0 drops the stored polar again: XFOIL keeps at most 12 per session.
+    """
+    lines = ["PLOP", "G F", ""]
+    for f, a, pol in zip(files, alphas, polars, strict=True):
+        lines += [f"LOAD {f}", "PANE", "OPER", "PACC", str(pol), "", f"ALFA {a:.6f}", "PACC",
+                  "PDEL 0", ""]
+    return "\n".join(lines + ["QUIT", ""])
+
+
+def _read_polar(path: Path) -> float:
+    """c_l of the single row of an XFOIL polar file (NaN if XFOIL did not converge)."""
+    try:
+        rows = [ln.split() for ln in path.read_text().splitlines()]
+    except OSError:
+        return float("nan")
+    data = [r for r in rows if len(r) >= 3 and r[0].replace(".", "", 1).lstrip("-").isdigit()]
+    return float(data[-1][1]) if data else float("nan")
+
+
+def bench_xfoil(pts: np.ndarray, tmp: Path) -> dict:
+    """XFOIL inviscid on `pts`, one process per usable core, start-up included."""
+    from multires_q import panel
+    from multires_q.airfoil import naca4_nodes
+
+    xfoil, shim = _xfoil_setup(tmp)
+    if xfoil is None:
+        return {"skipped": shim}
+    work = tmp / "xfoil"
+    work.mkdir()
+    files, polars = [], []
+    for i, (t, m, p, _) in enumerate(pts):
+        nodes = np.asarray(naca4_nodes(t, m, p, 160))[::-1]  # XFOIL: counterclockwise from TE
+        f = work / f"a{i}.dat"
+        f.write_text(f"A{i}\n" + "".join(f"{x:.10f} {y:.10f}\n" for x, y in nodes))
+        files.append(f.name)
+        polars.append(f"p{i}.txt")
+    cores = panel.usable_cpus()
+    slabs = np.array_split(np.arange(len(pts)), cores)
+    env = dict(os.environ, LD_PRELOAD=shim)
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen([xfoil], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, cwd=work, env=env, text=True)
+             for _ in slabs]
+    for proc, rows in zip(procs, slabs, strict=True):
+        proc.stdin.write(_xfoil_script([files[i] for i in rows], pts[rows, 3],
+                                       [polars[i] for i in rows]))
+        proc.stdin.close()
+    for proc in procs:
+        proc.wait()
+    wall = time.perf_counter() - t0
+    cl = np.array([_read_polar(work / pol) for pol in polars])
+    return {"airfoils": len(pts), "processes": cores, "panels": 160, "wall_s": wall,
+            "airfoils_per_s": len(pts) / wall, "converged": int(np.isfinite(cl).sum()),
+            "cl": cl}
+
+
+def accuracy() -> dict:
+    """Max |c_l - converged reference| of the default method over the paper's box."""
+    from multires_q import panel
+
+    pts = panel.accuracy_points()
+    cl = panel.lift_table(pts)
+    ref = np.array([panel.reference_lift(*row) for row in pts])
+    err = np.abs(cl - ref)
+    worst = int(np.argmax(err))
+    return {"points": len(pts), "reference_panels": list(panel.REFERENCE_PANELS),
+            "max_abs": float(err.max()), "worst_point": pts[worst].tolist()}
+
+
+def _load() -> list[float]:
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def run(quick: bool = False, before: str | None = None) -> dict:
+    """All panel figures; see the module docstring."""
+    from multires_q import panel
+
+    result = {"n_panels": list(panel.DEFAULT_PANELS), "order": panel.DEFAULT_ORDER,
+              "cpus_usable": panel.usable_cpus(), "load_average_start": _load(),
+              "plan_level3": panel.plan_table("cpu", None, 8421, panel.usable_cpus())._asdict(),
+              "plan_grid": panel.plan_table("cpu", None, 100651, panel.usable_cpus())._asdict()}
+    with tempfile.TemporaryDirectory(prefix="bench_panel_") as tmpdir:
+        tmp = Path(tmpdir)
+        tables = {"level3": tmp / "level3.npy"}
+        np.save(tables["level3"], level3_points())
+        if not quick:
+            tables["grid"] = tmp / "grid.npy"
+            np.save(tables["grid"], grid_points())
+        print("cold tables (fresh processes):", flush=True)
+        result["after"] = _cold_set(ROOT, tables, tmp, "after", with_cache=True)
+        if before:
+            result["before_code"] = str(before)
+            result["before"] = _cold_set(Path(before), tables, tmp, "before", with_cache=False)
+            result["bit_identical_to_before"] = {
+                name: bool(np.array_equal(np.load(tmp / f"after_{name}.npy"),
+                                          np.load(tmp / f"before_{name}.npy")))
+                for name in tables}
+        lv3 = np.load(tables["level3"])
+        sample = lv3[np.random.default_rng(0).choice(len(lv3), XFOIL_AIRFOILS, replace=False)]
+        print(f"XFOIL on {len(sample)} level-3 airfoils:", flush=True)
+        xf = bench_xfoil(sample, tmp)
+        if "skipped" in xf:
+            print(f"  skipped: {xf['skipped']}", flush=True)
+        else:
+            ours = panel.lift_table(sample)
+            ok = np.isfinite(xf["cl"])
+            xf["cl_max_abs_vs_ours"] = float(np.max(np.abs(xf.pop("cl")[ok] - ours[ok])))
+            print(f"  {xf['airfoils_per_s']:,.0f}/s over {xf['processes']} processes, "
+                  f"|c_l - ours| <= {xf['cl_max_abs_vs_ours']:.4f}", flush=True)
+        result["xfoil"] = xf
+    result["accuracy"] = accuracy()
+    print(f"accuracy: max |c_l - reference| = {result['accuracy']['max_abs']:.2e}", flush=True)
+    result["load_average_end"] = _load()
+    result["targets"] = _targets(result)
     return result
+
+
+def _targets(r: dict) -> dict:
+    """Each issue-13 target with the measured figure and whether it is met."""
+    lv3 = r["after"]["level3"]
+    out = {
+        "level3_cold": {"target": TARGETS["level3_cold_airfoils_per_s"],
+                        "measured": lv3["cold"]["airfoils_per_s_table"]},
+        "level3_cold_process_warm_compile_cache": {
+            "target": TARGETS["level3_cold_airfoils_per_s"],
+            "measured": lv3["cold_process_warm_compile_cache"]["airfoils_per_s_table"]},
+        "accuracy_max_abs": {"target": TARGETS["accuracy_max_abs"],
+                             "measured": r["accuracy"]["max_abs"]},
+    }
+    if "grid" in r["after"]:
+        out["grid"] = {"target": TARGETS["grid_airfoils_per_s"],
+                       "measured": r["after"]["grid"]["cold"]["airfoils_per_s_table"]}
+        out["grid_warm_compile_cache"] = {
+            "target": TARGETS["grid_airfoils_per_s"],
+            "measured": r["after"]["grid"]["cold_process_warm_compile_cache"][
+                "airfoils_per_s_table"]}
+    if "airfoils_per_s" in r["xfoil"]:
+        for kind in ("cold", "cold_process_warm_compile_cache"):
+            out[f"xfoil_ratio_level3_{kind}"] = {
+                "target": TARGETS["xfoil_ratio"],
+                "measured": lv3[kind]["airfoils_per_s_table"] / r["xfoil"]["airfoils_per_s"]}
+    for row in out.values():
+        row["met"] = (row["measured"] <= row["target"] if row["target"] < 1
+                      else row["measured"] >= row["target"])
+    return out
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="one in-process batch only")
-    parser.add_argument("-n", type=int, default=4096, help="batch size for airfoils/s")
+    parser.add_argument("--quick", action="store_true", help="level-3 table only, no full grid")
+    parser.add_argument("--before", help="a checkout of the code to compare (e.g. main)")
     args = parser.parse_args()
-    print(json.dumps(run(n=args.n, quick=args.quick), indent=2))
+    print(json.dumps(run(quick=args.quick, before=args.before), indent=2))

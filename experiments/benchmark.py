@@ -1,6 +1,6 @@
 """Benchmarks (speed and memory targets are checked here, not by timed tests).
 
-    python experiments/benchmark.py panel      # airfoils/s, 100,651-vertex grid, peak memory
+    python experiments/benchmark.py panel      # cold tables (8,421 / 100,651), XFOIL, accuracy
     python experiments/benchmark.py learning   # env steps/s, num_envs 1..16384, NumPy; to 98 %
     python experiments/benchmark.py run        # the default run cold (no caches) and warm
     python experiments/benchmark.py sweep      # the paper sweep: 12 jobs x 5 seeds, wall, memory
@@ -44,11 +44,11 @@ def _machine() -> dict:
             "python": platform.python_version()}
 
 
-def bench_panel(quick: bool = False) -> dict:
-    """Panel solver: airfoils/s on a batch of grid vertices and the full finest grid."""
+def bench_panel(quick: bool = False, before: str | None = None) -> dict:
+    """Panel solver: cold tables (level-3 box, finest grid), the code in `before`, XFOIL."""
     import bench_panel
 
-    return bench_panel.run(quick=quick)
+    return bench_panel.run(quick=quick, before=before)
 
 
 def _synthetic_level(shape, lower, upper, band):
@@ -746,6 +746,9 @@ def main(argv=None) -> int:
                         help="seeds, dqn: Hydra overrides of the default config (seeds: "
                              "written to benchmarks/seeds_<overrides>.json)")
     parser.add_argument("--quick", action="store_true", help="panel: one repeat, no full grid")
+    parser.add_argument("--before", default=None,
+                        help="panel: a checkout of older code, timed in the same run "
+                             "(e.g. git archive <commit> | tar -x -C /tmp/before)")
     parser.add_argument("--seeds", type=int, default=None,
                         help="seeds per run (learning, sweep: 5; seeds: 40)")
     parser.add_argument("--summary", default=None,
@@ -755,7 +758,7 @@ def main(argv=None) -> int:
     for name in todo:
         t0 = time.perf_counter()
         if name == "panel":
-            result = bench_panel(quick=args.quick)
+            result = bench_panel(quick=args.quick, before=args.before)
             print(json.dumps(result, indent=2))
         elif name == "learning":
             result = bench_learning(num_seeds=args.seeds or 5)

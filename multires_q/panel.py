@@ -274,6 +274,33 @@ def richardson(coarse, fine, ratio, order):
     return fine + (fine - coarse) / (ratio**order - 1.0)
 
 
+# The converged inviscid reference: 640 and 1280 panels, Richardson with the asymptotic order
+# 1.8 (agrees with an independent Hess-Smith solver to 1e-4; tests/test_panel.py).
+REFERENCE_PANELS = (640, 1280)
+REFERENCE_ORDER = 1.8
+_solve_one = jax.jit(solve_airfoil, static_argnames=("n_panels", "closed_te"))
+
+
+def reference_lift(thickness, camber, camber_position, alpha_deg):
+    """Converged c_l of one section (float): what the default method's error is measured against."""
+    c1, c2 = (float(_solve_one(thickness, camber, camber_position, alpha_deg, n_panels=n).cl)
+              for n in REFERENCE_PANELS)
+    return float(richardson(c1, c2, REFERENCE_PANELS[1] / REFERENCE_PANELS[0], REFERENCE_ORDER))
+
+
+def accuracy_points(n_inner=8, seed=0):
+    """[16 + n_inner, 4] (t, m, p, alpha): the corners of the paper's box and random inner points.
+
+    The box: t in [10, 18] %, m in [0, 5] %, p in [0.2, 0.6], alpha in [-3, 5] degrees.
+    """
+    import itertools
+
+    corners = list(itertools.product([10.0, 18.0], [0.0, 5.0], [0.2, 0.6], [-3.0, 5.0]))
+    rng = np.random.default_rng(seed)
+    inner = [tuple(rng.uniform([10, 0, 0.2, -3], [18, 5, 0.6, 5])) for _ in range(n_inner)]
+    return np.array(corners + inner)
+
+
 def lift_coefficients_extrapolated(
     thickness,
     camber,

@@ -60,13 +60,7 @@ def hess_smith_reference(t, m, p, alpha, n=800):
 
 
 _solve = jax.jit(panel.solve_airfoil, static_argnames=("n_panels", "closed_te"))
-
-
-def doublet_reference(t, m, p, alpha):
-    """The doublet solver at 640 and 1280 panels, Richardson with its asymptotic order 1.8."""
-    c1 = float(_solve(t, m, p, alpha, n_panels=640).cl)
-    c2 = float(_solve(t, m, p, alpha, n_panels=1280).cl)
-    return panel.richardson(c1, c2, 2.0, 1.8)
+doublet_reference = panel.reference_lift  # 640/1280 panels, Richardson with order 1.8
 
 
 def karman_trefftz(zeta_c, n, n_panels, b=1.0):
@@ -164,13 +158,14 @@ def test_default_method_is_within_goal_band_of_hess_smith_at_corners(point):
 
 
 def test_default_method_is_within_goal_band_over_the_whole_box():
-    corners = list(itertools.product([10.0, 18.0], [0.0, 5.0], [0.2, 0.6], [-3.0, 5.0]))
-    rng = np.random.default_rng(0)
-    inner = [tuple(rng.uniform([10, 0, 0.2, -3], [18, 5, 0.6, 5])) for _ in range(8)]
-    pts = np.array(corners + inner)
+    pts = panel.accuracy_points()
+    assert pts.shape == (24, 4) and {tuple(r) for r in pts[:16]} == set(
+        itertools.product([10.0, 18.0], [0.0, 5.0], [0.2, 0.6], [-3.0, 5.0]))
     cl = panel.lift_table(pts)
     ref = np.array([doublet_reference(*row) for row in pts])
-    assert np.max(np.abs(cl - ref)) < GOAL_BAND / 2
+    err = np.max(np.abs(cl - ref))
+    assert err < GOAL_BAND / 2
+    assert err == pytest.approx(6.6e-4, abs=5e-5)  # the figure README and panel.json quote
 
 
 def test_vmap_equals_a_loop():
