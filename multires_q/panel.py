@@ -468,8 +468,35 @@ def _device_memory() -> int | None:
 _SOLVE_LOCK = threading.Lock()
 
 
-def _coefficients_blocks(block, n, size, closed_te):
-    """LiftCoefficients (NumPy) at one panel count for the rows of `block`, `size` at a time.
+# Compiled batch solvers by (panel count, batch, closed_te): the same XLA executables as
+# `_coefficients_batch` (same bits, tested), compiled ahead so a table's panel counts compile
+# concurrently (XLA compiles without the GIL: about a second less of a cold table's ~2 s).
+_EXECUTABLES: dict = {}
+
+
+def _compile(key):
+    """Lower and compile `_coefficients_batch` for key = (n_panels, batch, closed_te)."""
+    n, size, closed_te = key
+    spec = jax.ShapeDtypeStruct((size,), jnp.float64)
+    return _coefficients_batch.lower(spec, spec, spec, n_panels=n, closed_te=closed_te).compile()
+
+
+def _executables(keys):
+    """The compiled solvers for `keys`, compiling the missing ones at the same time."""
+    missing = [k for k in dict.fromkeys(keys) if k not in _EXECUTABLES]
+    if len(missing) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(len(missing), thread_name_prefix="panel-compile") as pool:
+            _EXECUTABLES.update(zip(missing, pool.map(_compile, missing), strict=True))
+    elif missing:
+        _EXECUTABLES[missing[0]] = _compile(missing[0])
+    return [_EXECUTABLES[k] for k in keys]
+
+
+def _coefficients_blocks(block, solver, size):
+    """LiftCoefficients (NumPy) from one compiled solver for the rows of `block`, `size` at a
+    time.
 
     The last rows are padded to `size` (one compiled shape per table and panel count); each
     airfoil's numbers do not depend on its batch (tested).
@@ -483,7 +510,7 @@ def _coefficients_blocks(block, n, size, closed_te):
             rows = np.concatenate([rows, np.repeat(rows[-1:], size - m, axis=0)])
         geometry = tuple(jnp.asarray(rows[:, j]) for j in range(3))
         with _SOLVE_LOCK:
-            out = _coefficients_batch(*geometry, n_panels=n, closed_te=closed_te)
+            out = solver(*geometry)
             parts.append([np.asarray(v)[:m] for v in out])
     return LiftCoefficients(*(np.concatenate(v) for v in zip(*parts, strict=True)))
 
@@ -498,12 +525,13 @@ def _lift_chunks(pts, n_panels, order, closed_te, batches, on_chunk=None):
     out, piv, berr = np.empty(k), np.empty(k), np.empty(k)
     # Small tables: a power of two at least k, so a few compiled shapes serve every size.
     batches = tuple(min(b, 1 << max(k - 1, 0).bit_length()) for b in batches)
+    solvers = _executables([(n, b, closed_te) for n, b in zip(n_panels, batches, strict=True)])
     step = max(batches)
     for start in range(0, k, step):
         block = pts[start : start + step]
         m = block.shape[0]
-        levels = [_coefficients_blocks(block, n, b, closed_te)
-                  for n, b in zip(n_panels, batches, strict=True)]
+        levels = [_coefficients_blocks(block, solver, b)
+                  for solver, b in zip(solvers, batches, strict=True)]
         if len(levels) == 1:
             a_cos, a_sin = levels[0].a_cos, levels[0].a_sin
         else:

@@ -53,3 +53,12 @@ def test_a_tables_numbers_do_not_depend_on_its_batches_or_padding():
                            rng.uniform(0.2, 0.6, 11), rng.uniform(-3, 5, 11)])
     planned = panel.lift_table(pts)
     assert np.array_equal(panel.lift_table(pts, chunk=4), planned)  # 4 + 4 + 3 (padded)
+
+
+def test_solvers_compiled_ahead_give_the_jitted_functions_bits():
+    t, m, p = np.array([10.0, 14.0, 18.0, 12.5]), np.array([0.0, 1.5, 5.0, 2.0]), np.full(4, 0.4)
+    ahead, = panel._executables([(64, 4, True)])
+    jitted = panel._coefficients_batch(t, m, p, n_panels=64, closed_te=True)
+    for a, b in zip(ahead(t, m, p), jitted, strict=True):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert panel._executables([(64, 4, True)])[0] is ahead  # compiled once per process
