@@ -4,9 +4,13 @@ Usage: .venv/bin/python experiments/bench_panel.py [--quick] [--before PATH]
 
 Every timing is a fresh Python process that imports multires_q and solves one table
 (`panel.lift_table`), so start-up, compilation and worker processes are all inside it:
-  - "cold": no XLA compilation cache (what a first-ever run pays);
-  - "cold process, warm compile cache": a fresh process whose persistent XLA cache a previous
-    run filled (what `make run` gets after its first run: cli.py's `.cache/jax`).
+  - "cold": an empty persistent XLA compilation cache, which this run fills (what a first-ever
+    `make run` pays: cli.py points JAX at `.cache/jax`);
+  - "cold process, warm compile cache": a fresh process reading the cache the cold run filled
+    (what `make run` gets after its first run).
+"table" figures time the `lift_table` call alone (compile and worker start-up included);
+"process" figures add the interpreter's start and `import multires_q`. The old code (--before)
+runs without a compile cache.
 The tables: the default run's level-3 box (t 10-18 %, m 1.3-1.7 %, step 0.02: 8,421 vertices)
 and its finest grid (t 10-18, m 0-5, step 0.02: 100,651 vertices). `--before PATH` times the
 same cold processes on another checkout (the code before this change) and checks that both
@@ -103,10 +107,10 @@ def _cold_set(code_root: Path, tables: dict, tmp: Path, tag: str, with_cache: bo
     rows = {}
     for name, pts_path in tables.items():
         out = tmp / f"{tag}_{name}.npy"
-        rows[name] = {"cold": _cold(code_root, pts_path, out, None)}
+        # Cold: an empty compile cache, which this first run fills (as a first `make run`).
+        cache = tmp / f"{tag}_{name}_jax" if with_cache else None
+        rows[name] = {"cold": _cold(code_root, pts_path, out, cache)}
         if with_cache:
-            cache = tmp / f"{tag}_{name}_jax"
-            _cold(code_root, pts_path, tmp / "fill.npy", cache)  # fills the compile cache
             rows[name]["cold_process_warm_compile_cache"] = _cold(code_root, pts_path,
                                                                   tmp / "again.npy", cache)
         print(f"  {tag} {name}: " + ", ".join(

@@ -821,11 +821,12 @@ def moment_table(points, *, n_panels=DEFAULT_PANELS[-1], closed_te=True, chunk=D
         m = len(block)
         if m < size:
             block = np.concatenate([block, np.repeat(block[-1:], size - m, axis=0)])
-        sol = solve_airfoils(*(jnp.asarray(block[:, j]) for j in range(4)), n_panels=n,
-                             closed_te=bool(closed_te))
-        cm[start : start + m] = np.asarray(sol.cm_c4)[:m]
-        piv[start : start + m] = np.asarray(sol.pivot_ratio)[:m]
-        berr[start : start + m] = np.asarray(sol.backward_error)[:m]
+        with _SOLVE_LOCK:  # one batched LU at a time in this process (see _SOLVE_LOCK)
+            sol = solve_airfoils(*(jnp.asarray(block[:, j]) for j in range(4)), n_panels=n,
+                                 closed_te=bool(closed_te))
+            cm[start : start + m] = np.asarray(sol.cm_c4)[:m]
+            piv[start : start + m] = np.asarray(sol.pivot_ratio)[:m]
+            berr[start : start + m] = np.asarray(sol.backward_error)[:m]
     check_results(pts, cm, piv, berr)
     return cm
 
