@@ -74,10 +74,12 @@ cl = panel.lift_table(pts)
 t3 = time.perf_counter()
 np.save(sys.argv[2], cl)
 import resource
-rss = {who: resource.getrusage(getattr(resource, "RUSAGE_" + who)).ru_maxrss / 1024 ** 2
-       for who in ("SELF", "CHILDREN")}  # GiB (Linux reports KiB)
-print(json.dumps({"import_s": t1 - t0, "table_s": t3 - t2, "peak_rss_gib_self": rss["SELF"],
-                  "peak_rss_gib_largest_worker": rss["CHILDREN"]}))
+use = {who: resource.getrusage(getattr(resource, "RUSAGE_" + who))
+       for who in ("SELF", "CHILDREN")}
+print(json.dumps({"import_s": t1 - t0, "table_s": t3 - t2,
+                  "cpu_s": sum(u.ru_utime + u.ru_stime for u in use.values()),
+                  "peak_rss_gib_self": use["SELF"].ru_maxrss / 1024 ** 2,  # Linux: KiB
+                  "peak_rss_gib_largest_worker": use["CHILDREN"].ru_maxrss / 1024 ** 2}))
 """
 
 
@@ -98,7 +100,11 @@ def _cold(code_root: Path, pts_path: Path, out_path: Path, compile_cache: Path |
     k = len(np.load(pts_path))
     return {"vertices": k, "process_wall_s": wall, "import_s": child["import_s"],
             "table_s": child["table_s"], "airfoils_per_s_table": k / child["table_s"],
-            "airfoils_per_s_process": k / wall, "peak_rss_gib_self": child["peak_rss_gib_self"],
+            "airfoils_per_s_process": k / wall,
+            # All CPU seconds of the process and its workers (imports included): what the
+            # table costs whatever else the machine runs; wall figures depend on that load.
+            "cpu_s": child["cpu_s"], "airfoils_per_cpu_s": k / child["cpu_s"],
+            "peak_rss_gib_self": child["peak_rss_gib_self"],
             "peak_rss_gib_largest_worker": child["peak_rss_gib_largest_worker"]}
 
 
@@ -115,8 +121,8 @@ def _cold_set(code_root: Path, tables: dict, tmp: Path, tag: str, with_cache: bo
                                                                   tmp / "again.npy", cache)
         print(f"  {tag} {name}: " + ", ".join(
             f"{kind} {row['airfoils_per_s_table']:,.0f}/s ({row['table_s']:.2f} s table, "
-            f"{row['process_wall_s']:.2f} s process)" for kind, row in rows[name].items()),
-            flush=True)
+            f"{row['process_wall_s']:.2f} s process, {row['cpu_s']:.1f} CPU s)"
+            for kind, row in rows[name].items()) + f"; load average {_load()}", flush=True)
     return rows
 
 
