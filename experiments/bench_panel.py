@@ -223,9 +223,14 @@ def _load() -> list[float]:
 
 def run(quick: bool = False, before: str | None = None) -> dict:
     """All panel figures; see the module docstring."""
+    import jax
+
     from multires_q import panel
 
+    # Accelerators: every table runs in process on the device (panel.plan_table); the JSON
+    # says which backend these numbers are from.
     result = {"n_panels": list(panel.DEFAULT_PANELS), "order": panel.DEFAULT_ORDER,
+              "backend": jax.default_backend(),
               "cpus_usable": panel.usable_cpus(), "load_average_start": _load(),
               "plan_level3": panel.plan_table("cpu", None, 8421, panel.usable_cpus())._asdict(),
               "plan_grid": panel.plan_table("cpu", None, 100651, panel.usable_cpus())._asdict()}
