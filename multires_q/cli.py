@@ -19,7 +19,9 @@ def run_from_dictconfig(cfg, run_dir: Path) -> dict | None:
     status 2, before any heavy work; nothing already in the run directory is touched.
     """
     from multires_q import config as config_mod
+    from multires_q.kernels import enable_loop_kernels
 
+    enable_loop_kernels()  # before the first computation starts the XLA backend
     try:
         typed = config_mod.from_dictconfig(cfg)
         if typed.resume:
@@ -73,4 +75,6 @@ def enable_compilation_cache(path: str | None) -> None:
     Path(path).mkdir(parents=True, exist_ok=True)
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", path)  # inherited by panel workers
     jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    # Every program, however quick to compile: a warm run otherwise recompiles about a
+    # hundred small eager ops (pads, stacks, casts) at 10-50 ms each.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

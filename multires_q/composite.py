@@ -117,7 +117,7 @@ def composite_success(
     h = evaluate.stack_hierarchy(levels, up, down)
     size = h.goal.shape[1]
     q = _stack_q(qs, size)
-    rate, steps = evaluate.pool_rates(
+    rate, steps = evaluate.rates(
         evaluate.per_snapshot_keys(keys, lead), q.reshape(-1, *q.shape[-3:]), h, levels[0],
         jnp.int32(cap), jnp.float32(random_action_prob), int(runs), int(pool),
     )

@@ -123,7 +123,8 @@ def train_levels(cfg, run_dir: Path, fingerprint: str, seeds, levels, tables, en
                 params.eval_settings(cfg), train_keys=train_keys,
                 eval_keys=purpose_keys(seeds, Purpose.EVAL, lv.level), q_init=q_init,
                 keep_snapshots=lv.n_states <= cfg.agent.snapshot_max_states,
-                progress=training.Progress(f"level {lv.level}/{len(levels)}", cfg.progress))
+                progress=training.Progress(f"level {lv.level}/{len(levels)}", cfg.progress),
+                pad_states=training.shared_size([t.goal.shape[0] for t in tables]))
             training.save_checkpoint(path, res, fingerprint, result_config(cfg), train_keys)
         curve = summary_mod.success_curve(res.episodes, res.success)
         log.info("level %d: final success %.3f, 98%% reached at %s episodes, "

@@ -22,8 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import evaluate, qlearning, rng
-from multires_q.env import EnvParams, LevelTables
+from multires_q import evaluate, kernels, qlearning, rng
+from multires_q.env import EnvParams, LevelTables, pad_tables
 from multires_q.errors import ConfigError
 from multires_q.io import save_npz
 
@@ -32,8 +32,8 @@ class LevelRun(NamedTuple):
     """What `train_level` returns: the final learners, the snapshots and the chunk statistics."""
 
     state: qlearning.LearnerState  # leaves [seeds, ...]
-    q: jax.Array | None  # [seeds, R, S, A] snapshot after every chunk (None if not kept)
-    stats: qlearning.ChunkStats  # leaves [seeds, R]
+    q: np.ndarray | None  # [seeds, R, S, A] snapshot after every chunk (None if not kept)
+    stats: qlearning.ChunkStats  # leaves [seeds, R] (NumPy)
     learn_s: float  # seconds inside the jitted learner calls
 
 
@@ -111,6 +111,37 @@ def shard_seeds(tree):
     return jax.tree.map(lambda x: jax.device_put(x, sharding), tree)
 
 
+# Learners whose one-seed chunk loop gives the same bits as a loop kernel as it does as a
+# thunk graph (tests/test_kernels.py). expected_sarsa's expectation over the actions rounds
+# differently inside a kernel, so it stays batched.
+KERNEL_EXACT_ALGORITHMS = ("q_learning", "sarsa", "double_q")
+
+
+def per_seed_calls(cfg: qlearning.LearnerConfig) -> bool:
+    """Train the seeds one per call (each a loop kernel) rather than vmapped in one call.
+
+    Only for one environment per seed (its TD update is then a dynamic-update-slice; a
+    batched update, like the vmapped seeds' one, is a scatter, which keeps the chunk loop a
+    thunk graph) and only where `kernels.loop_kernels()` holds: a step then costs about
+    0.13 us instead of about 7 us. Seed i of a batch equals a batch of one: same bits.
+    """
+    return (cfg.num_envs == 1 and cfg.algorithm in KERNEL_EXACT_ALGORITHMS
+            and kernels.loop_kernels())
+
+
+# Levels up to this many vertices are padded to the largest of them (`shared_size`), so they
+# share one compiled learner and one compiled test: tracing and lowering the learner costs
+# about 0.5-1 s per distinct shape. Above it the padded snapshots would cost more than that.
+SHARED_COMPILE_MAX_STATES = 50_000
+
+
+def shared_size(sizes: Sequence[int]) -> int | None:
+    """The vertex count the levels of `sizes` are padded to (`train_and_evaluate`'s
+    `pad_states`): the largest size <= SHARED_COMPILE_MAX_STATES (None if there is none)."""
+    small = [int(n) for n in sizes if n <= SHARED_COMPILE_MAX_STATES]
+    return max(small) if small else None
+
+
 def chunks_per_call(n_chunks: int, target: int = 5) -> int:
     """Largest divisor of n_chunks <= target: fixed per level, so results never depend on it."""
     return max(d for d in range(1, min(target, n_chunks) + 1) if n_chunks % d == 0)
@@ -146,12 +177,23 @@ def train_level(
     per_call = chunks_per_call(total) if per_call is None else int(per_call)
     if per_call < 1:
         raise ConfigError(f"per_call must be >= 1, got {per_call!r}")
-    state = shard_seeds(qlearning.init_learner(keys, tables, env_params, cfg, q_init))
+    if per_seed_calls(cfg):  # one learner per call: a list of batches of one
+        if not (isinstance(keys, jax.Array) and jnp.issubdtype(keys.dtype, jax.dtypes.prng_key)):
+            keys = rng.seed_keys(list(keys))
+        seeded = q_init is not None and jnp.ndim(q_init) == 3  # [seeds, S, A]
+        states = [qlearning.init_learner(keys[i:i + 1], tables, env_params, cfg,
+                                         q_init[i:i + 1] if seeded else q_init)
+                  for i in range(keys.shape[0])]
+    else:
+        states = [shard_seeds(qlearning.init_learner(keys, tables, env_params, cfg, q_init))]
     snaps, stats, learn_s, done, call = [], [], 0.0, 0, 0
     while done < total:
         k = min(per_call, total - done)
         t0 = time.perf_counter()
-        state, out = qlearning.train_chunks(state, tables, env_params, agent_params, cfg, k)
+        parts = [qlearning.train_chunks(s, tables, env_params, agent_params, cfg, k)
+                 for s in states]  # dispatched asynchronously: the seeds' calls may overlap
+        states = [p[0] for p in parts]
+        out = _join_seeds([p[1] for p in parts])
         jax.block_until_ready(out.q)
         learn_s += time.perf_counter() - t0
         done += k
@@ -165,8 +207,21 @@ def train_level(
         if keep_snapshots:
             snaps.append(out.q)
         call += 1
-    cat = lambda *xs: jnp.concatenate(xs, axis=1)  # noqa: E731
+    cat = lambda *xs: np.concatenate(jax.device_get(xs), axis=1)  # noqa: E731  on the host
+    state = states[0] if len(states) == 1 else jax.tree.map(
+        lambda *xs: jnp.concatenate(xs, axis=0), *states)
     return LevelRun(state, cat(*snaps) if snaps else None, jax.tree.map(cat, *stats), learn_s)
+
+
+def _join_seeds(outputs: list[qlearning.ChunkOutput]) -> qlearning.ChunkOutput:
+    """The seeds' outputs of one call joined on the host along the seed axis (one: itself).
+
+    NumPy, not jnp: the join is pure data movement, and a jnp concatenate compiles a program
+    for every leaf shape of every level.
+    """
+    if len(outputs) == 1:
+        return outputs[0]
+    return jax.tree.map(lambda *xs: np.concatenate(jax.device_get(xs), axis=0), *outputs)
 
 
 def train_and_evaluate(
@@ -181,13 +236,25 @@ def train_and_evaluate(
     q_init: jax.Array | None = None,
     keep_snapshots: bool = True,
     progress: Progress | None = None,
+    pad_states: int | None = None,
 ) -> LevelResult:
     """Train one learner per key on one grid and Monte Carlo evaluate every snapshot.
 
     The snapshots of the `c`-th call are evaluated with `rng.chunk_keys(eval_keys, c)`.
+    `pad_states`: learn and test on the level padded to this many vertices (`env.pad_tables`:
+    no run reaches a padding vertex, so every number is the same), so that levels of
+    different sizes share one compiled learner and one compiled test; the result holds the
+    real vertices only.
     """
     from tqdm import tqdm
 
+    size = tables.goal.shape[0]
+    if pad_states is not None and pad_states > size:
+        tables = pad_tables(tables, pad_states)
+        if q_init is not None:  # [S, A] or [seeds, S, A]; padding rows are never read
+            q_init = jnp.asarray(q_init)
+            q_init = jnp.pad(q_init, [(0, 0)] * (q_init.ndim - 2) + [(0, pad_states - size),
+                                                                      (0, 0)])
     progress = progress or Progress()
     eval_keys = shard_seeds(eval_keys)
     success: list[np.ndarray] = []
@@ -211,8 +278,8 @@ def train_and_evaluate(
     bar.close()
     chunk_steps = np.asarray(run.stats.steps, dtype=np.int64)
     return LevelResult(
-        q_final=np.asarray(qlearning.policy_q(run.state)),
-        snapshots=None if run.q is None else np.asarray(run.q),
+        q_final=np.ascontiguousarray(np.asarray(qlearning.policy_q(run.state))[..., :size, :]),
+        snapshots=None if run.q is None else np.ascontiguousarray(run.q[..., :size, :]),
         episodes=np.asarray(run.stats.episodes[0]), success=np.concatenate(success, axis=1),
         env_steps=int(chunk_steps.sum()), learn_s=run.learn_s, eval_s=eval_s,
         chunk_steps=chunk_steps)
