@@ -332,13 +332,16 @@ def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str) -> d
     cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "progress=false",
            f"hydra.run.dir={run_dir}", f"panel.cache_dir={cache}",
            f"compile_cache_dir={jax_cache}", *overrides]
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
     wall = time.perf_counter() - t0
-    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     summary = json.loads((run_dir / "summary.json").read_text())
-    return {"wall_s": wall, "peak_rss_mib": max(peak, before) / 1024,
+    return {"wall_s": wall, "peak_rss_mib": max(after.ru_maxrss, before.ru_maxrss) / 1024,
+            "cpu_s": (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime),
+            "load_average_1min": [load, os.getloadavg()[0]],  # before, after: 2 shared cores
             "timings_s": summary["timings_s"], "throughput": summary["throughput"],
             "composite_success": summary["composite_success"],
             "episodes_to_98": [lv["episodes_to_98"] for lv in summary["levels"]],
@@ -349,24 +352,136 @@ def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str) -> d
 
 
 FAST_BASELINE = ("baseline.num_envs=64", "baseline.eps_decay_episodes=15000")
+# The stages `_profile_child` times (module, function): what the default run's wall time is
+# made of, on the thread that runs each (the baseline's thread beside the levels).
+PROFILE_STAGES = (("params", "build_levels"), ("pipeline", "train_levels"),
+                  ("pipeline", "composite_summary"), ("ceiling", "optimal_policy_success"),
+                  ("planning", "optimal_q"), ("ceiling", "tables_success"),
+                  ("pipeline", "operational_stage"), ("outputs", "write_level_outputs"),
+                  ("outputs", "write_outputs"), ("outputs", "write_flight_outputs"),
+                  ("baseline", "run"), ("evaluate", "success_rate"),
+                  ("composite", "composite_success"), ("qlearning", "train_chunks"))
+
+
+def _profile_child(run_dir: str, cache: str, jax_cache: str) -> None:
+    """The default run in this process, instrumented; prints one JSON line (`_profile`).
+
+    Per stage (`PROFILE_STAGES`): calls and wall seconds on each thread; JAX's compile
+    events (tracing, lowering to StableHLO, XLA compile or persistent-cache load) per
+    function; the persistent cache's hits and misses; the process's CPU seconds.
+    """
+    import collections
+    import importlib
+    import threading
+
+    t_start = time.perf_counter()
+    from multires_q.kernels import enable_loop_kernels, loop_kernels
+
+    enable_loop_kernels()  # as cli does, before the backend starts
+    from jax import monitoring
+
+    lock = threading.Lock()
+    compile_s = collections.defaultdict(float)
+    counts = collections.Counter()
+
+    def on_duration(event, secs, **kw):
+        with lock:
+            counts[event] += 1
+            if event.startswith("/jax/core/compile/"):
+                name = str(kw.get("fun_name", "?")).removeprefix("jit(").removesuffix(")")
+                compile_s[(event.rsplit("/", 1)[-1].removesuffix("_duration"), name)] += secs
+
+    monitoring.register_event_duration_secs_listener(on_duration)
+    monitoring.register_event_listener(lambda event, **kw: counts.update([event]))
+    from multires_q import cli, pipeline
+
+    stages = collections.defaultdict(lambda: [0, 0.0])
+
+    def timed(mod, name):
+        fn = getattr(mod, name)
+
+        def wrapper(*args, **kwargs):
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                key = (f"{mod.__name__.rsplit('.', 1)[-1]}.{name}",
+                       threading.current_thread().name)
+                with lock:
+                    stages[key][0] += 1
+                    stages[key][1] += time.perf_counter() - t0
+        setattr(mod, name, wrapper)
+
+    for mod, name in PROFILE_STAGES:
+        timed(importlib.import_module(f"multires_q.{mod}"), name)
+    cfg = _typed_config(["progress=false", f"panel.cache_dir={cache}",
+                         f"compile_cache_dir={jax_cache}"])
+    cli.enable_compilation_cache(cfg.compile_cache_dir)
+    t_ready = time.perf_counter()
+    doc = pipeline.run_experiment(cfg, Path(run_dir))
+    ru = resource.getrusage(resource.RUSAGE_SELF)
+    per_event = collections.defaultdict(float)
+    for (event, _), secs in compile_s.items():
+        per_event[event] += secs
+    top = sorted(compile_s.items(), key=lambda kv: -kv[1])[:20]
+    print(json.dumps({
+        "loop_kernels": loop_kernels(), "startup_s": t_ready - t_start,
+        "run_s": time.perf_counter() - t_ready, "cpu_s": ru.ru_utime + ru.ru_stime,
+        "timings_s": doc["timings_s"],
+        "stages": [{"stage": k[0], "thread": k[1], "calls": v[0], "wall_s": round(v[1], 3)}
+                   for k, v in stages.items()],
+        "compile_s": {k: round(v, 3) for k, v in per_event.items()},
+        "compile_top": [{"event": k[0], "function": k[1], "s": round(v, 3)} for k, v in top],
+        "programs_compiled": counts["/jax/core/compile/backend_compile_duration"],
+        "persistent_cache_hits": counts["/jax/compilation_cache/cache_hits"],
+        "persistent_cache_misses": counts["/jax/compilation_cache/cache_misses"]}))
+
+
+def _profile(run_dir: Path, cache: Path, jax_cache: Path) -> dict:
+    """`_profile_child` in a fresh process (its stages, compile events, cache hits, CPU)."""
+    code = (f"import sys; sys.path.insert(0, {str(ROOT / 'experiments')!r}); import benchmark; "
+            f"benchmark._profile_child({str(run_dir)!r}, {str(cache)!r}, {str(jax_cache)!r})")
+    load = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True,
+                          capture_output=True, text=True)
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    out.update(wall_s=time.perf_counter() - t0, load_average_1min=[load, os.getloadavg()[0]])
+    return out
 
 
 def bench_run() -> dict:
-    """The default run (paper reproduction + baseline) cold, then warm (caches present), then
-    warm with the fast baseline of earlier versions (64 parallel episodes, epsilon over
-    15,000 episodes) for the README's comparison."""
+    """The default run (paper reproduction + baseline) cold (no caches), warm (caches
+    present), cold compile (panel cache present, empty XLA cache: the critical path without
+    the panel tables), warm with the fast baseline of earlier versions (64 parallel episodes,
+    epsilon over 15,000 episodes) for the README's comparison, and a profile of a warm run
+    (`_profile`: stages, compile events, persistent-cache hits)."""
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cold = _run_main(tmp / "cold", tmp / "panel", tmp / "jax")
         warm = _run_main(tmp / "warm", tmp / "panel", tmp / "jax")
+        cold_compile = _run_main(tmp / "cold_compile", tmp / "panel", tmp / "jax2")
         fast = _run_main(tmp / "fast", tmp / "panel", tmp / "jax", *FAST_BASELINE)
+        profile = _profile(tmp / "profile", tmp / "panel", tmp / "jax")
     fast["overrides"] = list(FAST_BASELINE)
-    for name, r in (("cold", cold), ("warm", warm), ("warm, fast baseline", fast)):
+    for name, r in (("cold", cold), ("warm", warm), ("cold compile, warm panel", cold_compile),
+                    ("warm, fast baseline", fast)):
         t = r["timings_s"]
-        print(f"default run {name}: {r['wall_s']:.1f} s wall (inside: {t['total']:.1f} s; "
-              f"panel {t['panel']:.1f}, learning {t['learning']:.1f}, "
-              f"evaluation {t['evaluation']:.1f}), peak RSS {r['peak_rss_mib']:.0f} MiB")
-    return {"cold": cold, "warm": warm, "warm_fast_baseline": fast}
+        print(f"default run {name}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} CPU s (inside: "
+              f"{t['total']:.1f} s; panel {t['panel']:.1f}, learning {t['learning']:.1f}, "
+              f"evaluation {t['evaluation']:.1f}), peak RSS {r['peak_rss_mib']:.0f} MiB, "
+              f"load average {r['load_average_1min'][0]:.1f}")
+    print(f"  targets: cold <= 45 s ({cold['wall_s']:.1f}), warm <= 8 s ({warm['wall_s']:.1f})")
+    print(f"profile of a warm run ({profile['wall_s']:.1f} s wall, startup "
+          f"{profile['startup_s']:.1f} s, {profile['cpu_s']:.1f} CPU s, loop kernels "
+          f"{profile['loop_kernels']}): compile events {profile['compile_s']}, "
+          f"{profile['programs_compiled']} programs, {profile['persistent_cache_hits']} "
+          f"persistent-cache hits, {profile['persistent_cache_misses']} misses")
+    for st in sorted(profile["stages"], key=lambda x: -x["wall_s"]):
+        print(f"  {st['stage']:34s} {st['thread']:8s} {st['calls']:4d} calls {st['wall_s']:7.2f} s")
+    return {"cold": cold, "warm": warm, "cold_compile_warm_panel": cold_compile,
+            "warm_fast_baseline": fast, "profile": profile,
+            "targets": {"cold_wall_s": 45.0, "warm_wall_s": 8.0}}
 
 
 def bench_sweep(num_seeds: int = 5) -> dict:

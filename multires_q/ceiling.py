@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from multires_q import bounds, composite, evaluate, planning, rng, stats
+from multires_q.env import pad_tables
 
 log = logging.getLogger("multires_q")
 
@@ -68,9 +69,11 @@ def tables_success(tables, qs, params, maps, *, runs: int, random_action_prob: f
     on_step = on_step or (lambda: None)
     keys = rng.ceiling_keys(seed, len(tables))
     per_level = []
+    size = max(t.goal.shape[0] for t in tables)  # padded to one shape: one compiled test
     for j, (t, q, p) in enumerate(zip(tables, qs, params, strict=True)):
+        q = jnp.pad(jnp.asarray(q), ((0, size - q.shape[0]), (0, 0)))  # rows never reached
         per_level.append(float(np.asarray(evaluate.success_rate(
-            keys[j][None], t, q[None, None], p, runs=runs,
+            keys[j][None], pad_tables(t, size), q[None, None], p, runs=runs,
             random_action_prob=random_action_prob))[0, 0]))
         on_step()
     comp = float(np.asarray(composite.composite_success(

@@ -168,7 +168,9 @@ def train_level(
       per_call: chunks per call (None: `chunks_per_call(num_chunks)`); a remainder call with
         fewer chunks compiles once more.
       keep_snapshots: keep every snapshot (R x seeds x S x A floats) in the result.
-      on_call: `on_call(call_index, out)` on the host after every call (evaluation, progress).
+      on_call: `on_call(call_index, out)` on the host after every call (evaluation, progress);
+        `out.q` is [seeds, k, S, A], or with one learner per call (`per_seed_calls`) the list
+        of each seed's [1, k, S, A].
 
     Returns:
       LevelRun. Raises FloatingPointError if Q becomes non-finite.
@@ -193,11 +195,11 @@ def train_level(
         parts = [qlearning.train_chunks(s, tables, env_params, agent_params, cfg, k)
                  for s in states]  # dispatched asynchronously: the seeds' calls may overlap
         states = [p[0] for p in parts]
-        out = _join_seeds([p[1] for p in parts])
-        jax.block_until_ready(out.q)
+        jax.block_until_ready([p[1].q for p in parts])
         learn_s += time.perf_counter() - t0
         done += k
-        if not bool(jnp.all(out.stats.finite)):
+        out = _join_seeds([p[1] for p in parts])
+        if not bool(np.all(out.stats.finite)):
             raise FloatingPointError(
                 f"Q became non-finite by chunk {done} of {total} "
                 f"(episode {done * cfg.record_every})")
@@ -205,7 +207,8 @@ def train_level(
             on_call(call, out)
         stats.append(out.stats)
         if keep_snapshots:
-            snaps.append(out.q)
+            snaps.append(out.q if len(parts) == 1 else
+                         np.concatenate(jax.device_get(out.q), axis=0))
         call += 1
     cat = lambda *xs: np.concatenate(jax.device_get(xs), axis=1)  # noqa: E731  on the host
     state = states[0] if len(states) == 1 else jax.tree.map(
@@ -214,14 +217,18 @@ def train_level(
 
 
 def _join_seeds(outputs: list[qlearning.ChunkOutput]) -> qlearning.ChunkOutput:
-    """The seeds' outputs of one call joined on the host along the seed axis (one: itself).
+    """The seeds' outputs of one call: statistics joined on the host along the seed axis, q
+    left as the list of per-seed snapshots [1, k, S, A] (one output: itself).
 
     NumPy, not jnp: the join is pure data movement, and a jnp concatenate compiles a program
-    for every leaf shape of every level.
+    for every leaf shape of every level. The snapshots are not joined here: a copy of all
+    seeds' snapshots of a 4.5-million-state level is 1.8 GB more at the peak.
     """
     if len(outputs) == 1:
         return outputs[0]
-    return jax.tree.map(lambda *xs: np.concatenate(jax.device_get(xs), axis=0), *outputs)
+    stats = jax.tree.map(lambda *xs: np.concatenate(jax.device_get(xs), axis=0),
+                         *[o.stats for o in outputs])
+    return qlearning.ChunkOutput(q=[o.q for o in outputs], stats=stats)
 
 
 def train_and_evaluate(
@@ -265,12 +272,17 @@ def train_and_evaluate(
     def evaluate_call(call: int, out: qlearning.ChunkOutput) -> None:
         nonlocal eval_s
         t0 = time.perf_counter()
-        rate = np.asarray(evaluate.success_rate(
-            rng.chunk_keys(eval_keys, call), tables, out.q, env_params,
-            runs=evaluation.runs, random_action_prob=evaluation.random_action_prob))
+        keys = rng.chunk_keys(eval_keys, call)
+        # One test per seed's snapshots where they come per seed: seed i's runs are drawn
+        # from keys[i] only, so the rates are those of one call over all seeds.
+        parts = [(keys, out.q)] if not isinstance(out.q, list) else [
+            (keys[i:i + 1], q) for i, q in enumerate(out.q)]
+        rate = np.concatenate([np.asarray(evaluate.success_rate(
+            k, tables, q, env_params, runs=evaluation.runs,
+            random_action_prob=evaluation.random_action_prob)) for k, q in parts])
         eval_s += time.perf_counter() - t0
         success.append(rate)
-        bar.update(out.q.shape[1] * cfg.record_every)
+        bar.update(parts[0][1].shape[1] * cfg.record_every)
         bar.set_postfix(success=f"{rate[:, -1].mean():.3f}")
 
     run = train_level(train_keys, tables, env_params, agent_params, cfg, q_init=q_init,
