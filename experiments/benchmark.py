@@ -328,14 +328,16 @@ def _sample_efficiency_figure(efficiency: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str) -> dict:
+def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str,
+              env: dict | None = None) -> dict:
     cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "progress=false",
            f"hydra.run.dir={run_dir}", f"panel.cache_dir={cache}",
            f"compile_cache_dir={jax_cache}", *overrides]
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True)
+    subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True,
+                   env=None if env is None else {**os.environ, **env})
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -352,6 +354,10 @@ def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str) -> d
 
 
 FAST_BASELINE = ("baseline.num_envs=64", "baseline.eps_decay_episodes=15000")
+# The same-run anchor of the warm run: loop kernels off (any `--xla_backend_extra_options`
+# of the user's keeps `kernels.enable_loop_kernels` from adding its threshold), i.e. the
+# batched learner and the evaluation pool of the previous versions, with the same numbers.
+NO_LOOP_KERNELS = {"XLA_FLAGS": "--xla_backend_extra_options=multires_q_loop_kernels=off"}
 # The stages `_profile_child` times (module, function): what the default run's wall time is
 # made of, on the thread that runs each (the baseline's thread beside the levels).
 PROFILE_STAGES = (("params", "build_levels"), ("pipeline", "train_levels"),
@@ -371,6 +377,7 @@ def _profile_child(run_dir: str, cache: str, jax_cache: str) -> None:
     function; the persistent cache's hits and misses; the process's CPU seconds.
     """
     import collections
+    import functools
     import importlib
     import threading
 
@@ -400,6 +407,7 @@ def _profile_child(run_dir: str, cache: str, jax_cache: str) -> None:
     def timed(mod, name):
         fn = getattr(mod, name)
 
+        @functools.wraps(fn)
         def wrapper(*args, **kwargs):
             t0 = time.perf_counter()
             try:
@@ -461,17 +469,23 @@ def bench_run() -> dict:
         cold = _run_main(tmp / "cold", tmp / "panel", tmp / "jax")
         warm = _run_main(tmp / "warm", tmp / "panel", tmp / "jax")
         cold_compile = _run_main(tmp / "cold_compile", tmp / "panel", tmp / "jax2")
+        _run_main(tmp / "anchor_compile", tmp / "panel", tmp / "jax", env=NO_LOOP_KERNELS)
+        anchor = _run_main(tmp / "anchor", tmp / "panel", tmp / "jax", env=NO_LOOP_KERNELS)
         fast = _run_main(tmp / "fast", tmp / "panel", tmp / "jax", *FAST_BASELINE)
         profile = _profile(tmp / "profile", tmp / "panel", tmp / "jax")
     fast["overrides"] = list(FAST_BASELINE)
+    anchor["env"] = NO_LOOP_KERNELS
+    same = all(anchor[k] == warm[k] for k in ("composite_success", "episodes_to_98",
+                                              "single_episodes_to_98", "single_final_success"))
     for name, r in (("cold", cold), ("warm", warm), ("cold compile, warm panel", cold_compile),
-                    ("warm, fast baseline", fast)):
+                    ("warm, loop kernels off (anchor)", anchor), ("warm, fast baseline", fast)):
         t = r["timings_s"]
         print(f"default run {name}: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} CPU s (inside: "
               f"{t['total']:.1f} s; panel {t['panel']:.1f}, learning {t['learning']:.1f}, "
               f"evaluation {t['evaluation']:.1f}), peak RSS {r['peak_rss_mib']:.0f} MiB, "
               f"load average {r['load_average_1min'][0]:.1f}")
-    print(f"  targets: cold <= 45 s ({cold['wall_s']:.1f}), warm <= 8 s ({warm['wall_s']:.1f})")
+    print(f"  targets: cold <= 45 s ({cold['wall_s']:.1f}), warm <= 8 s ({warm['wall_s']:.1f}); "
+          f"warm is {anchor['wall_s'] / warm['wall_s']:.1f}x the anchor, same numbers: {same}")
     print(f"profile of a warm run ({profile['wall_s']:.1f} s wall, startup "
           f"{profile['startup_s']:.1f} s, {profile['cpu_s']:.1f} CPU s, loop kernels "
           f"{profile['loop_kernels']}): compile events {profile['compile_s']}, "
@@ -480,23 +494,30 @@ def bench_run() -> dict:
     for st in sorted(profile["stages"], key=lambda x: -x["wall_s"]):
         print(f"  {st['stage']:34s} {st['thread']:8s} {st['calls']:4d} calls {st['wall_s']:7.2f} s")
     return {"cold": cold, "warm": warm, "cold_compile_warm_panel": cold_compile,
+            "warm_no_loop_kernels": anchor, "anchor_same_numbers": same,
             "warm_fast_baseline": fast, "profile": profile,
             "targets": {"cold_wall_s": 45.0, "warm_wall_s": 8.0}}
 
 
-def bench_sweep(num_seeds: int = 5) -> dict:
-    """The full paper sweep (g_f x M = 12 jobs, num_seeds each): wall time and peak memory."""
+def bench_sweep(num_seeds: int = 5, jobs: tuple[str, ...] = ()) -> dict:
+    """The full paper sweep (g_f x M = 12 jobs, num_seeds each): wall time and peak memory.
+
+    `jobs`: sweeper overrides that run a subset instead (e.g.
+    `("hydra.sweeper.params.discretization.g_f=0.2,0.25,0.5",)`); its table is then not
+    copied into benchmarks/sweep/.
+    """
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "+sweep=gf_M",
                "progress=false", f"num_seeds={num_seeds}", f"hydra.sweep.dir={tmp / 'sweep'}",
-               f"panel.cache_dir={tmp / 'panel'}", f"compile_cache_dir={tmp / 'jax'}"]
+               f"panel.cache_dir={tmp / 'panel'}", f"compile_cache_dir={tmp / 'jax'}", *jobs]
+        load = os.getloadavg()[0]
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
         table = (tmp / "sweep" / "results.md").read_text() if proc.returncode == 0 else None
-        if table:  # keep the aggregated table, CSV and figure beside the JSON
+        if table and not jobs:  # keep the aggregated table, CSV and figure beside the JSON
             (OUT / "sweep").mkdir(parents=True, exist_ok=True)
             for name in ("results.md", "results.csv", "results.png"):
                 shutil.copyfile(tmp / "sweep" / name, OUT / "sweep" / name)
@@ -506,7 +527,9 @@ def bench_sweep(num_seeds: int = 5) -> dict:
     else:
         print(proc.stderr[-3000:])
     return {"returncode": proc.returncode, "wall_s": wall, "peak_rss_mib": peak,
-            "num_seeds": num_seeds, "results_md": table}
+            "num_seeds": num_seeds, "jobs": list(jobs), "results_md": table,
+            "load_average_1min": [load, os.getloadavg()[0]],
+            "targets": {"wall_s": 600.0, "peak_rss_gib": 8.0}}
 
 
 def bench_seeds(num_seeds: int = 40, group: int = 5, overrides=()) -> dict:
