@@ -354,10 +354,11 @@ def _run_main(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str,
 
 
 FAST_BASELINE = ("baseline.num_envs=64", "baseline.eps_decay_episodes=15000")
-# The same-run anchor of the warm run: loop kernels off (any `--xla_backend_extra_options`
-# of the user's keeps `kernels.enable_loop_kernels` from adding its threshold), i.e. the
-# batched learner and the evaluation pool of the previous versions, with the same numbers.
-NO_LOOP_KERNELS = {"XLA_FLAGS": "--xla_backend_extra_options=multires_q_loop_kernels=off"}
+# The same-run anchor of the warm run: loop kernels off (XLA's default threshold, 1 KB, set
+# by hand: `kernels.enable_loop_kernels` then leaves it), i.e. the batched learner and the
+# evaluation pool of the previous versions, with the same numbers.
+NO_LOOP_KERNELS = {"XLA_FLAGS": "--xla_backend_extra_options="
+                                "xla_cpu_small_while_loop_byte_threshold=1024"}
 # The stages `_profile_child` times (module, function): what the default run's wall time is
 # made of, on the thread that runs each (the baseline's thread beside the levels).
 PROFILE_STAGES = (("params", "build_levels"), ("pipeline", "train_levels"),
@@ -502,8 +503,8 @@ def bench_run() -> dict:
 def bench_sweep(num_seeds: int = 5, jobs: tuple[str, ...] = ()) -> dict:
     """The full paper sweep (g_f x M = 12 jobs, num_seeds each): wall time and peak memory.
 
-    `jobs`: sweeper overrides that run a subset instead (e.g.
-    `("hydra.sweeper.params.discretization.g_f=0.2,0.25,0.5",)`); its table is then not
+    `jobs`: command-line sweep overrides that run a subset instead (they win over the
+    sweep's own params, e.g. `("discretization.g_f=0.2,0.25,0.5",)`); its table is then not
     copied into benchmarks/sweep/.
     """
     with tempfile.TemporaryDirectory() as tmp:
