@@ -240,12 +240,31 @@ class _ChunkCarry(NamedTuple):
 
 
 def greedy_action(q_s: jax.Array, tie_bits: jax.Array) -> jax.Array:
-    """argmax_a Q(s, a) (Eq. 15); among k tied actions the (tie_bits % k)-th, uniformly."""
-    best = q_s == jnp.max(q_s)
-    k = jnp.maximum(jnp.sum(best, dtype=jnp.int32), 1)  # 0 only if the row holds NaN
-    j = rng.rank_from_bits(tie_bits, k)
-    nth = best & (jnp.cumsum(best, dtype=jnp.int32) - 1 == j)
-    return jnp.argmax(nth).astype(jnp.int32)
+    """argmax_a Q(s, a) (Eq. 15); among k tied actions the (tie_bits % k)-th, uniformly.
+
+    Written column by column over the A actions (rows [..., A] broadcast), with
+    `tie_bits % k` as a select of constant-divisor remainders: the same action as a
+    `cumsum`/`argmax` over the row with a division by k, without a short-axis reduction
+    or a per-element integer division (the two slowest parts of the batched CPU step).
+    A row holding NaN has no maximum: action 0.
+    """
+    cols = [q_s[..., i] for i in range(q_s.shape[-1])]
+    top = td.row_max(q_s)
+    best = [col == top for col in cols]
+    k = best[0].astype(jnp.int32)
+    for b in best[1:]:
+        k = k + b.astype(jnp.int32)
+    bits = jnp.asarray(tie_bits, jnp.uint32)
+    j = jnp.zeros(bits.shape, jnp.uint32)  # k <= 1: the first (or no) best action
+    for d in range(2, len(cols) + 1):
+        j = jnp.where(k == d, bits % np.uint32(d), j)  # == rng.rank_from_bits(bits, k)
+    j = j.astype(jnp.int32)
+    action = jnp.zeros(k.shape, jnp.int32)
+    seen = jnp.zeros(k.shape, jnp.int32)  # best actions before column i
+    for i, b in enumerate(best):
+        action = jnp.where(b & (seen == j), jnp.int32(i), action)
+        seen = seen + b.astype(jnp.int32)
+    return action
 
 
 def select_action(q_s, explore_u, random_action, tie_bits, epsilon) -> jax.Array:
@@ -279,9 +298,11 @@ def _pair_counts(flat: jax.Array, size: int | None = None) -> jax.Array:
     k = flat.shape[0]
     if k <= 64:  # all-pairs compare: K^2 booleans, cheaper than a sort for small batches
         return jnp.sum(flat[:, None] == flat[None, :], axis=1, dtype=jnp.int32)
-    if size is not None and size <= 64 * k:
+    if size is not None and size <= 256 * k:
         # A dense histogram over every (s, a) pair: O(S*A + K), far cheaper than a sort of
-        # a large batch (the sort dominated the batched step at 4,096 environments).
+        # a large batch (the sort dominated the batched step at 4,096 environments; on the
+        # 100,651-state grid, 5 seeds, 4,096 keys: 0.9 ms against 6.0 ms for the sort, and
+        # at 1,024 keys 0.9 ms against 0.5 ms, hence the crossover at S * A / K = 256).
         slot = jnp.where(flat >= 0, flat, size)  # the unique invalid keys share a dump slot
         hist = jnp.zeros((size + 1,), jnp.int32).at[slot].add(1)
         return jnp.where(flat >= 0, hist[slot], 1)
@@ -291,7 +312,7 @@ def _pair_counts(flat: jax.Array, size: int | None = None) -> jax.Array:
     return (right - left).astype(jnp.int32)
 
 
-def td_update(q, s, a, reward, next_s, terminated, valid, lr, gamma):
+def td_update(q, s, a, reward, next_s, terminated, valid, lr, gamma, q_sa=None):
     """Batched Eq. 1 update of one table from K transitions, duplicates averaged.
 
     All TD errors use the pre-update table; the valid transitions that share an (s, a)
@@ -302,26 +323,36 @@ def td_update(q, s, a, reward, next_s, terminated, valid, lr, gamma):
       q: [S, A] table.
       s, a, next_s: int32[K]; reward: float[K]; terminated, valid: bool[K].
       lr, gamma: scalars.
+      q_sa: optional [K] = q[s, a], when the caller has the rows already.
 
     Returns:
       The new table [S, A].
     """
     target = td.target(reward, td.q_learning_value(q[next_s]), terminated, gamma)  # Eq. 1
-    return apply_td(q, s, a, target, valid, lr)
+    return apply_td(q, s, a, target, valid, lr, q_sa)
 
 
-def apply_td(q, s, a, target, valid, lr):
+def take_action_value(rows: jax.Array, a: jax.Array) -> jax.Array:
+    """rows[k, a[k]] of gathered rows [K, A] as a select over the A columns (no gather)."""
+    out = rows[..., 0]
+    for i in range(1, rows.shape[-1]):
+        out = jnp.where(a == i, rows[..., i], out)
+    return out
+
+
+def apply_td(q, s, a, target, valid, lr, q_sa=None):
     """Move Q[s, a] toward K targets by lr * mean TD error per (s, a) pair (`td_update`'s rule).
 
     Args:
       q: [S, A] table; s, a: int32[K]; target: [K] in q's dtype; valid: bool[K]; lr: scalar.
+      q_sa: optional [K] = q[s, a] (`take_action_value` of rows the caller gathered).
 
     Returns:
       The new table [S, A].
     """
     num_states, num_actions = q.shape
     lr = jnp.asarray(lr, q.dtype)
-    delta = target - q[s, a]
+    delta = target - (q[s, a] if q_sa is None else q_sa)
     rows = jnp.where(valid, s, num_states)  # out of range: dropped by the scatter
     if s.shape[0] == 1:
         step = lr * delta
@@ -462,22 +493,26 @@ def _act(
     eps = epsilon_at(agent_params, learner.episodes, cfg.horizon)
     lr = learning_rate_at(agent_params, learner.episodes, cfg.horizon, learner.q.dtype)
     s = learner.env_state.vertex
+    q_sa = None  # Q[s, a] from the rows the policy gathered (the table it updates)
     if cfg.algorithm == "sarsa":
         a = carry.pending
     else:
+        rows = policy_q(learner)[s]
         a = jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
-            policy_q(learner)[s], draws.explore_u, draws.random_action, draws.tie_bits, eps
+            rows, draws.explore_u, draws.random_action, draws.tie_bits, eps
         )
+        if cfg.algorithm != "double_q":
+            q_sa = take_action_value(rows, a)
     fresh = EnvState(vertex=start_index[draws.reset_rank], t=jnp.zeros((n,), jnp.int32))
     stepped, tr = jax.vmap(step_to, in_axes=(None, 0, 0, None, 0))(
         tables, learner.env_state, a, env_params, fresh
     )
     gamma, q, q_b, pending = agent_params.gamma, learner.q, None, None
     if cfg.algorithm == "q_learning":
-        q = td_update(q, s, a, tr.reward, tr.next_obs, tr.terminated, valid, lr, gamma)
+        q = td_update(q, s, a, tr.reward, tr.next_obs, tr.terminated, valid, lr, gamma, q_sa)
     elif cfg.algorithm == "expected_sarsa":
         value = td.expected_sarsa_value(q[tr.next_obs], eps)
-        q = apply_td(q, s, a, td.target(tr.reward, value, tr.terminated, gamma), valid, lr)
+        q = apply_td(q, s, a, td.target(tr.reward, value, tr.terminated, gamma), valid, lr, q_sa)
     elif cfg.algorithm == "double_q":
         second = draws.update_second[:, None]  # this transition updates QB
         qa_next, qb_next = q[tr.next_obs], learner.q_b[tr.next_obs]
@@ -729,16 +764,25 @@ def train_chunks(
                 agent_params=agent_params, cfg=cfg)
     )
 
-    def chunk(learners: LearnerState, _):
+    def chunk(scan_carry: tuple[LearnerState, jax.Array], k):
+        learners, snapshots = scan_carry
         carry = jax.vmap(partial(_begin_chunk, starts=starts, tables=tables,
                                  agent_params=agent_params, cfg=cfg))(learners)
         carry = jax.lax.while_loop(
             lambda c: jnp.any(jax.vmap(partial(_chunk_running, cfg=cfg))(c)), agent_step, carry
         )
-        return jax.vmap(partial(_end_chunk, cfg=cfg))(carry)
+        learners, out = jax.vmap(partial(_end_chunk, cfg=cfg))(carry)
+        # Written in place at [:, k]: a scan output would be [n_chunks, seeds, ...] and its
+        # swap to seeds-first a copy of every snapshot (a tenth of a 16,384-env call).
+        snapshots = jax.lax.dynamic_update_index_in_dim(snapshots, out.q, k, axis=1)
+        return (learners, snapshots), out.stats
 
-    state, out = jax.lax.scan(chunk, state, None, length=n_chunks)
-    return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), out)
+    q = policy_q(state)
+    snapshots = jnp.zeros((q.shape[0], n_chunks, *q.shape[1:]), q.dtype)
+    (state, snapshots), stats = jax.lax.scan(chunk, (state, snapshots),
+                                             jnp.arange(n_chunks, dtype=jnp.int32))
+    return state, ChunkOutput(q=snapshots, stats=jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1),
+                                                              stats))
 
 
 def init_from_coarser(q_coarse: jax.Array, fine_to_coarse_index: jax.Array) -> jax.Array:

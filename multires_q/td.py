@@ -40,9 +40,23 @@ def target(reward, next_value, terminated, gamma) -> jax.Array:
     return reward.astype(dtype) + gamma * jnp.where(terminated, 0, next_value)
 
 
+def row_max(rows: jax.Array) -> jax.Array:
+    """max over the last axis [..., A] as A - 1 elementwise maxima (exact, NaN propagates).
+
+    The same value as `jnp.max(rows, axis=-1)`; on CPU XLA hands a reduction over a short
+    trailing axis to a library kernel that cost more than the rest of a batched learner
+    step at 16,384 environments, and the unrolled maxima fuse into their neighbours.
+    """
+    cols = [rows[..., i] for i in range(rows.shape[-1])]
+    out = cols[0]
+    for col in cols[1:]:
+        out = jnp.maximum(out, col)
+    return out
+
+
 def q_learning_value(q_next: jax.Array) -> jax.Array:
     """max_a Q(s', a) of one row [A] (or rows [..., A])."""
-    return jnp.max(q_next, axis=-1)
+    return row_max(q_next)
 
 
 def sarsa_value(q_next: jax.Array, next_action: jax.Array) -> jax.Array:
@@ -53,7 +67,7 @@ def sarsa_value(q_next: jax.Array, next_action: jax.Array) -> jax.Array:
 def expected_sarsa_value(q_next: jax.Array, epsilon) -> jax.Array:
     """E_{a' ~ eps-greedy} Q(s', a') = (1 - eps) max Q(s', .) + eps mean Q(s', .)."""
     eps = jnp.asarray(epsilon, q_next.dtype)
-    return (1 - eps) * jnp.max(q_next, axis=-1) + eps * jnp.mean(q_next, axis=-1)
+    return (1 - eps) * row_max(q_next) + eps * jnp.mean(q_next, axis=-1)
 
 
 def double_q_value(q_own_next: jax.Array, q_other_next: jax.Array) -> jax.Array:
