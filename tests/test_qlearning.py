@@ -7,6 +7,7 @@ import pytest
 
 from multires_q import env as E
 from multires_q import qlearning as QL
+from multires_q import td
 from multires_q import training as T
 from multires_q.errors import ConfigError
 from multires_q.planning import optimal_q
@@ -362,3 +363,20 @@ def test_duplicate_averaging_matches_a_numpy_group_mean(batch):
             pick = valid & (s == i) & (a == j)
             expected[i, j] = 0.5 * r[pick].mean() if pick.any() else 0.0
     np.testing.assert_allclose(np.asarray(new), expected, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("num_actions", [2, 4, 6])
+def test_greedy_action_is_the_tie_bits_mod_k_th_of_the_tied_actions(num_actions):
+    rng = np.random.default_rng(num_actions)
+    rows = rng.integers(0, 3, (2000, num_actions)).astype(np.float32)  # many ties
+    rows[::50] = np.nan  # a diverged row: no maximum, action 0 (as reference._choose)
+    tie_bits = rng.integers(0, 2**32, 2000, dtype=np.uint64).astype(np.uint32)
+    expected = []
+    for row, bits in zip(rows, tie_bits, strict=True):
+        tied = np.flatnonzero(row == row.max())
+        expected.append(tied[bits % len(tied)] if len(tied) else 0)
+    per_row = jax.jit(jax.vmap(QL.greedy_action))(rows, tie_bits)
+    broadcast = jax.jit(QL.greedy_action)(rows, tie_bits)  # rows [K, A] at once
+    np.testing.assert_array_equal(np.asarray(per_row), expected)
+    np.testing.assert_array_equal(np.asarray(broadcast), expected)
+    np.testing.assert_array_equal(np.asarray(jax.jit(td.row_max)(rows)), rows.max(axis=1))
