@@ -153,9 +153,12 @@ def _learning_profile(tables, num_envs: int, num_seeds: int, steps: int = 50) ->
             return jax.lax.fori_loop(0, steps, body, jnp.float32(0))
         f = jax.jit(loop)
         jax.block_until_ready(f(*args))
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        out[name] = 1e3 * (time.perf_counter() - t0) / steps
+        best = float("inf")
+        for _ in range(3):  # the best of three: the machine is shared
+            t0 = time.perf_counter()
+            jax.block_until_ready(f(*args))
+            best = min(best, time.perf_counter() - t0)
+        out[name] = 1e3 * best / steps
     return out
 
 
@@ -198,8 +201,18 @@ def bench_learning(num_seeds: int = 5) -> dict:
                                           record_every=200, q_dtype="float32")
             keys = rng.seed_keys(range(num_seeds))
             _, outs, _, ends = _timed_training(tables, params, agent, cfg, keys)
-            steps = sum(int(np.asarray(o.stats.steps, np.int64).sum()) for o in outs)
-            iters = sum(int(np.asarray(o.stats.iterations).max(axis=0).sum()) for o in outs)
+            call_steps = [int(np.asarray(o.stats.steps, np.int64).sum()) for o in outs]
+            call_iters = [int(np.asarray(o.stats.iterations).max(axis=0).sum()) for o in outs]
+            steps, iters = sum(call_steps), sum(call_iters)
+            # Steady state: the timed calls that end before the level's last wave drains
+            # (every environment keeps restarting until `episodes - num_envs` episodes
+            # completed); streaming only: the drain regime idles environments in every chunk.
+            call_s = np.diff([0.0, *ends])
+            per_call = cfg.episodes // len(ends)
+            busy = [i for i in range(len(ends)) if cfg.streaming
+                    and (i + 1) * per_call <= cfg.episodes - n_envs]
+            steady = (sum(call_steps[i] for i in busy) / sum(call_s[i] for i in busy)
+                      if busy else None)
             rows.append({"grid": name, "states": grid.n_vertices, "impl": "jax",
                          "num_envs": n_envs, "regime": "streaming" if cfg.streaming else "drain",
                          "seeds": num_seeds, "episodes": cfg.episodes, "env_steps": steps,
@@ -207,20 +220,30 @@ def bench_learning(num_seeds: int = 5) -> dict:
                          # env steps / (batched steps x seeds x num_envs): busy environments
                          "active_fraction": steps / (iters * num_seeds * n_envs),
                          "env_steps_per_s": steps / ends[-1],
-                         "vs_numpy_loop": steps / ends[-1] / numpy_rate})
+                         "vs_numpy_loop": steps / ends[-1] / numpy_rate,
+                         "steady_calls": len(busy), "timed_calls": len(ends),
+                         "steady_env_steps_per_s": steady,
+                         "load_average": os.getloadavg()[0]})
             if n_envs >= 4096:
                 profile[f"{name}, num_envs {n_envs}"] = {
                     "full_batched_step_ms": 1e3 * ends[-1] / iters,
                     "pieces_ms": _learning_profile(tables, n_envs, num_seeds)}
     for r in rows:
         extra = f"  {r['vs_numpy_loop']:5.1f}x numpy" if "vs_numpy_loop" in r else ""
+        if r.get("steady_env_steps_per_s"):
+            extra += (f"  steady {r['steady_env_steps_per_s']:>12,.0f}/s "
+                      f"({r['steady_calls']}/{r['timed_calls']} calls before the drain)")
+        if "load_average" in r:
+            extra += f"  load {r['load_average']:.1f}"
         print(f"{r['grid']:32s} {r['impl']:10s} num_envs={r['num_envs']:5d} seeds={r['seeds']} "
               f"{r['env_steps']:>11,d} steps {r['seconds']:7.2f} s "
               f"{r['env_steps_per_s']:>12,.0f} env steps/s{extra}")
     big = [r for r in rows if r["impl"] == "jax" and r["num_envs"] >= 4096]
     best = max(r["env_steps_per_s"] for r in big)
+    best_steady = max((r["steady_env_steps_per_s"] or 0.0) for r in big)
     print(f"goal >= {THROUGHPUT_GOAL / 1e6:.0f} M env steps/s at >= 4,096 envs: best "
-          f"{best / 1e6:.2f} M ({'met' if best >= THROUGHPUT_GOAL else 'NOT met'})")
+          f"{best / 1e6:.2f} M over whole levels, {best_steady / 1e6:.2f} M in steady state "
+          f"({'met' if best >= THROUGHPUT_GOAL else 'NOT met'})")
     for where, prof in profile.items():
         print(f"profile {where}: one batched step {prof['full_batched_step_ms']:.2f} ms; " +
               "; ".join(f"{k} {v:.2f} ms" for k, v in prof["pieces_ms"].items()))
@@ -228,7 +251,9 @@ def bench_learning(num_seeds: int = 5) -> dict:
     efficiency = _sample_efficiency(config, agent, num_seeds)
     _sample_efficiency_figure(efficiency, OUT / "sample_efficiency.png")
     return {"rows": rows, "profile": profile, "goal_env_steps_per_s": THROUGHPUT_GOAL,
-            "best_env_steps_per_s_at_4096_plus": best, "sample_efficiency": efficiency}
+            "best_env_steps_per_s_at_4096_plus": best,
+            "best_steady_env_steps_per_s_at_4096_plus": best_steady,
+            "sample_efficiency": efficiency}
 
 
 def _sample_efficiency(config, agent, num_seeds: int) -> list[dict]:
