@@ -355,11 +355,14 @@ def apply_td(q, s, a, target, valid, lr, q_sa=None):
     delta = target - (q[s, a] if q_sa is None else q_sa)
     size = num_states * num_actions
     if s.shape[0] == 1:
-        step = lr * delta
-    else:
-        # Invalid entries get distinct negative keys so they never count as duplicates.
-        flat = jnp.where(valid, s * num_actions + a, -1 - jnp.arange(s.shape[0], dtype=jnp.int32))
-        step = lr * delta / _pair_counts(flat, size).astype(q.dtype)
+        # One update: the 2-D form, which XLA:CPU keeps inside a loop kernel (kernels.py); the
+        # flat form below stops the one-seed learner loop from becoming one (measured: the
+        # default run's level 1 learned in 17.8 s instead of 1.3 s).
+        rows = jnp.where(valid, s, num_states)  # out of range: dropped by the scatter
+        return q.at[rows, a].add(lr * delta, mode="drop")
+    # Invalid entries get distinct negative keys so they never count as duplicates.
+    flat = jnp.where(valid, s * num_actions + a, -1 - jnp.arange(s.shape[0], dtype=jnp.int32))
+    step = lr * delta / _pair_counts(flat, size).astype(q.dtype)
     # One scalar index per update into the flat table (out of range: dropped): the same
     # adds in the same order as q.at[s, a], and 40 % cheaper on CPU (0.72 against 1.20 ms
     # for 16,384 updates x 5 seeds of a 100,651 x 4 table).
