@@ -10,9 +10,10 @@ jax.config.update("jax_enable_x64", True)  # as the package does; the tests' dty
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 from multires_q import env as E  # noqa: E402
-from multires_q.grid import LEAVES_DOMAIN  # noqa: E402
+from multires_q.grid import LEAVES_DOMAIN, GridLevel  # noqa: E402
 
 
 def grid_neighbors(nx: int, ny: int, x_exit: int = LEAVES_DOMAIN, y_exit: int = LEAVES_DOMAIN):
@@ -85,3 +86,20 @@ def paper_agent():
 def panel_cache(tmp_path_factory):
     """One lift-table cache for every run a test session starts (tables are keyed exactly)."""
     return tmp_path_factory.mktemp("panel_cache")
+
+
+@st.composite
+def grids_and_steps(draw, max_ndim=4, max_steps=6):
+    """Random N-D grids with float spacings that are not exact in binary, and the steps n_i
+    each axis was drawn with (upper_i = lower_i + n_i h_i), known without asking the grid."""
+    ndim = draw(st.integers(1, max_ndim))
+    lower, upper, h, steps = [], [], [], []
+    for _ in range(ndim):
+        lo = draw(st.integers(-20, 20)) * 0.1
+        hh = draw(st.sampled_from([0.5, 0.1, 0.02, 0.3, 0.045, 1.0 / 3.0]))
+        n = draw(st.integers(1, max_steps))
+        lower.append(lo)
+        upper.append(lo + n * hh)
+        h.append(hh)
+        steps.append(n)
+    return GridLevel(tuple(lower), tuple(upper), tuple(h)), tuple(steps)

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import grids_and_steps
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,23 +20,6 @@ from multires_q.grid import (
 
 FAST = settings(max_examples=80, deadline=None)
 PAPER_LOWER, PAPER_UPPER = (10.0, 0.0), (18.0, 5.0)
-
-
-@st.composite
-def grids_and_steps(draw, max_ndim=4, max_steps=6):
-    """Random N-D grids with float spacings that are not exact in binary, and the steps n_i
-    each axis was drawn with (upper_i = lower_i + n_i h_i), known without asking the grid."""
-    ndim = draw(st.integers(1, max_ndim))
-    lower, upper, h, steps = [], [], [], []
-    for _ in range(ndim):
-        lo = draw(st.integers(-20, 20)) * 0.1
-        hh = draw(st.sampled_from([0.5, 0.1, 0.02, 0.3, 0.045, 1.0 / 3.0]))
-        n = draw(st.integers(1, max_steps))
-        lower.append(lo)
-        upper.append(lo + n * hh)
-        h.append(hh)
-        steps.append(n)
-    return GridLevel(tuple(lower), tuple(upper), tuple(h)), tuple(steps)
 
 
 def grids(**kwargs):

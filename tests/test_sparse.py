@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import grids_and_steps
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -24,16 +25,8 @@ FAST = settings(max_examples=60, deadline=None)
 @st.composite
 def grid_region_domain(draw, max_ndim=4, max_steps=4):
     """A random N-D grid (spacings not exact in binary), a region mask and a domain around it."""
-    ndim = draw(st.integers(1, max_ndim))
-    lower, upper, h = [], [], []
-    for _ in range(ndim):
-        lo = draw(st.integers(-20, 20)) * 0.1
-        hh = draw(st.sampled_from([0.5, 0.1, 0.02, 0.3, 0.045, 1.0 / 3.0]))
-        n = draw(st.integers(1, max_steps))
-        lower.append(lo)
-        upper.append(lo + n * hh)
-        h.append(hh)
-    g = GridLevel(tuple(lower), tuple(upper), tuple(h))
+    g, _ = draw(grids_and_steps(max_ndim=max_ndim, max_steps=max_steps))
+    ndim = g.ndim
     pad_lo = np.array(draw(st.lists(st.integers(0, 2), min_size=ndim, max_size=ndim)))
     pad_hi = np.array(draw(st.lists(st.integers(0, 2), min_size=ndim, max_size=ndim)))
     dom_lo = tuple(np.array(g.lower) - pad_lo * np.array(g.h))
