@@ -130,6 +130,11 @@ class GridLevel:
         return math.prod(self.shape)
 
     @property
+    def strides(self) -> np.ndarray:
+        """C-order strides of the flat vertex index, int64[N]: flat = multi @ strides."""
+        return np.array([math.prod(self.shape[i + 1:]) for i in range(self.ndim)], dtype=np.int64)
+
+    @property
     def n_actions(self) -> int:
         """Number of actions, 2N: one step of +-h_i along each axis (Eq. 12)."""
         return 2 * self.ndim
@@ -280,7 +285,7 @@ class GridLevel:
                 )
         flat = np.arange(self.n_vertices, dtype=np.int64)
         multi = self.multi_index(flat)
-        strides = np.array([math.prod(self.shape[i + 1 :]) for i in range(self.ndim)])
+        strides = self.strides
         out = np.empty((self.n_vertices, self.n_actions), dtype=np.int32)
         for i in range(self.ndim):
             x_i = self.coords_from_multi(multi[:, i : i + 1], axes=(i,))[:, 0]

@@ -106,13 +106,12 @@ def flight_tables(levels, maps: LevelMaps) -> FlightTables:
         a = np.asarray(a)
         return np.pad(a, [(0, size - a.shape[0])] + [(0, 0)] * (a.ndim - 1), constant_values=fill)
 
-    strides = [np.cumprod((lv.grid.shape[1:] + (1,))[::-1])[::-1] for lv in levels]
     return FlightTables(
         h=h,
         lower=jnp.asarray([lv.grid.lower for lv in levels], jnp.float64),
         spacing=jnp.asarray([lv.grid.h for lv in levels], jnp.float64),
         steps=jnp.asarray([lv.grid.steps for lv in levels], jnp.int32),
-        strides=jnp.asarray(np.stack(strides), jnp.int64),
+        strides=jnp.asarray(np.stack([lv.grid.strides for lv in levels]), jnp.int64),
         codes=jnp.asarray(np.stack([pad(lv.states.codes, np.iinfo(np.int64).max)
                                     for lv in levels]), jnp.int64),
         coords=jnp.asarray(np.stack([pad(lv.coords()) for lv in levels]), jnp.float64),

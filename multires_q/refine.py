@@ -163,12 +163,6 @@ def pseudo_goal_keys(grid: GridLevel, pseudo_goals) -> np.ndarray:
     return keys
 
 
-def _flat(grid: GridLevel, keys: np.ndarray) -> np.ndarray:
-    """C-order flat indices int64[K] of lattice multi-indices (no enumeration of the box)."""
-    strides = np.array([math.prod(grid.shape[i + 1:]) for i in range(grid.ndim)], np.int64)
-    return keys @ strides
-
-
 def next_grid(grid: GridLevel, pseudo_goal_mask, h_fine, *, domain_lower=None,
               domain_upper=None) -> GridLevel:
     """The next level's box at h_fine: the pseudo-goals' bounding box + one step (module doc).
@@ -266,7 +260,7 @@ def _band_codes(grid: GridLevel, seeds: np.ndarray, fine: GridLevel, chunk: int 
     width = [int(np.max(last - first + 1)) for first, last in ranges]
     offsets = np.stack(np.meshgrid(*[np.arange(w) for w in width], indexing="ij"), -1)
     offsets = offsets.reshape(-1, grid.ndim)  # [W, N], W = prod of per-axis widths
-    strides = np.array([math.prod(fine.shape[i + 1:]) for i in range(fine.ndim)], np.int64)
+    strides = fine.strides
     chunk = max(1, BAND_CHUNK_ENTRIES // len(offsets)) if chunk is None else int(chunk)
     offset_codes = offsets @ strides  # [W]: a candidate's code is its first corner's + this
     parts = []  # each chunk's distinct codes; seeds in lattice order keep chunks compact
@@ -313,7 +307,7 @@ def refine(
         region = np.ones(fine.n_vertices, dtype=bool)
     else:
         pg = np.zeros(grid.n_vertices, dtype=bool)
-        pg[_flat(grid, pseudo_goal_keys(grid, pseudo_goal_mask))] = True
+        pg[pseudo_goal_keys(grid, pseudo_goal_mask) @ grid.strides] = True
         region = _band_mask(grid, pg, fine)
     return Refinement(fine, region)
 
@@ -509,7 +503,7 @@ def choose_area(
     keys = pseudo_goal_keys(grid, pseudo_goal_mask)
     h_f = float_tuple("h_fine", h_fine, grid.ndim)
     cap = check_cap(cap, grid.h, h_f)
-    flat = _flat(grid, keys)
+    flat = keys @ grid.strides  # their C-order flat indices on the grid
     vals = _costs(cost, grid.coords_from_multi(keys))
     rank = np.lexsort((flat, vals))  # cost first, then the lattice index: deterministic ties
     order, ranked = flat[rank], vals[rank]

@@ -26,7 +26,6 @@ Pure NumPy, on the host at level boundaries (discretization layer; imports only 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
@@ -59,11 +58,6 @@ def _domain(frame: GridLevel, domain_lower, domain_upper) -> tuple[tuple, tuple]
             f"domain [{dlo}, {dhi}] must contain the frame box [{frame.lower}, {frame.upper}]"
         )
     return dlo, dhi
-
-
-def _strides(frame: GridLevel) -> np.ndarray:
-    """C-order strides of the frame's vertex array, int64[N] (last axis 1)."""
-    return np.array([math.prod(frame.shape[i + 1:]) for i in range(frame.ndim)], dtype=np.int64)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -121,7 +115,7 @@ class SparseLevel:
             )
         k = k.astype(np.int64)
         on_frame = np.all((k >= 0) & (k <= np.array(self.frame.steps)), axis=-1)
-        code = np.where(on_frame, (np.where(on_frame[..., None], k, 0) * _strides(self.frame))
+        code = np.where(on_frame, (np.where(on_frame[..., None], k, 0) * self.frame.strides)
                         .sum(-1), -1)
         pos = np.minimum(np.searchsorted(self.codes, code), self.n_states - 1)  # S >= 1
         found = on_frame & (self.codes[pos] == code)
@@ -166,7 +160,7 @@ class SparseLevel:
         n = np.array(self.frame.steps)
         h = np.array(self.frame.h)
         dlo, dhi = np.array(self.domain_lower), np.array(self.domain_upper)
-        strides = _strides(self.frame)
+        strides = self.frame.strides
         s = self.n_states
         out = np.empty((s, self.n_actions), dtype=np.int32)
         for i in range(self.ndim):
@@ -222,7 +216,7 @@ def sparse_level(frame: GridLevel, multi, domain_lower=None, domain_upper=None) 
             f"multi {tuple(k[outside][0].tolist())} lies outside the frame's lattice "
             f"0..{frame.steps} ({int(outside.sum())} such key(s))"
         )
-    codes, first = np.unique((k * _strides(frame)).sum(1), return_index=True)
+    codes, first = np.unique((k * frame.strides).sum(1), return_index=True)
     if len(codes) > MAX_STATES:
         raise ConfigError(f"multi holds {len(codes)} states; int32 tables hold {MAX_STATES}")
     return SparseLevel(frame, _readonly(k[first]), _readonly(codes), dlo, dhi)
@@ -263,6 +257,6 @@ def box_values(frame: GridLevel, keys, values, fill: float = np.nan) -> np.ndarr
     if k.ndim != 2 or k.shape[1] != frame.ndim or v.shape != (len(k),):
         raise ConfigError(f"keys {k.shape} and values {v.shape} must be [S, {frame.ndim}] and [S]")
     out = np.full(frame.n_vertices, fill, dtype=np.float64)
-    out[(k.astype(np.int64) * _strides(frame)).sum(-1)] = v
+    out[(k.astype(np.int64) * frame.strides).sum(-1)] = v
     return out
 
