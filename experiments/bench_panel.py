@@ -11,12 +11,17 @@ Every timing is a fresh Python process that imports multires_q and solves one ta
 "table" figures time the `lift_table` call alone (compile and worker start-up included);
 "process" figures add the interpreter's start and `import multires_q`. The old code (--before)
 runs without a compile cache.
+Each table runs twice: as `make run` builds it (the default `panel.fit`: a verified Chebyshev
+fit in (t, m) of ~113 direct solves, `multires_q.panel_fit`), and with every vertex solved
+directly (`fit=False`: the solver's own rate, and the XFOIL ratio per airfoil actually solved);
+the largest |fit - direct| over each whole table is measured in the same run.
 The tables: the default run's level-3 box (t 10-18 %, m 1.3-1.7 %, step 0.02: 8,421 vertices)
 and its finest grid (t 10-18, m 0-5, step 0.02: 100,651 vertices). `--before PATH` times the
-same cold processes on another checkout (the code before this change) and checks that both
-give the same bits. XFOIL (Debian's `xfoil`, inviscid, one process per usable core, start-up
-included) is the same-run anchor on a sample of the level-3 box; it is skipped, and the JSON
-says why, where `xfoil` or a C compiler (for the FPE-trap shim) is missing.
+same cold processes on another checkout (the code before this change) and checks that its
+tables and the direct ones give the same bits. XFOIL (Debian's `xfoil`, inviscid, one process
+per usable core, start-up included) is the same-run anchor on a sample of the level-3 box; it
+is skipped, and the JSON says why, where `xfoil` or a C compiler (for the FPE-trap shim) is
+missing.
 """
 
 import argparse
@@ -35,7 +40,8 @@ ROOT = Path(__file__).resolve().parents[1]
 LEVEL3 = {"t": (10.0, 18.0), "m": (1.3, 1.7), "step": 0.02}  # the default run's level 3 box
 XFOIL_AIRFOILS = 1000  # sample of the level-3 box solved by XFOIL
 TARGETS = {"level3_cold_airfoils_per_s": 4000.0, "grid_airfoils_per_s": 5000.0,
-           "xfoil_ratio": 18.0, "accuracy_max_abs": 0.002}
+           "xfoil_ratio": 18.0, "accuracy_max_abs": 0.002,
+           "fit_max_abs": 1e-9}  # panel.fit_tol: the lattice fit's bound against direct solves
 
 
 def box_points(t_range, m_range, step, p=0.4, alpha=0.0):
@@ -70,35 +76,43 @@ from multires_q import panel
 t1 = time.perf_counter()
 pts = np.load(sys.argv[1])
 t2 = time.perf_counter()
-cl = panel.lift_table(pts)
+if hasattr(panel, "lift_table_report"):
+    cl, report = panel.lift_table_report(pts, fit=sys.argv[3] == "fit")
+else:  # code from before the lattice fit (--before)
+    cl, report = panel.lift_table(pts), None
 t3 = time.perf_counter()
 np.save(sys.argv[2], cl)
 import resource
 use = {who: resource.getrusage(getattr(resource, "RUSAGE_" + who))
        for who in ("SELF", "CHILDREN")}
 print(json.dumps({"import_s": t1 - t0, "table_s": t3 - t2,
+                  "fit": report._asdict() if report is not None else None,
                   "cpu_s": sum(u.ru_utime + u.ru_stime for u in use.values()),
                   "peak_rss_gib_self": use["SELF"].ru_maxrss / 1024 ** 2,  # Linux: KiB
                   "peak_rss_gib_largest_worker": use["CHILDREN"].ru_maxrss / 1024 ** 2}))
 """
 
 
-def _cold(code_root: Path, pts_path: Path, out_path: Path, compile_cache: Path | None) -> dict:
-    """One fresh process solving the table at pts_path with the code at code_root."""
+def _cold(code_root: Path, pts_path: Path, out_path: Path, compile_cache: Path | None,
+          fit: bool = True) -> dict:
+    """One fresh process solving the table at pts_path with the code at code_root (with the
+    lattice fit, or every vertex solved directly)."""
     env = dict(os.environ, PYTHONPATH=str(code_root))
     env.pop("JAX_COMPILATION_CACHE_DIR", None)
     if compile_cache is not None:
         env["JAX_COMPILATION_CACHE_DIR"] = str(compile_cache)
         env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"  # as cli.py sets it
     t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-c", _CHILD, str(pts_path), str(out_path)],
+    proc = subprocess.run([sys.executable, "-c", _CHILD, str(pts_path), str(out_path),
+                           "fit" if fit else "direct"],
                           env=env, capture_output=True, text=True, cwd=code_root)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         raise RuntimeError(f"cold table process failed: {proc.stderr[-2000:]}")
     child = json.loads(proc.stdout.strip().splitlines()[-1])
     k = len(np.load(pts_path))
-    return {"vertices": k, "process_wall_s": wall, "import_s": child["import_s"],
+    return {"vertices": k, "fit": child.get("fit"), "process_wall_s": wall,
+            "import_s": child["import_s"],
             "table_s": child["table_s"], "airfoils_per_s_table": k / child["table_s"],
             "airfoils_per_s_process": k / wall,
             # All CPU seconds of the process and its workers (imports included): what the
@@ -108,17 +122,18 @@ def _cold(code_root: Path, pts_path: Path, out_path: Path, compile_cache: Path |
             "peak_rss_gib_largest_worker": child["peak_rss_gib_largest_worker"]}
 
 
-def _cold_set(code_root: Path, tables: dict, tmp: Path, tag: str, with_cache: bool) -> dict:
+def _cold_set(code_root: Path, tables: dict, tmp: Path, tag: str, with_cache: bool,
+              fit: bool = True) -> dict:
     """Cold rows for each table: no compile cache, then (optionally) a warm compile cache."""
     rows = {}
     for name, pts_path in tables.items():
         out = tmp / f"{tag}_{name}.npy"
         # Cold: an empty compile cache, which this first run fills (as a first `make run`).
         cache = tmp / f"{tag}_{name}_jax" if with_cache else None
-        rows[name] = {"cold": _cold(code_root, pts_path, out, cache)}
+        rows[name] = {"cold": _cold(code_root, pts_path, out, cache, fit)}
         if with_cache:
             rows[name]["cold_process_warm_compile_cache"] = _cold(code_root, pts_path,
-                                                                  tmp / "again.npy", cache)
+                                                                  tmp / "again.npy", cache, fit)
         print(f"  {tag} {name}: " + ", ".join(
             f"{kind} {row['airfoils_per_s_table']:,.0f}/s ({row['table_s']:.2f} s table, "
             f"{row['process_wall_s']:.2f} s process, {row['cpu_s']:.1f} CPU s)"
@@ -243,11 +258,21 @@ def run(quick: bool = False, before: str | None = None) -> dict:
             np.save(tables["grid"], grid_points())
         print("cold tables (fresh processes):", flush=True)
         result["after"] = _cold_set(ROOT, tables, tmp, "after", with_cache=True)
+        # The solver itself: every vertex solved directly (panel.fit=false), same processes.
+        result["after_direct"] = _cold_set(ROOT, tables, tmp, "direct", with_cache=True,
+                                           fit=False)
+        # The whole table, fit against direct solves of every vertex (the fit's real error).
+        result["fit_vs_direct_max_abs"] = {
+            name: float(np.max(np.abs(np.load(tmp / f"after_{name}.npy")
+                                      - np.load(tmp / f"direct_{name}.npy"))))
+            for name in tables}
+        print("  |fit - direct| over whole tables: " + ", ".join(
+            f"{name} {v:.1e}" for name, v in result["fit_vs_direct_max_abs"].items()), flush=True)
         if before:
             result["before_code"] = str(before)
             result["before"] = _cold_set(Path(before), tables, tmp, "before", with_cache=False)
-            result["bit_identical_to_before"] = {
-                name: bool(np.array_equal(np.load(tmp / f"after_{name}.npy"),
+            result["bit_identical_to_before"] = {  # direct solves: the same bits as before
+                name: bool(np.array_equal(np.load(tmp / f"direct_{name}.npy"),
                                           np.load(tmp / f"before_{name}.npy")))
                 for name in tables}
         lv3 = np.load(tables["level3"])
@@ -257,7 +282,7 @@ def run(quick: bool = False, before: str | None = None) -> dict:
         if "skipped" in xf:
             print(f"  skipped: {xf['skipped']}", flush=True)
         else:
-            ours = panel.lift_table(sample)
+            ours = panel.lift_table(sample, fit=False)
             ok = np.isfinite(xf["cl"])
             xf["cl_max_abs_vs_ours"] = float(np.max(np.abs(xf.pop("cl")[ok] - ours[ok])))
             print(f"  {xf['airfoils_per_s']:,.0f}/s over {xf['processes']} processes, "
@@ -294,6 +319,14 @@ def _targets(r: dict) -> dict:
             out[f"xfoil_ratio_level3_{kind}"] = {
                 "target": TARGETS["xfoil_ratio"],
                 "measured": lv3[kind]["airfoils_per_s_table"] / r["xfoil"]["airfoils_per_s"]}
+            # Per airfoil actually solved: the direct table's rate (no fit) against XFOIL's.
+            out[f"xfoil_ratio_level3_direct_{kind}"] = {
+                "target": TARGETS["xfoil_ratio"],
+                "measured": (r["after_direct"]["level3"][kind]["airfoils_per_s_table"]
+                             / r["xfoil"]["airfoils_per_s"])}
+    for name, value in r.get("fit_vs_direct_max_abs", {}).items():
+        out[f"fit_vs_direct_{name}_max_abs"] = {"target": TARGETS["fit_max_abs"],
+                                                 "measured": value}
     for row in out.values():
         row["met"] = (row["measured"] <= row["target"] if row["target"] < 1
                       else row["measured"] >= row["target"])

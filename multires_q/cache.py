@@ -25,9 +25,11 @@ class CachedTable(NamedTuple):
     cl: np.ndarray  # [K] float64
     hit: bool  # True when read from a valid cache file
     path: str  # the cache file
+    fit: dict | None = None  # the lattice fit's FitReport as a dict (solved now or cached); None
+    # for a direct table
 
 
-_ANSWER_SETTINGS = ("n_panels", "order", "closed_te")
+_ANSWER_SETTINGS = ("n_panels", "order", "closed_te", "fit", "fit_tol")
 _OTHER_SETTINGS = ("chunk", "workers", "progress")
 
 
@@ -52,11 +54,13 @@ def cache_key(points, **settings):
 
 
 def _load_valid(path, key, k):
-    """The cached c_l if the file is readable, matches key and shape, and is finite; else None."""
+    """(c_l, fit report dict or None) if the file is readable, matches key and shape, and is
+    finite; else None."""
     try:
         with np.load(path, allow_pickle=False) as data:
             stored_key = str(data["key"])
             cl = np.array(data["cl"], dtype=np.float64)
+            fit = json.loads(str(data["fit"])) if "fit" in data.files else None
     except Exception as exc:  # corrupt, truncated, missing fields
         warnings.warn(f"lift-table cache {path} is unreadable ({exc!r}); recomputing", stacklevel=3)
         return None
@@ -70,7 +74,7 @@ def _load_valid(path, key, k):
             stacklevel=3,
         )
         return None
-    return cl
+    return cl, fit
 
 
 def _save_atomic(path, **arrays):
@@ -98,13 +102,15 @@ def cached_lift_table_info(points, *, cache_dir, **settings):
     os.makedirs(cache_dir, exist_ok=True)
     path = os.path.join(os.fspath(cache_dir), f"lift-{key[:32]}.npz")
     if os.path.exists(path):
-        cl = _load_valid(path, key, len(pts))
-        if cl is not None:
-            return CachedTable(cl, True, path)
-    cl = panel.lift_table(pts, **settings)
+        loaded = _load_valid(path, key, len(pts))
+        if loaded is not None:
+            return CachedTable(loaded[0], True, path, loaded[1])
+    cl, report = panel.lift_table_report(pts, **settings)
+    fit = report._asdict() if report is not None else None
     meta = json.dumps(panel.method_description(**_answer_settings(settings)), sort_keys=True)
-    _save_atomic(path, key=np.array(key), meta=np.array(meta), points=pts, cl=cl)
-    return CachedTable(cl, False, path)
+    _save_atomic(path, key=np.array(key), meta=np.array(meta), points=pts, cl=cl,
+                 **({"fit": np.array(json.dumps(fit))} if fit is not None else {}))
+    return CachedTable(cl, False, path, fit)
 
 
 def cached_lift_table(points, *, cache_dir, **settings):
@@ -113,7 +119,8 @@ def cached_lift_table(points, *, cache_dir, **settings):
     Args:
       points: [K, 4] array of (t %, m %, p, alpha_deg).
       cache_dir: directory for the .npz files (created if missing).
-      **settings: n_panels, order, closed_te (part of the key); chunk, workers, progress (not).
+      **settings: n_panels, order, closed_te, fit, fit_tol (part of the key); chunk, workers,
+        progress (not).
 
     Returns:
       np.ndarray [K] float64 of c_l.

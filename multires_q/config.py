@@ -39,6 +39,10 @@ class PanelConfig:
     n_panels: int | None = None
     cache_dir: str = ".cache/panel"
     use_cache: bool = True
+    # Issue 13: big tables from a verified Chebyshev fit in (t, m) of a few direct solves
+    # (multires_q.panel_fit); false = every vertex solved directly.
+    fit: bool = True
+    fit_tol: float = 1.0e-9  # the fit's verified bound on |c_l - direct c_l|
 
 
 @dataclass
@@ -431,6 +435,11 @@ def _validate_run(cfg: Config) -> None:
         from multires_q.airfoil import validate_panel_count
 
         validate_panel_count(cfg.panel.n_panels, name="panel.n_panels")
+    if not isinstance(cfg.panel.fit, bool):
+        raise ConfigError(f"panel.fit must be true or false, got {cfg.panel.fit!r}")
+    from multires_q.panel_fit import validate_fit
+
+    validate_fit(cfg.panel.fit_tol, 1, 1)
     if not cfg.multiresolution and not b.enabled:
         raise ConfigError("multiresolution=false needs baseline.enabled=true: nothing to train")
 

@@ -33,6 +33,7 @@ class LiftTable:
                          for name in config_mod.AXIS_NAMES]
         self._n_panels = int(p.n_panels) if p.n_panels is not None else tuple(panel.DEFAULT_PANELS)
         self._cache_dir = p.cache_dir if p.use_cache else None
+        self._fit = {"fit": bool(p.fit), "fit_tol": float(p.fit_tol)}
         self._progress = bool(cfg.progress)
         self._lock = threading.Lock()  # the baseline's thread asks for tables too
         self._seconds = 0.0
@@ -59,23 +60,33 @@ class LiftTable:
         hit = False
         if self._cache_dir is not None:
             table = cache.cached_lift_table_info(full, cache_dir=self._cache_dir,
-                                                 n_panels=self._n_panels, progress=self._progress)
-            cl, hit = table.cl, table.hit
+                                                 n_panels=self._n_panels, progress=self._progress,
+                                                 **self._fit)
+            cl, hit, fit = table.cl, table.hit, table.fit
         else:
-            cl = panel.lift_table(full, n_panels=self._n_panels, progress=self._progress)
+            cl, report = panel.lift_table_report(full, n_panels=self._n_panels,
+                                                 progress=self._progress, **self._fit)
+            fit = report._asdict() if report is not None else None
         seconds = time.perf_counter() - t0
         with self._lock:
             self._seconds += seconds
+        how = ""
+        if fit is not None and fit["fitted_shapes"]:
+            how = (f" ({fit['fitted_shapes']:,} of {fit['shapes']:,} shapes from a verified fit, "
+                   f"{fit['solves']:,} direct solves, worst check error "
+                   f"{fit['max_check_error']:.1e})")
         if hit:
-            log.info("c_l table: %s vertices from the cache (%.2f s)", f"{len(full):,}", seconds)
+            log.info("c_l table: %s vertices from the cache (%.2f s)%s", f"{len(full):,}",
+                     seconds, how)
         else:
-            log.info("c_l table: %s vertices solved, %s airfoils/s, %.1f s", f"{len(full):,}",
-                     f"{len(full) / seconds:,.0f}" if seconds > 0 else "-", seconds)
+            log.info("c_l table: %s vertices, %s vertices/s, %.1f s%s", f"{len(full):,}",
+                     f"{len(full) / seconds:,.0f}" if seconds > 0 else "-", seconds, how)
         return np.asarray(cl, dtype=np.float64)
 
     def solve(self, points) -> np.ndarray:
-        """c_l float64[K] at arbitrary state points, solved now and not cached (nor clocked)."""
+        """c_l float64[K] at arbitrary state points, solved directly now (no fit), not cached
+        (nor clocked)."""
         from multires_q import panel
 
-        return np.asarray(panel.lift_table(self.airfoil_points(points), n_panels=self._n_panels),
-                          dtype=np.float64)
+        return np.asarray(panel.lift_table(self.airfoil_points(points), n_panels=self._n_panels,
+                                           fit=False), dtype=np.float64)

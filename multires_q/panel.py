@@ -21,6 +21,7 @@ import jax.numpy as jnp  # noqa: E402
 import jax.scipy.linalg as jsl  # noqa: E402
 import numpy as np  # noqa: E402
 
+from multires_q import panel_fit  # noqa: E402
 from multires_q.airfoil import (  # noqa: E402
     GEOMETRY_CONVENTION,
     naca4_nodes,
@@ -515,20 +516,22 @@ def _coefficients_blocks(block, solver, size):
     return LiftCoefficients(*(np.concatenate(v) for v in zip(*parts, strict=True)))
 
 
-def _lift_chunks(pts, n_panels, order, closed_te, batches, on_chunk=None):
-    """Evaluate c_l for validated points in this process, batch by batch (`batches[i]` airfoils
-    per compiled batch at `n_panels[i]`).
+def _coefficient_chunks(shapes, n_panels, order, closed_te, batches, on_chunk=None):
+    """Lift coefficients of validated shapes [K, >=3] (t, m, p) in this process, batch by batch
+    (`batches[i]` airfoils per compiled batch at `n_panels[i]`).
 
-    `on_chunk(m)` is called after each block of max(batches) points with the number it finished.
+    Returns (a_cos, a_sin, pivot_ratio, backward_error), NumPy [K]; with two panel counts the
+    coefficients are Richardson-extrapolated. `on_chunk(m)` is called after each block of
+    max(batches) shapes with the number it finished.
     """
-    k = pts.shape[0]
-    out, piv, berr = np.empty(k), np.empty(k), np.empty(k)
+    k = shapes.shape[0]
+    out = [np.empty(k) for _ in range(4)]
     # Small tables: a power of two at least k, so a few compiled shapes serve every size.
     batches = tuple(min(b, 1 << max(k - 1, 0).bit_length()) for b in batches)
     solvers = _executables([(n, b, closed_te) for n, b in zip(n_panels, batches, strict=True)])
     step = max(batches)
     for start in range(0, k, step):
-        block = pts[start : start + step]
+        block = shapes[start : start + step]
         m = block.shape[0]
         levels = [_coefficients_blocks(block, solver, b)
                   for solver, b in zip(solvers, batches, strict=True)]
@@ -538,13 +541,13 @@ def _lift_chunks(pts, n_panels, order, closed_te, batches, on_chunk=None):
             ratio = n_panels[1] / n_panels[0]
             a_cos = richardson(levels[0].a_cos, levels[1].a_cos, ratio, order)
             a_sin = richardson(levels[0].a_sin, levels[1].a_sin, ratio, order)
-        alpha = np.deg2rad(block[:, 3])
-        out[start : start + m] = a_cos * np.cos(alpha) + a_sin * np.sin(alpha)
-        piv[start : start + m] = np.max([lv.pivot_ratio for lv in levels], axis=0)
-        berr[start : start + m] = np.max([lv.backward_error for lv in levels], axis=0)
+        rows = slice(start, start + m)
+        out[0][rows], out[1][rows] = a_cos, a_sin
+        out[2][rows] = np.max([lv.pivot_ratio for lv in levels], axis=0)
+        out[3][rows] = np.max([lv.backward_error for lv in levels], axis=0)
         if on_chunk is not None:
             on_chunk(m)
-    return out, piv, berr
+    return tuple(out)
 
 
 _WORKER_ENV = {
@@ -583,7 +586,7 @@ _BARE_PACKAGE = (
 def _watch_parent_pipe() -> None:
     """Exit when stdin reaches end of file: its only writer is the parent, gone or giving up.
 
-    The second mechanism beside the parent-death signal (see `_lift_pool`); works anywhere.
+    The second mechanism beside the parent-death signal (see `_coefficient_pool`); works anywhere.
     """
     import threading
 
@@ -613,8 +616,9 @@ def worker_main(in_path, out_path, n_panels, order, closed_te, batches, watch_pa
         sys.stdout.write(f"{m}\n")
         sys.stdout.flush()
 
-    cl, piv, berr = _lift_chunks(pts, tuple(n_panels), order, closed_te, tuple(batches), report)
-    np.savez(out_path, cl=cl, piv=piv, berr=berr)
+    a_cos, a_sin, piv, berr = _coefficient_chunks(pts, tuple(n_panels), order, closed_te,
+                                                  tuple(batches), report)
+    np.savez(out_path, a_cos=a_cos, a_sin=a_sin, piv=piv, berr=berr)
 
 
 _WORKER_DIR_PREFIX = "multires_q_lift_"
@@ -648,8 +652,9 @@ def remove_stale_worker_dirs(tmpdir: str | None = None) -> list[str]:
     return removed
 
 
-def _lift_pool(pts, n_panels, order, closed_te, batches, workers, on_chunk=None):
-    """Split the points over `workers` fresh Python processes (one core each).
+def _coefficient_pool(pts, n_panels, order, closed_te, batches, workers, on_chunk=None):
+    """Lift coefficients of the shapes `pts`, split over `workers` fresh Python processes (one
+    core each); returns what `_coefficient_chunks` returns.
 
     Plain subprocesses rather than multiprocessing: spawn re-imports the caller's __main__, which
     breaks scripts without a main guard; XLA did not use the second core for batched solves.
@@ -702,7 +707,7 @@ def _lift_pool(pts, n_panels, order, closed_te, batches, workers, on_chunk=None)
                     raise RuntimeError(
                         f"lift_table worker failed (exit {proc.returncode}): {err[-2000:]}")
                 with np.load(out_path) as data:
-                    parts.append((data["cl"], data["piv"], data["berr"]))
+                    parts.append(tuple(data[f] for f in ("a_cos", "a_sin", "piv", "berr")))
         finally:
             for proc, _, _ in procs:
                 if proc.poll() is None:
@@ -710,8 +715,7 @@ def _lift_pool(pts, n_panels, order, closed_te, batches, workers, on_chunk=None)
                 proc.wait()
                 for stream in (proc.stdin, proc.stdout):
                     stream.close()
-    cl, piv, berr = (np.concatenate(p) for p in zip(*parts, strict=True))
-    return cl, piv, berr
+    return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
 
 
 def _follow_workers(procs, on_chunk) -> None:
@@ -737,7 +741,12 @@ def _follow_workers(procs, on_chunk) -> None:
     sel.close()
 
 
-def lift_table(
+def lift_table(points, **settings):
+    """c_l for many shapes: `lift_table_report`'s table without its report (same arguments)."""
+    return lift_table_report(points, **settings)[0]
+
+
+def lift_table_report(
     points,
     *,
     n_panels=DEFAULT_PANELS,
@@ -746,8 +755,16 @@ def lift_table(
     chunk=None,
     workers=None,
     progress=False,
+    fit=True,
+    fit_tol=panel_fit.FIT_TOL,
 ):
     """c_l for many shapes, in cache- or memory-sized batches, on every core for big tables.
+
+    Each distinct shape (t, m, p) is solved once for all its angles (c_l = a_cos cos(alpha) +
+    a_sin sin(alpha)). With `fit`, the shapes of each p that number at least
+    `panel_fit.FIT_MIN_SHAPES` come from a verified Chebyshev interpolant in (t, m) of a few
+    direct solves (`multires_q.panel_fit`: within `fit_tol` of direct solves at held-out shapes);
+    the other shapes, and every shape without `fit`, are solved directly.
 
     Args:
       points: [K, 4] array of (thickness %, camber %, camber_position, alpha_deg).
@@ -757,13 +774,17 @@ def lift_table(
       chunk: optional cap on airfoils per compiled batch; None = `plan_table`'s batches
         (CPU: about CPU_BATCH_BYTES of matrices, 128 airfoils at 64 panels, 32 at 128;
         accelerator: a quarter of device memory). The numbers do not depend on it.
-      workers: processes to use; None = `plan_table`'s choice (in-process on an accelerator
-        and for tables under WORKER_MIN_POINTS; else one per usable core), 1 = this process.
+      workers: processes to use for the direct solves; None = `plan_table`'s choice (in-process
+        on an accelerator and under WORKER_MIN_POINTS solves; else one per usable core),
+        1 = this process.
       progress: show a progress bar (airfoils/s and ETA, also while workers solve) on stderr
-        once the table has taken more than PROGRESS_DELAY_S seconds.
+        once a batch of solves has taken more than PROGRESS_DELAY_S seconds.
+      fit: fill big p-groups from a verified lattice fit (default) or solve every shape.
+      fit_tol: the fit's verified bound on |c_l error| at any alpha.
 
     Returns:
-      np.ndarray [K] float64 of c_l. Raises ConfigError naming shapes with unusable results.
+      (np.ndarray [K] float64 of c_l, panel_fit.FitReport or None without `fit`). Raises
+      ConfigError naming shapes with unusable results.
     """
     n_panels = _normalize_panels(n_panels)
     order = _validate_order(order)
@@ -774,25 +795,57 @@ def lift_table(
     if workers is not None and (isinstance(workers, bool)
                                 or not isinstance(workers, int | np.integer) or workers < 1):
         raise ConfigError(f"workers must be a positive int, got {workers!r}")
+    if not isinstance(fit, bool):
+        raise ConfigError(f"panel.fit must be true or false, got {fit!r}")
+    panel_fit.validate_fit(fit_tol, panel_fit.FIT_MIN_SHAPES, panel_fit.FIT_CHECKS)
     if len(pts) == 0:
-        return np.empty(0)
+        return np.empty(0), None
+    shapes, inverse = distinct_shapes(pts)
+
+    def solve(batch):
+        return _direct_coefficients(batch, n_panels, order, bool(closed_te), chunk, workers,
+                                    progress)
+
+    report = None
+    if fit:
+        a_cos, a_sin, piv, berr, report = panel_fit.fitted_coefficients(shapes, solve,
+                                                                        tol=fit_tol)
+    else:
+        a_cos, a_sin, piv, berr = solve(shapes)
+    alpha = np.deg2rad(pts[:, 3])
+    cl = a_cos[inverse] * np.cos(alpha) + a_sin[inverse] * np.sin(alpha)
+    check_results(pts, cl, piv[inverse], berr[inverse])
+    return cl, report
+
+
+def distinct_shapes(pts):
+    """The distinct (t, m, p) rows of validated points [K, 4] and each point's row in them.
+
+    A table at one angle keeps its rows as they are (no sort: the order of the solves, and so
+    their batches, stays the table's).
+    """
+    if np.all(pts[:, 3] == pts[0, 3]):
+        return pts[:, :3], np.arange(len(pts))
+    shapes, inverse = np.unique(pts[:, :3], axis=0, return_inverse=True)
+    return shapes, inverse.reshape(-1)
+
+
+def _direct_coefficients(shapes, n_panels, order, closed_te, chunk, workers, progress):
+    """Direct solves of shapes [J, 3]: `_coefficient_chunks` here, or over worker processes."""
     backend = jax.default_backend()
-    plan = plan_table(backend, _device_memory() if backend != "cpu" else None, len(pts),
+    plan = plan_table(backend, _device_memory() if backend != "cpu" else None, len(shapes),
                       usable_cpus(), n_panels, chunk)
     if workers is None:
         workers = 1 if plan.in_process else plan.workers
     from tqdm import tqdm
 
-    with tqdm(total=len(pts), desc="c_l table", unit="airfoil", disable=not progress,
+    with tqdm(total=len(shapes), desc="c_l table", unit="airfoil", disable=not progress,
               delay=PROGRESS_DELAY_S, leave=False, dynamic_ncols=True) as bar:
         if workers == 1:
-            cl, piv, berr = _lift_chunks(pts, n_panels, order, bool(closed_te), plan.batches,
-                                         bar.update)
-        else:
-            cl, piv, berr = _lift_pool(pts, n_panels, order, bool(closed_te), plan.batches,
-                                       int(workers), bar.update)
-    check_results(pts, cl, piv, berr)
-    return cl
+            return _coefficient_chunks(shapes, n_panels, order, closed_te, plan.batches,
+                                       bar.update)
+        return _coefficient_pool(shapes, n_panels, order, closed_te, plan.batches, int(workers),
+                                 bar.update)
 
 
 def moment_table(points, *, n_panels=DEFAULT_PANELS[-1], closed_te=True, chunk=DEFAULT_CHUNK):
@@ -861,9 +914,14 @@ def lift_coefficient(
     return lift_table(pts, n_panels=n_panels, order=order, closed_te=closed_te).reshape(shape)
 
 
-def method_description(n_panels=DEFAULT_PANELS, order=DEFAULT_ORDER, closed_te=True):
-    """Everything (besides the points) that changes a lift table's numbers, as a dict."""
-    return {
+def method_description(n_panels=DEFAULT_PANELS, order=DEFAULT_ORDER, closed_te=True, fit=True,
+                       fit_tol=panel_fit.FIT_TOL):
+    """Everything (besides the points) that changes a lift table's numbers, as a dict.
+
+    Without `fit` the dict is what it was before the lattice fit existed, so direct tables
+    cached then stay valid.
+    """
+    description = {
         "method": METHOD_VERSION,
         "geometry": GEOMETRY_CONVENTION,
         "closed_te": bool(closed_te),
@@ -871,3 +929,9 @@ def method_description(n_panels=DEFAULT_PANELS, order=DEFAULT_ORDER, closed_te=T
         "order": _validate_order(order),
         "dtype": "float64",
     }
+    if fit:
+        tol, min_shapes, checks, points = panel_fit.validate_fit(
+            fit_tol, panel_fit.FIT_MIN_SHAPES, panel_fit.FIT_CHECKS)
+        description["fit"] = {"method": panel_fit.FIT_METHOD, "tol": tol, "points": list(points),
+                              "checks": checks, "min_shapes": min_shapes}
+    return description
