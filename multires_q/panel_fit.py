@@ -88,13 +88,12 @@ def _chebyshev_weights(n: int) -> np.ndarray:
     return w
 
 
-def axis_nodes(values: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and barycentric weights on one axis for the distinct `values` it must cover.
+def axis_nodes(distinct: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and barycentric weights on one axis for the sorted distinct values it must cover.
 
     At most n distinct values: the values themselves (exact along this axis); else n Chebyshev
     points of the second kind spanning them.
     """
-    distinct = np.unique(values)
     if len(distinct) <= n:
         x = distinct
         if len(x) == 1:
@@ -118,21 +117,44 @@ def basis(x: np.ndarray, nodes: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return c
 
 
-def evaluate(values: np.ndarray, axes, tm: np.ndarray) -> np.ndarray:
-    """Tensor interpolant of `values` [n_t, n_m] on `axes` ((t_nodes, t_w), (m_nodes, m_w))."""
+class Distinct(NamedTuple):
+    """Points [K, 2] as their sorted distinct values per axis and each point's index in them."""
+
+    t_values: np.ndarray
+    t_of: np.ndarray
+    m_values: np.ndarray
+    m_of: np.ndarray
+
+
+def distinct(tm: np.ndarray) -> Distinct:
+    """`Distinct` of points tm [K, 2] (t, m)."""
+    t_values, t_of = np.unique(tm[:, 0], return_inverse=True)
+    m_values, m_of = np.unique(tm[:, 1], return_inverse=True)
+    return Distinct(t_values, t_of.reshape(-1), m_values, m_of.reshape(-1))
+
+
+def evaluate(values: np.ndarray, axes, points: Distinct) -> np.ndarray:
+    """Tensor interpolant of `values` [n_t, n_m, ...] on `axes` ((t_nodes, t_w), (m_nodes, m_w))
+    at `points`; returns [K, ...].
+
+    A level's points repeat a few values per axis, so the bases are built once per distinct
+    value and gathered: [K, n_m] work per point instead of two divisions per node.
+    """
     (tn, tw), (mn, mw) = axes
-    out = np.empty(len(tm))
-    for start in range(0, len(tm), _EVAL_BLOCK):
-        block = tm[start : start + _EVAL_BLOCK]
-        bt = basis(block[:, 0], tn, tw)
-        bm = basis(block[:, 1], mn, mw)
-        out[start : start + len(block)] = np.einsum("kn,kn->k", bt @ values, bm)
+    along_t = np.tensordot(basis(points.t_values, tn, tw), values, axes=1)  # [T, n_m, ...]
+    b_m = basis(points.m_values, mn, mw)  # [M, n_m]
+    k = len(points.t_of)
+    out = np.empty((k,) + values.shape[2:])
+    for start in range(0, k, _EVAL_BLOCK):
+        rows = slice(start, start + _EVAL_BLOCK)
+        out[rows] = np.einsum("kn...,kn->k...", along_t[points.t_of[rows]],
+                              b_m[points.m_of[rows]])
     return out
 
 
-def _group_nodes(tm, n):
+def _group_nodes(points: Distinct, n: int):
     """The (t, m) axes and the [n_t * n_m, 2] node shapes of one group at n points per axis."""
-    axes = (axis_nodes(tm[:, 0], n), axis_nodes(tm[:, 1], n))
+    axes = (axis_nodes(points.t_values, n), axis_nodes(points.m_values, n))
     tt, mm = np.meshgrid(axes[0][0], axes[1][0], indexing="ij")
     return axes, np.column_stack([tt.ravel(), mm.ravel()])
 
@@ -162,8 +184,12 @@ def fitted_coefficients(shapes, solve, *, tol=FIT_TOL, min_shapes=FIT_MIN_SHAPES
     shapes = np.asarray(shapes, dtype=np.float64)
     k = len(shapes)
     out = [np.empty(k) for _ in range(4)]
-    p_values, group_of = np.unique(shapes[:, 2], return_inverse=True)
-    groups = [np.flatnonzero(group_of == g) for g in range(len(p_values))]
+    if k and np.all(shapes[:, 2] == shapes[0, 2]):  # one p (the usual level): no sort
+        p_values, groups = shapes[:1, 2], [np.arange(k)]
+    else:
+        p_values, group_of = np.unique(shapes[:, 2], return_inverse=True)
+        groups = [np.flatnonzero(group_of.reshape(-1) == g) for g in range(len(p_values))]
+    points_of = {}  # group -> Distinct of its (t, m), computed once
     # Per group: index into `points` being tried, or None = solve shape by shape.
     stage = [0 if len(rows) >= min_shapes else None for rows in groups]
     solves, worst, fitted, accepted = 0, 0.0, 0, []
@@ -176,7 +202,9 @@ def fitted_coefficients(shapes, solve, *, tol=FIT_TOL, min_shapes=FIT_MIN_SHAPES
                 plans.append((g, None, None, len(requests)))
                 requests.append(shapes[rows])
                 continue
-            axes, node_tm = _group_nodes(shapes[rows, :2], points[stage[g]])
+            if g not in points_of:
+                points_of[g] = distinct(shapes[rows, :2])
+            axes, node_tm = _group_nodes(points_of[g], points[stage[g]])
             if len(node_tm) + checks >= len(rows):  # a fit would not save solves
                 stage[g] = None
                 plans.append((g, None, None, len(requests)))
@@ -201,15 +229,16 @@ def fitted_coefficients(shapes, solve, *, tol=FIT_TOL, min_shapes=FIT_MIN_SHAPES
                 continue
             node_sol, check_sol = part[i], part[i + 1]
             shape_nodes = (len(axes[0][0]), len(axes[1][0]))
-            fits = [evaluate(node_sol[j].reshape(shape_nodes), axes, shapes[check, :2])
-                    for j in range(2)]
-            error = float(np.max(np.abs(fits[0] - check_sol[0]) + np.abs(fits[1] - check_sol[1])))
+            values = np.stack([node_sol[0], node_sol[1]], axis=-1).reshape(shape_nodes + (2,))
+            fits = evaluate(values, axes, distinct(shapes[check, :2]))
+            error = float(np.max(np.abs(fits[:, 0] - check_sol[0])
+                                 + np.abs(fits[:, 1] - check_sol[1])))
             if not error <= tol:  # also catches NaN
                 stage[g] = stage[g] + 1 if stage[g] + 1 < len(points) else None
                 pending.append(g)
                 continue
-            for j in range(2):
-                out[j][rows] = evaluate(node_sol[j].reshape(shape_nodes), axes, shapes[rows, :2])
+            table = evaluate(values, axes, points_of.pop(g))
+            out[0][rows], out[1][rows] = table[:, 0], table[:, 1]
             for j in (2, 3):
                 out[j][rows] = max(float(np.max(node_sol[j])), float(np.max(check_sol[j])))
             worst = max(worst, error)

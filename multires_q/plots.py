@@ -14,6 +14,14 @@ from multires_q import airfoil, panel  # noqa: E402
 from multires_q.io import save_figure  # noqa: E402
 
 _LEVEL_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
+# matplotlib's legend loc="best" scores every drawn point: 60 s for the 4.5-million-state level
+# of the g_f = 0.1, M = 4 sweep job against 1.7 s with a fixed corner (issue 13).
+BEST_LEGEND_MAX_POINTS = 200_000
+
+
+def _legend_loc(levels, fixed: str) -> str:
+    """'best' while the levels' states are few enough to score, else the `fixed` corner."""
+    return "best" if sum(lvl.n_states for lvl in levels) <= BEST_LEGEND_MAX_POINTS else fixed
 
 
 def _band(ax, curve, offset, colour, label):
@@ -152,7 +160,7 @@ def plot_levels(levels, path, *, labels=("thickness (%)", "camber (%)"), dpi: in
                    label=f"level {lvl.level}: pseudo-goals (±{lvl.goal_band:g})")
     ax.set_xlabel(labels[0])
     ax.set_ylabel(labels[1])
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc=_legend_loc(levels, "upper right"))
     ax.set_title("Grid levels (dots) and pseudo-goals (squares)")
     fig.tight_layout()
     save_figure(fig, path, dpi=dpi)
@@ -322,7 +330,7 @@ def plot_patches(levels, path, *, labels, domain_lower, domain_upper, goal: floa
         ax.set_ylabel(labels[b])
     for ax in list(axes.flat)[len(pairs):]:
         ax.set_visible(False)
-    axes.flat[0].legend(fontsize=7, loc="best")
+    axes.flat[0].legend(fontsize=7, loc=_legend_loc(levels, "upper right"))
     fig.suptitle("Levels projected on each pair of state variables (boxes: each level's box)",
                  fontsize=10)
     fig.tight_layout()
