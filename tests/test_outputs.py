@@ -40,3 +40,16 @@ def test_fig7_policy_marks_pseudo_goals_and_never_updated_rows_instead_of_an_act
     v_expected = np.array([[0.5 if i * 3 + j in learned else np.float32(1e-7) for j in range(3)]
                            for i in range(3)])
     np.testing.assert_array_equal(value, v_expected)
+
+
+def test_the_levels_legend_is_placed_best_only_while_it_is_cheap_to_score():
+    """loc='best' scores every drawn point (a minute for a 4.5M-state level): above
+    plots.BEST_LEGEND_MAX_POINTS states the legend goes to a fixed corner."""
+    from types import SimpleNamespace
+
+    from multires_q import plots
+
+    small = [SimpleNamespace(n_states=plots.BEST_LEGEND_MAX_POINTS // 2)] * 2
+    big = small + [SimpleNamespace(n_states=1)]
+    assert plots._legend_loc(small, "upper right") == "best"
+    assert plots._legend_loc(big, "upper right") == "upper right"
