@@ -51,21 +51,26 @@ class LiftTable:
             full[:, k] = points[:, col] if col is not None else self._fixed[name]
         return full
 
-    def __call__(self, points) -> np.ndarray:
-        """c_l float64[K] at the state points [K, N]."""
+    def __call__(self, points, *, direct: bool = False) -> np.ndarray:
+        """c_l float64[K] at the state points [K, N] (cached like every table).
+
+        `direct`: every shape solved by the panel method (no lattice fit, whatever
+        `panel.fit` says), for checks against the solver itself.
+        """
         from multires_q import cache, panel
 
         full = self.airfoil_points(points)
+        settings = dict(self._fit, fit=False) if direct else self._fit
         t0 = time.perf_counter()
         hit = False
         if self._cache_dir is not None:
             table = cache.cached_lift_table_info(full, cache_dir=self._cache_dir,
                                                  n_panels=self._n_panels, progress=self._progress,
-                                                 **self._fit)
+                                                 **settings)
             cl, hit, fit = table.cl, table.hit, table.fit
         else:
             cl, report = panel.lift_table_report(full, n_panels=self._n_panels,
-                                                 progress=self._progress, **self._fit)
+                                                 progress=self._progress, **settings)
             fit = report._asdict() if report is not None else None
         seconds = time.perf_counter() - t0
         with self._lock:
