@@ -1,7 +1,10 @@
 """Intervals: the 95 % band of a curve over seeds, and of a Monte Carlo success fraction.
 
-Quantiles are exact (scipy.stats), not tabled: a 40-seed band uses t_{0.975, 39} = 2.0227,
-not the normal 1.96.
+Quantiles are exact, not tabled: a 40-seed band uses t_{0.975, 39} = 2.0227, not the normal
+1.96. They come from scipy.special (`stdtrit`, `ndtri`), the functions `scipy.stats.t.ppf` and
+`scipy.stats.norm.ppf` evaluate, so the values are the same bits; importing scipy.stats would
+cost every run about 0.5 s of start-up for two numbers (and scipy.special, 0.15 s, is imported
+at the first interval, not at start-up).
 """
 
 from __future__ import annotations
@@ -9,11 +12,24 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats as _scipy_stats
 
 from multires_q.errors import ConfigError
 
 LEVEL = 0.95  # two-sided coverage of every interval reported
+
+
+def _t_quantile(df: int) -> float:
+    """t_{(1 + LEVEL) / 2, df}, the Student-t quantile (= scipy.stats.t.ppf, same bits)."""
+    from scipy import special
+
+    return float(special.stdtrit(df, 0.5 + LEVEL / 2))
+
+
+def _normal_quantile() -> float:
+    """z_{(1 + LEVEL) / 2}, the standard normal quantile (= scipy.stats.norm.ppf, same bits)."""
+    from scipy import special
+
+    return float(special.ndtri(0.5 + LEVEL / 2))
 
 
 def summarize_over_seeds(success, method: str = "t"):
@@ -37,14 +53,14 @@ def summarize_over_seeds(success, method: str = "t"):
     n = x.shape[0]
     if n == 1:
         return mean, mean.copy(), mean.copy()
-    t = float(_scipy_stats.t.ppf(0.5 + LEVEL / 2, n - 1))
+    t = _t_quantile(n - 1)
     half = t * x.std(axis=0, ddof=1) / math.sqrt(n)
     return mean, np.clip(mean - half, 0.0, 1.0), np.clip(mean + half, 0.0, 1.0)
 
 
 def binomial_interval(p: float, n: int) -> tuple[float, float]:
     """95 % interval of a success fraction p from n independent runs (normal approximation)."""
-    half = float(_scipy_stats.norm.ppf(0.5 + LEVEL / 2)) * math.sqrt(p * (1 - p) / n)
+    half = _normal_quantile() * math.sqrt(p * (1 - p) / n)
     return max(0.0, p - half), min(1.0, p + half)
 
 
@@ -60,6 +76,6 @@ def mean_interval(values) -> tuple[float, float, float]:
     mean = float(x.mean())
     if x.size == 1:
         return mean, mean, mean
-    t = float(_scipy_stats.t.ppf(0.5 + LEVEL / 2, x.size - 1))
+    t = _t_quantile(x.size - 1)
     half = t * x.std(ddof=1) / math.sqrt(x.size)
     return mean, mean - half, mean + half

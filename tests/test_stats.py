@@ -57,3 +57,13 @@ def test_binomial_interval_uses_the_normal_quantile():
     z = half / math.sqrt(0.99 * 0.01 / 10_000)
     assert 0.5 * (1 + math.erf(z / math.sqrt(2))) == pytest.approx(0.975, abs=1e-12)
     assert S.binomial_interval(1.0, 100) == (1.0, 1.0)
+
+
+@pytest.mark.parametrize("df", [1, 2, 4, 9, 29, 39, 199, 1999])
+def test_the_quantiles_are_scipy_stats_ppf_to_the_bit(df):
+    """scipy.special's stdtrit/ndtri are what scipy.stats' ppf evaluates: the same bits, with
+    a tenth of the import time (the summary's intervals are pinned by the golden run)."""
+    from scipy import stats as scipy_stats
+
+    assert S._t_quantile(df) == float(scipy_stats.t.ppf(0.975, df))
+    assert S._normal_quantile() == float(scipy_stats.norm.ppf(0.975))
