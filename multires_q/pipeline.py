@@ -79,6 +79,8 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         flight = operational_stage(cfg, seeds, levels, maps, results, env_params, lift)
         outputs.write_level_outputs(run_dir, cfg, levels, results, [
             initial_q(cfg, j, tables, results, maps) for j in range(len(results))])
+        if flight is not None:  # needs no baseline: drawn while it may still train
+            outputs.write_flight_outputs(run_dir, cfg, levels, flight)
     except Exception:
         if base_job is not None:  # its checkpoint is kept for a rerun: nothing is lost
             base_job.join()
@@ -94,7 +96,6 @@ def run_experiment(cfg: config_mod.Config, run_dir) -> dict:
         timings_s=summary_mod.timings(lift.seconds, results, base, other_eval_s))
     outputs.write_outputs(run_dir, doc, levels, results, base, maps)
     if flight is not None:
-        outputs.write_flight_outputs(run_dir, cfg, levels, flight)
         doc["operational"] = flight.summary
     doc["timings_s"]["total"] = time.perf_counter() - t_start
     doc["complete"] = True
