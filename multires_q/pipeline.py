@@ -157,7 +157,10 @@ def operational_stage(cfg, seeds, levels, maps, results, env_params, lift):
     if not (results and cfg.operational.enabled):
         return None
     t0 = time.perf_counter()
-    report = flights.evaluate(cfg, seeds, levels, maps, results, env_params, lift.solve)
+    # The c_l check's panel solves go through the table cache like every other table (keyed by
+    # the exact points and panel settings, so a hit is the solver's own answer): a warm run
+    # then traces and compiles no panel solver, about 1 s of its critical path.
+    report = flights.evaluate(cfg, seeds, levels, maps, results, env_params, lift)
     report.summary["seconds"] = time.perf_counter() - t0
     s = report.summary
     median = s["settling_time_s"]["median"]  # None when no flight settled

@@ -51,7 +51,8 @@ def test_a_run_just_under_its_limits_runs_and_records_them(smoke_run):
 def test_the_log_has_one_line_per_table_rounded_numbers_and_no_backend_probing(smoke_run):
     log = (smoke_run / "run.log").read_text()
     tables = [ln for ln in log.splitlines() if "c_l table:" in ln]
-    assert len(tables) == 3, tables  # level 1, level 2, the baseline (cache hit or solved)
+    # level 1, level 2, the baseline, the operational c_l check's samples (cache hit or solved)
+    assert len(tables) == 4, tables
     assert all("vertices" in ln for ln in tables)
     assert "level 2: h = (0.5, 0.25), box [10, 18] x [1, 2], 85 states" in log
     assert "Unable to initialize backend" not in log
