@@ -64,7 +64,8 @@ def _is_complete(summary_path: Path, cfg) -> bool:
 
 
 def enable_compilation_cache(path: str | None) -> None:
-    """Persist XLA executables across runs (a warm rerun then skips most compile time)."""
+    """Persist XLA executables across runs (a warm rerun then skips most compile time), and
+    the traced-and-compiled programs of `multires_q.aot` in its `executables/` folder."""
     if not path:
         return
     import os
@@ -78,3 +79,8 @@ def enable_compilation_cache(path: str | None) -> None:
     # Every program, however quick to compile: a warm run otherwise recompiles about a
     # hundred small eager ops (pads, stacks, casts) at 10-50 ms each.
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    # And the big jitted programs before they are even traced (multires_q.aot): a warm run
+    # otherwise spends about 4 s tracing and lowering programs to look them up here.
+    from multires_q import aot
+
+    aot.enable(Path(path) / "executables")

@@ -22,14 +22,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import kernels, rng
+from multires_q import aot, kernels, rng
 from multires_q.env import EnvParams, LevelTables, start_indices
 from multires_q.errors import ConfigError
 from multires_q.grid import LEAVES_DOMAIN, LEAVES_REGION
@@ -113,7 +112,7 @@ def run_streams(keys, runs: int, start0: LevelTables):
     return start_index[rng.rank_from_bits(start_bits, n_start)], step_keys, n_start
 
 
-@partial(jax.jit, static_argnames=("runs", "pool"))
+@aot.jit(static_argnames=("runs", "pool"))
 def pool_rates(keys, q, h: Hierarchy, start0: jax.Array, cap, eps, runs: int, pool: int):
     """Success fraction and mean length of `runs` runs for each of the B tables q [B, M, S, A].
 
@@ -176,7 +175,7 @@ def pool_rates(keys, q, h: Hierarchy, start0: jax.Array, cap, eps, runs: int, po
     return jnp.mean(success, axis=1, dtype=jnp.float32), jnp.mean(steps, axis=1, dtype=jnp.float32)
 
 
-@partial(jax.jit, static_argnames=("runs",))
+@aot.jit(static_argnames=("runs",))
 def serial_rates(keys, q, h: Hierarchy, start0: jax.Array, cap, eps, runs: int):
     """`pool_rates` one run after another: a loop with no scatter, so XLA:CPU can compile it
     into one kernel (`multires_q.kernels`), where a step costs about a third of a pool step.

@@ -25,14 +25,13 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
-from functools import partial
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q import dynamics, evaluate, rng, stats
+from multires_q import aot, dynamics, evaluate, rng, stats
 from multires_q.env import level_tables
 from multires_q.errors import ConfigError
 from multires_q.maps import LevelMaps, locate
@@ -239,14 +238,14 @@ def continue_state(ft: FlightTables, end: FlightState, level, vertex) -> FlightS
                         since=jnp.asarray(0.0, jnp.float64), travel=jnp.zeros_like(end.travel))
 
 
-@jax.jit
+@aot.jit
 def continue_states(ft: FlightTables, end: FlightState, level, vertex) -> FlightState:
     """`continue_state` for a batch: end leaves [B, R, ...], level and vertex [B, R]."""
     f = jax.vmap(jax.vmap(continue_state, in_axes=(None, 0, 0, 0)), in_axes=(None, 0, 0, 0))
     return f(ft, end, level, vertex)
 
 
-@partial(jax.jit, static_argnames=("config",))
+@aot.jit(static_argnames=("config",))
 def fly_batch(ft: FlightTables, q, keys, state: FlightState, p: FlightParams,
               config: FlightConfig):
     """`fly` over seeds and runs: q [B, M, S, A], keys [B, R], state leaves [B, R, ...]."""
@@ -318,7 +317,7 @@ class Flights(NamedTuple):
     overshoot: np.ndarray  # float64[B, R]
 
 
-@jax.jit
+@aot.jit
 def _batch_metrics(cl, times, goal, band):
     return jax.vmap(jax.vmap(lambda c: cl_metrics(times, c, goal, band)))(cl)
 
@@ -346,7 +345,7 @@ def start_states(ft: FlightTables, start0, keys, runs: int, actuator: str):
     return _start_states(ft, start0, keys, runs, actuator)
 
 
-@partial(jax.jit, static_argnames=("runs", "actuator"))
+@aot.jit(static_argnames=("runs", "actuator"))
 def _start_states(ft: FlightTables, start0, keys, runs: int, actuator: str):
     num_seeds = keys.shape[0]
     vertex, step_keys, n_start = evaluate.run_streams(keys, runs, start0)

@@ -89,7 +89,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from multires_q import rng, td
+from multires_q import aot, rng, td
 from multires_q.env import EnvParams, EnvState, LevelTables, Transition, start_indices, step_to
 from multires_q.errors import ConfigError
 
@@ -698,7 +698,7 @@ def _end_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> tuple[LearnerState, Ch
 # ----------------------------------------------------------------------------- seeds batch
 
 
-@partial(jax.jit, static_argnames=("cfg",))
+@aot.jit(static_argnames=("cfg",))
 def _init_learners(keys, tables, env_params, cfg, q_init):
     """vmap of `_init_agent` over keys (and over q_init when it has a seed axis)."""
     q_axis = None if q_init is None or q_init.ndim == 2 else 0
@@ -742,7 +742,7 @@ def init_learner(
     return _init_learners(keys, tables, env_params, cfg, q_init)
 
 
-@partial(jax.jit, static_argnames=("cfg", "n_chunks"))
+@aot.jit(static_argnames=("cfg", "n_chunks"))
 def train_chunks(
     state: LearnerState,
     tables: LevelTables,
