@@ -277,9 +277,11 @@ def train_and_evaluate(
         # from keys[i] only, so the rates are those of one call over all seeds.
         parts = [(keys, out.q)] if not isinstance(out.q, list) else [
             (keys[i:i + 1], q) for i, q in enumerate(out.q)]
-        rate = np.concatenate([np.asarray(evaluate.success_rate(
-            k, tables, q, env_params, runs=evaluation.runs,
-            random_action_prob=evaluation.random_action_prob)) for k, q in parts])
+        # All dispatched before any is read, so the seeds' tests run side by side.
+        rates = [evaluate.success_rate(k, tables, q, env_params, runs=evaluation.runs,
+                                       random_action_prob=evaluation.random_action_prob)
+                 for k, q in parts]
+        rate = np.concatenate([np.asarray(r) for r in rates])
         eval_s += time.perf_counter() - t0
         success.append(rate)
         bar.update(parts[0][1].shape[1] * cfg.record_every)
