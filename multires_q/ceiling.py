@@ -68,17 +68,21 @@ def tables_success(tables, qs, params, maps, *, runs: int, random_action_prob: f
     """
     on_step = on_step or (lambda: None)
     keys = rng.ceiling_keys(seed, len(tables))
-    per_level = []
     size = max(t.goal.shape[0] for t in tables)  # padded to one shape: one compiled test
+    rates = []  # every test dispatched before any is read: they run side by side
     for j, (t, q, p) in enumerate(zip(tables, qs, params, strict=True)):
         q = jnp.pad(jnp.asarray(q), ((0, size - q.shape[0]), (0, 0)))  # rows never reached
-        per_level.append(float(np.asarray(evaluate.success_rate(
+        rates.append(evaluate.success_rate(
             keys[j][None], pad_tables(t, size), q[None, None], p, runs=runs,
-            random_action_prob=random_action_prob))[0, 0]))
-        on_step()
-    comp = float(np.asarray(composite.composite_success(
+            random_action_prob=random_action_prob))
+    comp = composite.composite_success(
         keys[-1][None], tables, [q[None] for q in qs], maps.up, maps.down, params,
-        runs=runs, random_action_prob=random_action_prob))[0])
+        runs=runs, random_action_prob=random_action_prob)
+    per_level = []
+    for rate in rates:
+        per_level.append(float(np.asarray(rate)[0, 0]))
+        on_step()
+    comp = float(np.asarray(comp)[0])
     on_step()
     lower, upper = stats.binomial_interval(comp, runs)
     log.info("%s policies: level success %s, composite %.4f (%d runs)", name,
