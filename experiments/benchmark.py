@@ -426,7 +426,7 @@ def _profile_child(run_dir: str, cache: str, jax_cache: str) -> None:
 
     monitoring.register_event_duration_secs_listener(on_duration)
     monitoring.register_event_listener(lambda event, **kw: counts.update([event]))
-    from multires_q import cli, pipeline
+    from multires_q import aot, cli, pipeline
 
     stages = collections.defaultdict(lambda: [0, 0.0])
 
@@ -468,7 +468,8 @@ def _profile_child(run_dir: str, cache: str, jax_cache: str) -> None:
         "compile_top": [{"event": k[0], "function": k[1], "s": round(v, 3)} for k, v in top],
         "programs_compiled": counts["/jax/core/compile/backend_compile_duration"],
         "persistent_cache_hits": counts["/jax/compilation_cache/cache_hits"],
-        "persistent_cache_misses": counts["/jax/compilation_cache/cache_misses"]}))
+        "persistent_cache_misses": counts["/jax/compilation_cache/cache_misses"],
+        "aot_executables": dict(aot.counts)}))  # loaded / compiled by multires_q.aot
 
 
 def _profile(run_dir: Path, cache: Path, jax_cache: Path) -> dict:
@@ -516,7 +517,8 @@ def bench_run() -> dict:
           f"{profile['startup_s']:.1f} s, {profile['cpu_s']:.1f} CPU s, loop kernels "
           f"{profile['loop_kernels']}): compile events {profile['compile_s']}, "
           f"{profile['programs_compiled']} programs, {profile['persistent_cache_hits']} "
-          f"persistent-cache hits, {profile['persistent_cache_misses']} misses")
+          f"persistent-cache hits, {profile['persistent_cache_misses']} misses; aot "
+          f"executables {profile.get('aot_executables')}")
     for st in sorted(profile["stages"], key=lambda x: -x["wall_s"]):
         print(f"  {st['stage']:34s} {st['thread']:8s} {st['calls']:4d} calls {st['wall_s']:7.2f} s")
     return {"cold": cold, "warm": warm, "cold_compile_warm_panel": cold_compile,
