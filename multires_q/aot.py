@@ -19,12 +19,14 @@ A hit loads the serialized executable (`jax.experimental.serialize_executable`):
 compiled program the jit would have built, so the same bits. The cache is off until
 `enable(dir)` (the CLI turns it on beside the compilation cache, in its `executables/`
 folder); off, under a trace, under `jax.disable_jit`, or on several devices, `aot.jit` is
-exactly `jax.jit`. Files are written atomically; an unreadable one is ignored and rebuilt.
+exactly `jax.jit`. Files are written atomically; an unreadable one is ignored and rebuilt;
+`enable` keeps the `MAX_FILES` most recently used (each edit of the package makes a new set).
 The folder is a code cache: load it only from a directory you trust (it is unpickled).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -43,6 +45,7 @@ log = logging.getLogger("multires_q")
 
 FORMAT = "multires_q-aot/v1"
 SUFFIX = ".jexe"
+MAX_FILES = 256  # executables kept in the folder (about 0.3 MB each), least recently used go
 _DEPENDENCIES = ("jax", "jaxlib", "numpy", "ml_dtypes", "optax")  # what a trace runs through
 _TRACE_SETTINGS = ("jax_enable_x64", "jax_default_prng_impl", "jax_threefry_partitionable",
                    "jax_numpy_rank_promotion", "jax_numpy_dtype_promotion",
@@ -77,6 +80,23 @@ def enable(path: str | os.PathLike | None) -> None:
             return
         Path(path).mkdir(parents=True, exist_ok=True)
         _state["dir"] = Path(path)
+        prune(Path(path))
+
+
+def prune(folder: Path, keep: int = MAX_FILES) -> int:
+    """Delete all but the `keep` most recently used executables in `folder` (every edit of
+    the package makes a new set); returns how many went. A load marks a file as used."""
+    files = []
+    for path in folder.glob(f"*{SUFFIX}"):
+        try:
+            files.append((path.stat().st_mtime, path))
+        except OSError:  # removed meanwhile by another process
+            continue
+    files.sort(reverse=True)
+    for _, path in files[keep:]:
+        with contextlib.suppress(OSError):
+            path.unlink()
+    return max(0, len(files) - keep)
 
 
 def enabled() -> bool:
@@ -230,6 +250,8 @@ class CachedJit:
                 payload, in_tree, out_tree = pickle.loads(path.read_bytes())
                 compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
                 counts["loads"] += 1
+                with contextlib.suppress(OSError):
+                    os.utime(path)  # used: `prune` keeps the most recently used
             except Exception as err:  # truncated, corrupt, another jaxlib: rebuild it
                 log.warning("aot: ignoring unreadable %s (%r); compiling again", path, err)
         if compiled is None:

@@ -159,3 +159,16 @@ def test_a_program_the_compilation_cache_serves_is_compiled_again_before_it_is_k
     dropped = run("drop")
     assert dropped[0] == first[0] and dropped[1] == 0  # compiled (twice: the cache served one)
     assert run("keep") == (first[0], 1, 0)  # what it kept loads and runs
+
+
+def test_prune_keeps_the_most_recently_used_executables(tmp_path):
+    import os
+
+    for i in range(5):
+        path = tmp_path / f"{i}{aot.SUFFIX}"
+        path.write_bytes(b"x")
+        os.utime(path, (1000 + i, 1000 + i))
+    (tmp_path / "other.txt").write_text("not ours")
+    assert aot.prune(tmp_path, keep=2) == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == [f"3{aot.SUFFIX}", f"4{aot.SUFFIX}",
+                                                          "other.txt"]
