@@ -11,6 +11,7 @@ from (seed, purpose, level), the resumed run is bit-identical to an uninterrupte
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from pathlib import Path
@@ -159,8 +160,10 @@ def operational_stage(cfg, seeds, levels, maps, results, env_params, lift):
     t0 = time.perf_counter()
     # The c_l check's panel solves go through the table cache like every other table (keyed by
     # the exact points and panel settings, so a hit is the solver's own answer): a warm run
-    # then traces and compiles no panel solver, about 1 s of its critical path.
-    report = flights.evaluate(cfg, seeds, levels, maps, results, env_params, lift)
+    # then traces and compiles no panel solver, about 1 s of its critical path. `direct`: the
+    # solver itself, never the lattice fit, whatever `panel.fit` says.
+    report = flights.evaluate(cfg, seeds, levels, maps, results, env_params,
+                              functools.partial(lift, direct=True))
     report.summary["seconds"] = time.perf_counter() - t0
     s = report.summary
     median = s["settling_time_s"]["median"]  # None when no flight settled
