@@ -439,7 +439,7 @@ def _validate_run(cfg: Config) -> None:
         raise ConfigError(f"panel.fit must be true or false, got {cfg.panel.fit!r}")
     from multires_q.panel_fit import validate_fit
 
-    validate_fit(cfg.panel.fit_tol, 1, 1)
+    validate_fit(cfg.panel.fit_tol)
     if not cfg.multiresolution and not b.enabled:
         raise ConfigError("multiresolution=false needs baseline.enabled=true: nothing to train")
 

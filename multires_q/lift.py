@@ -87,11 +87,3 @@ class LiftTable:
             log.info("c_l table: %s vertices, %s vertices/s, %.1f s%s", f"{len(full):,}",
                      f"{len(full) / seconds:,.0f}" if seconds > 0 else "-", seconds, how)
         return np.asarray(cl, dtype=np.float64)
-
-    def solve(self, points) -> np.ndarray:
-        """c_l float64[K] at arbitrary state points, solved directly now (no fit), not cached
-        (nor clocked)."""
-        from multires_q import panel
-
-        return np.asarray(panel.lift_table(self.airfoil_points(points), n_panels=self._n_panels,
-                                           fit=False), dtype=np.float64)

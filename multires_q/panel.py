@@ -797,7 +797,7 @@ def lift_table_report(
         raise ConfigError(f"workers must be a positive int, got {workers!r}")
     if not isinstance(fit, bool):
         raise ConfigError(f"panel.fit must be true or false, got {fit!r}")
-    panel_fit.validate_fit(fit_tol, panel_fit.FIT_MIN_SHAPES, panel_fit.FIT_CHECKS)
+    panel_fit.validate_fit(fit_tol)
     if len(pts) == 0:
         return np.empty(0), None
     shapes, inverse = distinct_shapes(pts)
@@ -930,8 +930,7 @@ def method_description(n_panels=DEFAULT_PANELS, order=DEFAULT_ORDER, closed_te=T
         "dtype": "float64",
     }
     if fit:
-        tol, min_shapes, checks, points = panel_fit.validate_fit(
-            fit_tol, panel_fit.FIT_MIN_SHAPES, panel_fit.FIT_CHECKS)
+        tol, min_shapes, checks, points = panel_fit.validate_fit(fit_tol)
         description["fit"] = {"method": panel_fit.FIT_METHOD, "tol": tol, "points": list(points),
                               "checks": checks, "min_shapes": min_shapes}
     return description

@@ -57,7 +57,7 @@ class FitReport(NamedTuple):
     points_per_axis: tuple[tuple[int, int], ...]  # (t, m) nodes of each accepted fit
 
 
-def validate_fit(tol, min_shapes, checks, points=FIT_POINTS):
+def validate_fit(tol, min_shapes=FIT_MIN_SHAPES, checks=FIT_CHECKS, points=FIT_POINTS):
     """Eager checks of the fit settings; returns them normalized."""
     try:
         tol_f = float(tol)
@@ -198,15 +198,13 @@ def fitted_coefficients(shapes, solve, *, tol=FIT_TOL, min_shapes=FIT_MIN_SHAPES
         requests, plans = [], []
         for g in pending:
             rows, p = groups[g], p_values[g]
+            if stage[g] is not None:
+                if g not in points_of:
+                    points_of[g] = distinct(shapes[rows, :2])
+                axes, node_tm = _group_nodes(points_of[g], points[stage[g]])
+                if len(node_tm) + checks >= len(rows):  # a fit would not save solves
+                    stage[g] = None
             if stage[g] is None:
-                plans.append((g, None, None, len(requests)))
-                requests.append(shapes[rows])
-                continue
-            if g not in points_of:
-                points_of[g] = distinct(shapes[rows, :2])
-            axes, node_tm = _group_nodes(points_of[g], points[stage[g]])
-            if len(node_tm) + checks >= len(rows):  # a fit would not save solves
-                stage[g] = None
                 plans.append((g, None, None, len(requests)))
                 requests.append(shapes[rows])
                 continue
