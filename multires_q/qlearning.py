@@ -224,14 +224,18 @@ class _ChunkCarry(NamedTuple):
     iterations: jax.Array  # int32
     return_sum: jax.Array  # float32
     successes: jax.Array  # int32
-    # The next step's randomness, precomputed from `learner.key` at the end of the previous
-    # step: (next_key, step_bits) = (split(key)[0], bits of split(key)[1]). Passing it
-    # through the loop carry materialises it; computed inline, XLA duplicates the unrolled
-    # hash into every consumer fusion (once per element of the [K, K] pair compare).
+    # Randomness one step ahead of its use. Step t splits k_{t-1} into (k_t, step key), whose
+    # bits are its words w_t (`rng.next_step_words`). At the start of step t the carry holds
+    # next_key = k_t (the learner's key after the step), ahead_key = k_{t+1} and
+    # next_bits = w_{t+1}; the words of step t went into `pending` at the step before.
+    # Passed through the loop carry, the hash is computed once; computed inline, XLA
+    # duplicates the unrolled hash into every consumer fusion.
     next_key: jax.Array
-    step_bits: jax.Array  # uint32[num_envs, 4]
-    # sarsa: the action each environment takes at its next step (None for the others).
-    pending: jax.Array | None = None
+    ahead_key: jax.Array
+    next_bits: jax.Array  # uint32[num_envs, 4]
+    # This step's actions, transitions and TD targets, computed at the end of the step
+    # before (or at the chunk's start) from the table this step updates (`_prepare`).
+    pending: _Pending | None = None
     # streaming: the number of the chunk's last credited episode, (k + 1) * record_every.
     bound: jax.Array | None = None
 
@@ -414,13 +418,18 @@ def _init_agent(key, tables: LevelTables, env_params: EnvParams, cfg: LearnerCon
 
 def _choose(q, vertex, step_bits, tables: LevelTables, n_start, epsilon) -> jax.Array:
     """Every environment's epsilon-greedy action at `vertex` [n] from one step's words."""
+    return _choose_rows(q[vertex], step_bits, tables, n_start, epsilon)
+
+
+def _choose_rows(rows, step_bits, tables: LevelTables, n_start, epsilon) -> jax.Array:
+    """`_choose` from the gathered rows Q(vertex, .) [n, A]."""
     draws = rng.draws_from_bits(step_bits, tables.neighbors.shape[1], n_start)
     return jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
-        q[vertex], draws.explore_u, draws.random_action, draws.tie_bits, epsilon)
+        rows, draws.explore_u, draws.random_action, draws.tie_bits, epsilon)
 
 
-def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, agent_params: AgentParams,
-                 cfg: LearnerConfig) -> _ChunkCarry:
+def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, env_params: EnvParams,
+                 agent_params: AgentParams, cfg: LearnerConfig) -> _ChunkCarry:
     """Drain: activate the first min(num_envs, record_every) environments for a new chunk.
 
     Streaming: carry the environments over and credit the chunk with the episodes of the
@@ -429,10 +438,8 @@ def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, agent_param
     n, quota = cfg.envs, cfg.record_every
     zero_i = jnp.zeros((), jnp.int32)
     next_key, step_bits = rng.next_step_words(learner.key, n)
-    pending = None
-    if cfg.algorithm == "sarsa":  # the first step's actions, from its own draws
-        eps = epsilon_at(agent_params, learner.episodes, cfg.horizon)
-        pending = _choose(learner.q, learner.env_state.vertex, step_bits, tables, starts[1], eps)
+    pending = _prepare(learner, step_bits, starts, tables, env_params, agent_params, cfg)
+    ahead_key, next_bits = rng.next_step_words(next_key, n)
     if cfg.streaming:
         st = learner.stream
         lower = st.snapshots * quota
@@ -449,7 +456,8 @@ def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, agent_param
             return_sum=jnp.sum(jnp.where(credit, st.last_return, 0.0)),
             successes=jnp.sum(credit & st.last_success, dtype=jnp.int32),
             next_key=next_key,
-            step_bits=step_bits,
+            ahead_key=ahead_key,
+            next_bits=next_bits,
             pending=pending,
             bound=bound,
         )
@@ -464,78 +472,103 @@ def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, agent_param
         return_sum=jnp.zeros((), jnp.float32),
         successes=zero_i,
         next_key=next_key,
-        step_bits=step_bits,
+        ahead_key=ahead_key,
+        next_bits=next_bits,
         pending=pending,
     )
 
 
-class _Acted(NamedTuple):
-    """What one batched step did to one learner (before the idle environments are masked)."""
+class _Pending(NamedTuple):
+    """One learner's next batched step, before its TD update (leaves [num_envs]).
 
-    q: jax.Array  # [S, A] updated table (QA for double_q)
-    q_b: jax.Array | None  # double_q's updated QB
-    stepped: EnvState  # [n] with auto-reset
-    tr: Transition  # [n]
-    pending: jax.Array | None  # sarsa: the actions of the next step
+    `_prepare` computes it at the end of the step before (or at a chunk's start): the same
+    numbers the step itself would compute from the same table, words and episode count, so
+    the tables stay bit-identical. Carried through the loop so each is computed once; inline,
+    XLA:CPU duplicates the action choice and the environment step into every consumer
+    fusion.
+    """
+
+    action: jax.Array  # int32 epsilon-greedy action at the environment's vertex
+    q_sa: jax.Array | None  # Q[s, a] of the table the step updates (None: sarsa, double_q)
+    stepped: EnvState  # the state after the step, with auto-reset
+    tr: Transition
+    target: jax.Array | None  # TD target from the table before the update (None: sarsa)
+    second: jax.Array | None  # double_q: the transition updates QB (None for the others)
 
 
-def _act(
+def _prepare(
     learner: LearnerState,
-    carry: _ChunkCarry,
-    next_bits: jax.Array,
+    step_bits: jax.Array,
     starts: tuple[jax.Array, jax.Array],
     tables: LevelTables,
     env_params: EnvParams,
     agent_params: AgentParams,
     cfg: LearnerConfig,
-) -> _Acted:
-    """Every environment's epsilon-greedy action and step, and the batch's TD update.
+    action: jax.Array | None = None,
+) -> _Pending:
+    """Every environment's action (`action`: sarsa's, chosen ahead) and step, and its target.
 
-    `next_bits` are the next batched step's words (sarsa chooses its next actions with them).
+    `step_bits` are the step's words; epsilon is at the learner's completed-episode count.
     """
     n = cfg.envs
     start_index, n_start = starts
-    valid = carry.active
-    draws = rng.draws_from_bits(carry.step_bits, tables.neighbors.shape[1], n_start)
+    state = learner.env_state
+    draws = rng.draws_from_bits(step_bits, tables.neighbors.shape[1], n_start)
     eps = epsilon_at(agent_params, learner.episodes, cfg.horizon)
-    lr = learning_rate_at(agent_params, learner.episodes, cfg.horizon, learner.q.dtype)
-    s = learner.env_state.vertex
-    q_sa = None  # Q[s, a] from the rows the policy gathered (the table it updates)
-    if cfg.algorithm == "sarsa":
-        a = carry.pending
-    else:
-        rows = policy_q(learner)[s]
-        a = jax.vmap(select_action, in_axes=(0, 0, 0, 0, None))(
-            rows, draws.explore_u, draws.random_action, draws.tie_bits, eps
-        )
-        if cfg.algorithm != "double_q":
-            q_sa = take_action_value(rows, a)
+    q_sa = None
+    if action is None:
+        rows = policy_q(learner)[state.vertex]
+        action = _choose_rows(rows, step_bits, tables, n_start, eps)
+        if cfg.algorithm not in ("sarsa", "double_q"):
+            q_sa = take_action_value(rows, action)  # the table it updates is the one it acts on
     fresh = EnvState(vertex=start_index[draws.reset_rank], t=jnp.zeros((n,), jnp.int32))
     stepped, tr = jax.vmap(step_to, in_axes=(None, 0, 0, None, 0))(
-        tables, learner.env_state, a, env_params, fresh
+        tables, state, action, env_params, fresh
     )
-    gamma, q, q_b, pending = agent_params.gamma, learner.q, None, None
-    if cfg.algorithm == "q_learning":
-        q = td_update(q, s, a, tr.reward, tr.next_obs, tr.terminated, valid, lr, gamma, q_sa)
+    gamma, q, target, second = agent_params.gamma, learner.q, None, None
+    if cfg.algorithm == "q_learning":  # Eq. 1
+        target = td.target(tr.reward, td.q_learning_value(q[tr.next_obs]), tr.terminated, gamma)
     elif cfg.algorithm == "expected_sarsa":
         value = td.expected_sarsa_value(q[tr.next_obs], eps)
-        q = apply_td(q, s, a, td.target(tr.reward, value, tr.terminated, gamma), valid, lr, q_sa)
-    elif cfg.algorithm == "double_q":
-        second = draws.update_second[:, None]  # this transition updates QB
-        qa_next, qb_next = q[tr.next_obs], learner.q_b[tr.next_obs]
-        value = td.double_q_value(jnp.where(second, qb_next, qa_next),
-                                  jnp.where(second, qa_next, qb_next))
         target = td.target(tr.reward, value, tr.terminated, gamma)
-        q = apply_td(q, s, a, target, valid & ~draws.update_second, lr)
-        q_b = apply_td(learner.q_b, s, a, target, valid & draws.update_second, lr)
-    else:  # sarsa: the next actions first, from the pre-update table (module docstring)
-        n_done = jnp.sum(valid & (tr.terminated | tr.truncated), dtype=jnp.int32)
-        eps_next = epsilon_at(agent_params, learner.episodes + n_done, cfg.horizon)
-        pending = _choose(q, stepped.vertex, next_bits, tables, n_start, eps_next)
-        at_cap = _choose(q, tr.next_obs, next_bits, tables, n_start, eps_next)
-        value = td.sarsa_value(q[tr.next_obs], jnp.where(tr.truncated, at_cap, pending))
-        q = apply_td(q, s, a, td.target(tr.reward, value, tr.terminated, gamma), valid, lr)
-    return _Acted(q, q_b, stepped, tr, pending)
+    elif cfg.algorithm == "double_q":
+        second = draws.update_second  # this transition updates QB
+        qa_next, qb_next = q[tr.next_obs], learner.q_b[tr.next_obs]
+        value = td.double_q_value(jnp.where(second[:, None], qb_next, qa_next),
+                                  jnp.where(second[:, None], qa_next, qb_next))
+        target = td.target(tr.reward, value, tr.terminated, gamma)
+    return _Pending(action, q_sa, stepped, tr, target, second)
+
+
+def _update(
+    learner: LearnerState,
+    carry: _ChunkCarry,
+    starts: tuple[jax.Array, jax.Array],
+    tables: LevelTables,
+    agent_params: AgentParams,
+    cfg: LearnerConfig,
+) -> tuple[jax.Array, jax.Array | None, jax.Array | None]:
+    """The batch's TD update from the carried step: (Q, double_q's QB, sarsa's next actions).
+
+    sarsa chooses its next actions with the next batched step's words, `carry.next_bits`.
+    """
+    p, valid = carry.pending, carry.active
+    lr = learning_rate_at(agent_params, learner.episodes, cfg.horizon, learner.q.dtype)
+    s, a, tr, q = learner.env_state.vertex, p.action, p.tr, learner.q
+    if cfg.algorithm in ("q_learning", "expected_sarsa"):
+        return apply_td(q, s, a, p.target, valid, lr, p.q_sa), None, None
+    if cfg.algorithm == "double_q":
+        return (apply_td(q, s, a, p.target, valid & ~p.second, lr),
+                apply_td(learner.q_b, s, a, p.target, valid & p.second, lr), None)
+    # sarsa: the next actions first, from the pre-update table (module docstring)
+    n_start, gamma, next_bits = starts[1], agent_params.gamma, carry.next_bits
+    n_done = jnp.sum(valid & (tr.terminated | tr.truncated), dtype=jnp.int32)
+    eps_next = epsilon_at(agent_params, learner.episodes + n_done, cfg.horizon)
+    pending = _choose(q, p.stepped.vertex, next_bits, tables, n_start, eps_next)
+    at_cap = _choose(q, tr.next_obs, next_bits, tables, n_start, eps_next)
+    value = td.sarsa_value(q[tr.next_obs], jnp.where(tr.truncated, at_cap, pending))
+    target = td.target(tr.reward, value, tr.terminated, gamma)
+    return apply_td(q, s, a, target, valid, lr), None, pending
 
 
 def _agent_step(
@@ -554,9 +587,9 @@ def _agent_step(
     running = carry.completed < quota
     valid = carry.active
     key = jnp.where(running, carry.next_key, learner.key)
-    next_key, step_bits = rng.next_step_words(key, n)
-    acted = _act(learner, carry, step_bits, starts, tables, env_params, agent_params, cfg)
-    stepped, tr = acted.stepped, acted.tr
+    ahead_key, ahead_bits = rng.next_step_words(carry.ahead_key, n)  # two steps on
+    q, q_b, next_actions = _update(learner, carry, starts, tables, agent_params, cfg)
+    stepped, tr = carry.pending.stepped, carry.pending.tr
 
     done = valid & (tr.terminated | tr.truncated)
     keep_old = lambda new, old: jnp.where(valid, new, old)  # noqa: E731  idle envs do nothing
@@ -574,12 +607,15 @@ def _agent_step(
 
     learner = LearnerState(
         key=key,
-        q=acted.q,
+        q=q,
         env_state=env_state,
         episodes=learner.episodes + n_done,
         env_steps=learner.env_steps + n_valid,
-        q_b=acted.q_b,
+        q_b=q_b,
     )
+    pending = _prepare(learner, carry.next_bits, starts, tables, env_params, agent_params, cfg,
+                       next_actions)
+    hold = lambda new, old: jnp.where(running, new, old)  # noqa: E731
     return _ChunkCarry(
         learner=learner,
         active=(valid & ~done) | restart,
@@ -590,9 +626,10 @@ def _agent_step(
         iterations=carry.iterations + running.astype(jnp.int32),
         return_sum=return_sum,
         successes=carry.successes + n_success,
-        next_key=next_key,
-        step_bits=step_bits,
-        pending=acted.pending,
+        next_key=hold(carry.ahead_key, carry.next_key),
+        ahead_key=hold(ahead_key, carry.ahead_key),
+        next_bits=hold(ahead_bits, carry.next_bits),
+        pending=pending,
     )
 
 
@@ -622,10 +659,10 @@ def _stream_step(
     running = _chunk_running(carry, cfg)
     valid = carry.active & running
     key = jnp.where(running, carry.next_key, learner.key)
-    next_key, step_bits = rng.next_step_words(key, n)
-    acted = _act(learner, carry._replace(active=valid), step_bits, starts, tables, env_params,
-                 agent_params, cfg)
-    stepped, tr = acted.stepped, acted.tr
+    ahead_key, ahead_bits = rng.next_step_words(carry.ahead_key, n)  # two steps on
+    q, q_b, next_actions = _update(learner, carry._replace(active=valid), starts, tables,
+                                   agent_params, cfg)
+    stepped, tr = carry.pending.stepped, carry.pending.tr
 
     done = valid & (tr.terminated | tr.truncated)
     keep_old = lambda new, old: jnp.where(valid, new, old)  # noqa: E731  idle envs do nothing
@@ -644,17 +681,19 @@ def _stream_step(
     hold = lambda new, old: jnp.where(running, new, old)  # noqa: E731
     learner = LearnerState(
         key=key,
-        q=acted.q,
+        q=q,
         env_state=env_state,
         episodes=episodes,
         env_steps=learner.env_steps + n_valid,
-        q_b=acted.q_b,
+        q_b=q_b,
         stream=learner.stream._replace(
             last_number=hold(number, learner.stream.last_number),
             last_return=hold(final_return, learner.stream.last_return),
             last_success=hold(done & tr.success, learner.stream.last_success),
         ),
     )
+    pending = _prepare(learner, carry.next_bits, starts, tables, env_params, agent_params, cfg,
+                       next_actions)
     return _ChunkCarry(
         learner=learner,
         active=hold((valid & ~done) | restart, carry.active),
@@ -665,9 +704,10 @@ def _stream_step(
         iterations=carry.iterations + running.astype(jnp.int32),
         return_sum=return_sum,
         successes=successes,
-        next_key=next_key,
-        step_bits=step_bits,
-        pending=acted.pending,
+        next_key=hold(carry.ahead_key, carry.next_key),
+        ahead_key=hold(ahead_key, carry.ahead_key),
+        next_bits=hold(ahead_bits, carry.next_bits),
+        pending=pending,
         bound=carry.bound,
     )
 
@@ -774,7 +814,8 @@ def train_chunks(
     def chunk(scan_carry: tuple[LearnerState, jax.Array], k):
         learners, snapshots = scan_carry
         carry = jax.vmap(partial(_begin_chunk, starts=starts, tables=tables,
-                                 agent_params=agent_params, cfg=cfg))(learners)
+                                 env_params=env_params, agent_params=agent_params,
+                                 cfg=cfg))(learners)
         carry = jax.lax.while_loop(
             lambda c: jnp.any(jax.vmap(partial(_chunk_running, cfg=cfg))(c)), agent_step, carry
         )
