@@ -66,16 +66,19 @@ kernel: the same draws, schedules, batching and episode counting. Their own rule
 Randomness: each learner carries one key; every batched step splits it once
 (`key, step_key = split(key)`) and turns `step_key` into all of the step's random numbers
 for all environments (`rng.step_draws`: 4 words per environment). For speed on CPU the
-learner computes each step's split and words one step ahead, at the end of the previous
-step, through its loop carry, with `rng`'s unrolled threefry (bit-identical to
-`jax.random`); `reference.py` replays the same keys through `rng.step_draws`.
+learner computes each step's split and words two steps ahead, and the step's actions,
+transitions and TD targets at the end of the step before (`_prepare`), through its loop
+carry, with `rng`'s unrolled threefry (bit-identical to `jax.random`); `reference.py`
+replays the same keys through `rng.step_draws`.
 
 Seeds: `train_chunks` takes a `LearnerState` with a leading seed axis. The per-agent step
-is written for one learner and vmapped; the chunk's `while_loop` is written outside that
-vmap with an `any` over seeds, and a learner whose chunk is finished is an exact no-op
-(its key is not advanced). This keeps seed i of a batch bit-identical to a batch of one,
-and avoids what `vmap(while_loop)` would do with a per-seed predicate: select the whole
-carry, Q table included, on every iteration.
+is written for one learner and vmapped; the `while_loop` is written outside that vmap with
+an `any` over seeds, and a learner that is not running is an exact no-op (its key is not
+advanced). This keeps seed i of a batch bit-identical to a batch of one, and avoids what
+`vmap(while_loop)` would do with a per-seed predicate: select the whole carry, Q table
+included, on every iteration. Drain: one loop per chunk (every learner waits for the
+others at its end). Streaming: one loop per call, in which each learner moves on to its
+next chunk as soon as its current one ends (`_train_streaming`).
 """
 
 from __future__ import annotations
@@ -202,7 +205,9 @@ class ChunkStats(NamedTuple):
     iterations: jax.Array  # int32 batched steps in the chunk
     mean_return: jax.Array  # float32 mean undiscounted return of the chunk's episodes
     success_fraction: jax.Array  # float32 fraction of the chunk's episodes ending at a goal
-    finite: jax.Array  # bool Q is finite at the end of the chunk
+    # bool the snapshot is finite (double_q: (QA + QB) / 2, which is not finite whenever QA
+    # or QB is not, and also if their sum overflows)
+    finite: jax.Array
 
 
 class ChunkOutput(NamedTuple):
@@ -236,8 +241,10 @@ class _ChunkCarry(NamedTuple):
     # This step's actions, transitions and TD targets, computed at the end of the step
     # before (or at the chunk's start) from the table this step updates (`_prepare`).
     pending: _Pending | None = None
-    # streaming: the number of the chunk's last credited episode, (k + 1) * record_every.
+    # streaming: the number of the chunk's last credited episode, (k + 1) * record_every,
+    # and the chunk's index in this `train_chunks` call (n_chunks: the call is done).
     bound: jax.Array | None = None
+    chunk: jax.Array | None = None
 
 
 # ----------------------------------------------------------------------------- policy
@@ -432,8 +439,8 @@ def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, env_params:
                  agent_params: AgentParams, cfg: LearnerConfig) -> _ChunkCarry:
     """Drain: activate the first min(num_envs, record_every) environments for a new chunk.
 
-    Streaming: carry the environments over and credit the chunk with the episodes of the
-    last step whose numbers fall in it.
+    Streaming: carry the environments over into the call's first chunk
+    (`_stream_next_chunk`).
     """
     n, quota = cfg.envs, cfg.record_every
     zero_i = jnp.zeros((), jnp.int32)
@@ -442,25 +449,24 @@ def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, env_params:
     ahead_key, next_bits = rng.next_step_words(next_key, n)
     if cfg.streaming:
         st = learner.stream
-        lower = st.snapshots * quota
-        bound = lower + quota
-        credit = (st.last_number > lower) & (st.last_number <= bound)
-        return _ChunkCarry(
+        carry = _ChunkCarry(
             learner=learner,
             active=st.active,
             episode_return=st.episode_return,
             started=st.started,
-            completed=jnp.minimum(learner.episodes - lower, quota),
+            completed=zero_i,
             steps=zero_i,
             iterations=zero_i,
-            return_sum=jnp.sum(jnp.where(credit, st.last_return, 0.0)),
-            successes=jnp.sum(credit & st.last_success, dtype=jnp.int32),
+            return_sum=jnp.zeros((), jnp.float32),
+            successes=zero_i,
             next_key=next_key,
             ahead_key=ahead_key,
             next_bits=next_bits,
             pending=pending,
-            bound=bound,
+            bound=st.snapshots * quota,
+            chunk=jnp.full((), -1, jnp.int32),
         )
+        return _stream_next_chunk(carry, cfg)
     return _ChunkCarry(
         learner=learner,
         active=jnp.arange(n, dtype=jnp.int32) < quota,
@@ -613,9 +619,10 @@ def _agent_step(
         env_steps=learner.env_steps + n_valid,
         q_b=q_b,
     )
-    pending = _prepare(learner, carry.next_bits, starts, tables, env_params, agent_params, cfg,
-                       next_actions)
+    # Held when not running: the next step that runs is still the one `pending` prepared.
     hold = lambda new, old: jnp.where(running, new, old)  # noqa: E731
+    pending = jax.tree.map(hold, _prepare(learner, carry.next_bits, starts, tables, env_params,
+                                          agent_params, cfg, next_actions), carry.pending)
     return _ChunkCarry(
         learner=learner,
         active=(valid & ~done) | restart,
@@ -652,11 +659,12 @@ def _stream_step(
     env_params: EnvParams,
     agent_params: AgentParams,
     cfg: LearnerConfig,
+    n_chunks: int,
 ) -> _ChunkCarry:
     """`_agent_step` of the streaming regime (module docstring); a no-op once not running."""
     learner = carry.learner
     n, quota = cfg.envs, cfg.record_every
-    running = _chunk_running(carry, cfg)
+    running = (carry.chunk < n_chunks) & _chunk_running(carry, cfg)
     valid = carry.active & running
     key = jnp.where(running, carry.next_key, learner.key)
     ahead_key, ahead_bits = rng.next_step_words(carry.ahead_key, n)  # two steps on
@@ -692,8 +700,9 @@ def _stream_step(
             last_success=hold(done & tr.success, learner.stream.last_success),
         ),
     )
-    pending = _prepare(learner, carry.next_bits, starts, tables, env_params, agent_params, cfg,
-                       next_actions)
+    # Held when not running: the next step that runs is still the one `pending` prepared.
+    pending = jax.tree.map(hold, _prepare(learner, carry.next_bits, starts, tables, env_params,
+                                          agent_params, cfg, next_actions), carry.pending)
     return _ChunkCarry(
         learner=learner,
         active=hold((valid & ~done) | restart, carry.active),
@@ -709,30 +718,53 @@ def _stream_step(
         next_bits=hold(ahead_bits, carry.next_bits),
         pending=pending,
         bound=carry.bound,
+        chunk=carry.chunk,
     )
 
 
-def _end_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> tuple[LearnerState, ChunkOutput]:
-    """Snapshot the table the evaluator sees (`policy_q`) and the chunk's statistics."""
+def _stream_next_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> _ChunkCarry:
+    """Move a streaming learner on to its next chunk (bound + record_every).
+
+    The new chunk is credited with the episodes of the last batched step whose numbers fall
+    in it (completed beyond the old bound); it may already be complete, and then ends
+    without a step.
+    """
+    quota = cfg.record_every
+    st, lower = carry.learner.stream, carry.bound
+    bound = lower + quota
+    credit = (st.last_number > lower) & (st.last_number <= bound)
+    zero_i = jnp.zeros((), jnp.int32)
+    return carry._replace(
+        completed=jnp.minimum(carry.learner.episodes - lower, quota),
+        steps=zero_i,
+        iterations=zero_i,
+        return_sum=jnp.sum(jnp.where(credit, st.last_return, 0.0)),
+        successes=jnp.sum(credit & st.last_success, dtype=jnp.int32),
+        bound=bound,
+        chunk=carry.chunk + 1,
+    )
+
+
+def _chunk_stats(carry: _ChunkCarry, cfg: LearnerConfig) -> ChunkStats:
+    """The statistics of the chunk that `carry` ends (`finite` left True: set from the
+    snapshot by the caller)."""
     quota = jnp.float32(cfg.record_every)
-    learner = carry.learner
-    if cfg.streaming:  # the snapshot sits at the chunk's bound on the x-axis
-        learner = learner._replace(stream=learner.stream._replace(
-            active=carry.active, episode_return=carry.episode_return, started=carry.started,
-            snapshots=learner.stream.snapshots + 1))
-    q = policy_q(learner)
-    finite = jnp.all(jnp.isfinite(learner.q))
-    if learner.q_b is not None:
-        finite = finite & jnp.all(jnp.isfinite(learner.q_b))
-    stats = ChunkStats(
-        episodes=carry.bound if cfg.streaming else learner.episodes,
+    return ChunkStats(
+        # streaming: the snapshot sits at the chunk's bound on the x-axis
+        episodes=carry.bound if cfg.streaming else carry.learner.episodes,
         steps=carry.steps,
         iterations=carry.iterations,
         mean_return=carry.return_sum / quota,
         success_fraction=carry.successes.astype(jnp.float32) / quota,
-        finite=finite,
+        finite=jnp.ones((), bool),
     )
-    return learner, ChunkOutput(q=q, stats=stats)
+
+
+def _end_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> tuple[LearnerState, ChunkOutput]:
+    """Drain: snapshot the table the evaluator sees (`policy_q`) and the chunk's statistics."""
+    q = policy_q(carry.learner)
+    stats = _chunk_stats(carry, cfg)._replace(finite=jnp.all(jnp.isfinite(q)))
+    return carry.learner, ChunkOutput(q=q, stats=stats)
 
 
 # ----------------------------------------------------------------------------- seeds batch
@@ -806,6 +838,8 @@ def train_chunks(
       (new state, ChunkOutput with q [seeds, n_chunks, S, A] and stats [seeds, n_chunks]).
     """
     starts = start_indices(tables)
+    if cfg.streaming:
+        return _train_streaming(state, starts, tables, env_params, agent_params, cfg, n_chunks)
     agent_step = jax.vmap(
         partial(_agent_step, starts=starts, tables=tables, env_params=env_params,
                 agent_params=agent_params, cfg=cfg)
@@ -831,6 +865,66 @@ def train_chunks(
                                              jnp.arange(n_chunks, dtype=jnp.int32))
     return state, ChunkOutput(q=snapshots, stats=jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1),
                                                               stats))
+
+
+def _train_streaming(state, starts, tables, env_params, agent_params, cfg, n_chunks):
+    """`train_chunks` of the streaming regime: one loop for the call's chunks.
+
+    Each learner moves on to its next chunk after the step that ends its current one, so no
+    learner idles while the others end theirs (at 16,384 environments a chunk is about one
+    batched step). A learner's own steps are those of chunk-by-chunk training, so the
+    numbers do not change. A finished chunk's snapshot and statistics are written at its
+    index, a row per learner, by a scatter that drops the learners that did not finish one.
+    """
+    seeds = jax.tree.leaves(state)[0].shape[0]
+    step = jax.vmap(partial(_stream_step, starts=starts, tables=tables, env_params=env_params,
+                            agent_params=agent_params, cfg=cfg, n_chunks=n_chunks))
+    carry = jax.vmap(partial(_begin_chunk, starts=starts, tables=tables, env_params=env_params,
+                             agent_params=agent_params, cfg=cfg))(state)
+    prepare = jax.vmap(partial(_prepare, starts=starts, tables=tables, env_params=env_params,
+                               agent_params=agent_params, cfg=cfg))
+    q = policy_q(state)
+    snapshots = jnp.zeros((seeds, n_chunks, *q.shape[1:]), q.dtype)
+    stats = jax.tree.map(lambda x: jnp.zeros((seeds, n_chunks), x.dtype),
+                         jax.vmap(partial(_chunk_stats, cfg=cfg))(carry))
+    rows = jnp.arange(seeds)
+    running = jax.vmap(partial(_chunk_running, cfg=cfg))
+    ended = lambda c: (c.chunk < n_chunks) & ~running(c)  # noqa: E731  holds its episodes
+
+    def end_chunks(loop):
+        """End every learner's chunk that holds its episodes (or can no longer run): its
+        snapshot and statistics at its index, then the next chunk (repeated while a
+        learner's next chunk is complete too: one step can end several)."""
+        def end_one(loop):
+            carry, snapshots, stats = loop
+            done = ended(carry)
+            slot = jnp.where(done, carry.chunk, n_chunks)  # n_chunks: out of range, dropped
+            snapshots = snapshots.at[rows, slot].set(policy_q(carry.learner), mode="drop")
+            stats = jax.tree.map(lambda acc, x: acc.at[rows, slot].set(x, mode="drop"), stats,
+                                 jax.vmap(partial(_chunk_stats, cfg=cfg))(carry))
+            moved = jax.vmap(partial(_stream_next_chunk, cfg=cfg))(carry)
+            pick = lambda new, old: jnp.where(done, new, old)  # noqa: E731  [seeds] scalars
+            carry = carry._replace(**{f: pick(getattr(moved, f), getattr(carry, f)) for f in (
+                "completed", "steps", "iterations", "return_sum", "successes", "bound", "chunk")})
+            if cfg.algorithm == "sarsa":  # a chunk's first actions: from the table at its start
+                words = jax.vmap(lambda k: rng.next_step_words(k, cfg.envs)[1])(carry.learner.key)
+                carry = carry._replace(pending=jax.tree.map(
+                    lambda new, old: jnp.where(done.reshape(-1, *(1,) * (new.ndim - 1)), new, old),
+                    prepare(carry.learner, words), carry.pending))
+            return carry, snapshots, stats
+
+        return jax.lax.while_loop(lambda loop: jnp.any(ended(loop[0])), end_one, loop)
+
+    carry, snapshots, stats = jax.lax.while_loop(
+        lambda loop: jnp.any(loop[0].chunk < n_chunks),
+        lambda loop: end_chunks((step(loop[0]), *loop[1:])),
+        end_chunks((carry, snapshots, stats)))
+    learner = carry.learner
+    state = learner._replace(stream=learner.stream._replace(
+        active=carry.active, episode_return=carry.episode_return, started=carry.started,
+        snapshots=learner.stream.snapshots + n_chunks))
+    stats = stats._replace(finite=jnp.all(jnp.isfinite(snapshots), axis=(2, 3)))
+    return state, ChunkOutput(q=snapshots, stats=stats)
 
 
 def init_from_coarser(q_coarse: jax.Array, fine_to_coarse_index: jax.Array) -> jax.Array:
