@@ -197,12 +197,19 @@ def test_every_algorithm_runs_the_streaming_regime(algorithm, toy, paper_agent):
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
     cfg = QL.LearnerConfig(num_envs=48, episodes=120, record_every=20, q_dtype="float32",
                            algorithm=algorithm)
-    out = T.train_level([2], tables, env_params_of(0.5, 40), paper_agent, cfg, per_call=2)
+    out = T.train_level([2, 4], tables, env_params_of(0.5, 40), paper_agent, cfg, per_call=6)
     np.testing.assert_array_equal(out.stats.episodes[0], [20, 40, 60, 80, 100, 120])
-    assert int(out.state.episodes[0]) == 120
-    assert int(np.asarray(out.stats.steps).sum()) == int(out.state.env_steps[0])
+    np.testing.assert_array_equal(out.state.episodes, 120)
+    np.testing.assert_array_equal(np.asarray(out.stats.steps).sum(axis=1), out.state.env_steps)
     assert np.asarray(out.stats.finite).all() and np.abs(np.asarray(out.q)).max() > 0
     assert not np.asarray(out.state.stream.active).any()
+    # One call per chunk, every chunk started by `_begin_chunk`, gives the same numbers as
+    # one call in which each seed moves from chunk to chunk on its own (sarsa: a chunk's
+    # first actions come from the table at its start either way).
+    apart = T.train_level([2, 4], tables, env_params_of(0.5, 40), paper_agent, cfg, per_call=1)
+    for x, y in zip(jax.tree.leaves((out.q, out.stats)), jax.tree.leaves((apart.q, apart.stats)),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
 @pytest.fixture(scope="module")
