@@ -202,7 +202,9 @@ def bench_learning(num_seeds: int = 5) -> dict:
             keys = rng.seed_keys(range(num_seeds))
             _, outs, _, ends = _timed_training(tables, params, agent, cfg, keys)
             call_steps = [int(np.asarray(o.stats.steps, np.int64).sum()) for o in outs]
-            call_iters = [int(np.asarray(o.stats.iterations).max(axis=0).sum()) for o in outs]
+            # Batched steps of a call: the seed that took the most (each moves from chunk to
+            # chunk on its own, and every loop iteration steps each running seed once).
+            call_iters = [int(np.asarray(o.stats.iterations).sum(axis=1).max()) for o in outs]
             steps, iters = sum(call_steps), sum(call_iters)
             # Steady state: the timed calls that end before the level's last wave drains
             # (every environment keeps restarting until `episodes - num_envs` episodes
@@ -305,8 +307,13 @@ def _sample_efficiency(config, agent, num_seeds: int) -> list[dict]:
             if call >= len(ends):
                 wall98 = ends[-1]
             else:
-                iters = np.asarray(outs[call].stats.iterations).max(axis=0)  # seeds in lockstep
-                wall98 = before + (ends[call] - before) * iters[:within].sum() / iters.sum()
+                # Loop iterations until every seed ended chunk `within` of the call: drain
+                # seeds go chunk by chunk in lockstep, streaming seeds each on their own.
+                iters = np.asarray(outs[call].stats.iterations)
+                loops = (np.cumsum(iters, axis=1).max(axis=0) if lcfg.streaming
+                         else np.cumsum(iters.max(axis=0)))
+                wall98 = before + (ends[call] - before) * (loops[within - 1] if within else 0) \
+                    / loops[-1]
         efficiency.append({"num_envs": n_envs, "seeds": num_seeds, "budget": lcfg.episodes,
                            "states": int(level.grid.n_vertices),
                            "episodes_to_98": to98, "env_steps_to_98": steps98,

@@ -245,6 +245,9 @@ class _ChunkCarry(NamedTuple):
     # and the chunk's index in this `train_chunks` call (n_chunks: the call is done).
     bound: jax.Array | None = None
     chunk: jax.Array | None = None
+    # streaming, the level's last wave (`_compact`): the environment of each slot (num_envs:
+    # an empty slot). None: slot i is environment i.
+    index: jax.Array | None = None
 
 
 # ----------------------------------------------------------------------------- policy
@@ -516,7 +519,6 @@ def _prepare(
 
     `step_bits` are the step's words; epsilon is at the learner's completed-episode count.
     """
-    n = cfg.envs
     start_index, n_start = starts
     state = learner.env_state
     draws = rng.draws_from_bits(step_bits, tables.neighbors.shape[1], n_start)
@@ -527,7 +529,7 @@ def _prepare(
         action = _choose_rows(rows, step_bits, tables, n_start, eps)
         if cfg.algorithm not in ("sarsa", "double_q"):
             q_sa = take_action_value(rows, action)  # the table it updates is the one it acts on
-    fresh = EnvState(vertex=start_index[draws.reset_rank], t=jnp.zeros((n,), jnp.int32))
+    fresh = EnvState(vertex=start_index[draws.reset_rank], t=jnp.zeros_like(state.t))
     stepped, tr = jax.vmap(step_to, in_axes=(None, 0, 0, None, 0))(
         tables, state, action, env_params, fresh
     )
@@ -667,7 +669,7 @@ def _stream_step(
     running = (carry.chunk < n_chunks) & _chunk_running(carry, cfg)
     valid = carry.active & running
     key = jnp.where(running, carry.next_key, learner.key)
-    ahead_key, ahead_bits = rng.next_step_words(carry.ahead_key, n)  # two steps on
+    ahead_key, ahead_bits = rng.next_step_words(carry.ahead_key, n, carry.index)  # two steps on
     q, q_b, next_actions = _update(learner, carry._replace(active=valid), starts, tables,
                                    agent_params, cfg)
     stepped, tr = carry.pending.stepped, carry.pending.tr
@@ -680,7 +682,7 @@ def _stream_step(
     n_done = rank[-1] + 1
     number = jnp.where(done, learner.episodes + rank + 1, 0)  # (step, env index) order
     credit = done & (number <= carry.bound)
-    return_sum = carry.return_sum + jnp.sum(jnp.where(credit, final_return, 0.0))
+    return_sum = carry.return_sum + _return_sum(jnp.where(credit, final_return, 0.0), carry, cfg)
     successes = carry.successes + jnp.sum(credit & tr.success, dtype=jnp.int32)
     restart = done & (rank < cfg.episodes - carry.started)  # the level's quota, lowest first
     n_restart = jnp.clip(cfg.episodes - carry.started, 0, n_done)
@@ -719,7 +721,19 @@ def _stream_step(
         pending=pending,
         bound=carry.bound,
         chunk=carry.chunk,
+        index=carry.index,
     )
+
+
+def _return_sum(values: jax.Array, carry: _ChunkCarry, cfg: LearnerConfig) -> jax.Array:
+    """The float32 sum of per-slot returns, as over all `num_envs` environments in order.
+
+    XLA reassociates a reduction by position, so compacted slots (`_compact`) first go back
+    to their environments' places: the sum of the same [num_envs] array, the same bits.
+    """
+    if carry.index is None:
+        return jnp.sum(values)
+    return jnp.sum(jnp.zeros((cfg.envs,), values.dtype).at[carry.index].set(values, mode="drop"))
 
 
 def _stream_next_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> _ChunkCarry:
@@ -738,7 +752,7 @@ def _stream_next_chunk(carry: _ChunkCarry, cfg: LearnerConfig) -> _ChunkCarry:
         completed=jnp.minimum(carry.learner.episodes - lower, quota),
         steps=zero_i,
         iterations=zero_i,
-        return_sum=jnp.sum(jnp.where(credit, st.last_return, 0.0)),
+        return_sum=_return_sum(jnp.where(credit, st.last_return, 0.0), carry, cfg),
         successes=jnp.sum(credit & st.last_success, dtype=jnp.int32),
         bound=bound,
         chunk=carry.chunk + 1,
@@ -867,6 +881,84 @@ def train_chunks(
                                                               stats))
 
 
+# The level's last wave, once every episode has started: each phase runs in 1/COMPACT_FACTOR
+# of the slots of the one before, down to COMPACT_MIN_SLOTS (`_compact`).
+COMPACT_FACTOR = 8
+COMPACT_MIN_SLOTS = 64
+
+
+def compaction_sizes(num_envs: int) -> tuple[int, ...]:
+    """Slots of the streaming phases: num_envs, then num_envs / 8, ... while >= 64."""
+    sizes = [num_envs]
+    while sizes[-1] // COMPACT_FACTOR >= COMPACT_MIN_SLOTS:
+        sizes.append(sizes[-1] // COMPACT_FACTOR)
+    return tuple(sizes)
+
+
+def _kept(carry: _ChunkCarry) -> jax.Array:
+    """The slots a compaction keeps: environments in an episode, and those that completed
+    one in the last step (their numbers credit a later chunk)."""
+    return carry.active | (carry.learner.stream.last_number > 0)
+
+
+def _fits(carry: _ChunkCarry, size: int, cfg: LearnerConfig) -> jax.Array:
+    """Every episode of the level has started (no environment restarts any more) and at
+    most `size` slots are kept."""
+    return (carry.started >= cfg.episodes) & (jnp.sum(_kept(carry), dtype=jnp.int32) <= size)
+
+
+def _slot_leaves(carry: _ChunkCarry, f) -> _ChunkCarry:
+    """`carry` with f applied to every per-slot leaf the loop reads or writes."""
+    learner, st = carry.learner, carry.learner.stream
+    learner = learner._replace(
+        env_state=jax.tree.map(f, learner.env_state),
+        stream=st._replace(last_number=f(st.last_number), last_return=f(st.last_return),
+                           last_success=f(st.last_success)))
+    return carry._replace(learner=learner, active=f(carry.active),
+                          episode_return=f(carry.episode_return), next_bits=f(carry.next_bits),
+                          pending=jax.tree.map(f, carry.pending))
+
+
+def _compact(carry: _ChunkCarry, size: int, n: int) -> tuple[_ChunkCarry, jax.Array]:
+    """One learner's kept slots (`_kept`, at most `size`) moved to the front of `size` slots,
+    in order, and their positions (the length of the slot axis: an empty slot).
+
+    Exact: the slots keep their environment's number (`index`) for its random words, the
+    order of environments (episode numbering, duplicate updates) is kept, and a slot that
+    is not kept is idle, so nothing it holds changes until `_expand` (the next step would
+    clear a kept slot's last completion, as it clears every idle slot's).
+    """
+    kept = _kept(carry)
+    slots = jnp.nonzero(kept, size=size, fill_value=kept.shape[0])[0].astype(jnp.int32)
+    real = slots < kept.shape[0]
+    index = jnp.arange(n, dtype=jnp.int32) if carry.index is None else carry.index
+    small = _slot_leaves(carry, lambda x: jnp.take(x, slots, axis=0, mode="clip"))
+    st = small.learner.stream
+    small = small._replace(
+        active=small.active & real,
+        index=jnp.where(real, jnp.take(index, slots, mode="clip"), n),
+        learner=small.learner._replace(stream=st._replace(
+            last_number=jnp.where(real, st.last_number, 0))))
+    return small, slots
+
+
+def _expand(base: _ChunkCarry, small: _ChunkCarry, slots: jax.Array) -> _ChunkCarry:
+    """`small` (a `_compact` of `base`, then run) with the state a learner keeps written back
+    into `base`'s slots (empty slots dropped). The carry-only slot leaves (pending step,
+    words) are `base`'s: nothing steps after the call's last phase."""
+    put = lambda b, x: b.at[slots].set(x, mode="drop")  # noqa: E731
+    st, small_st = base.learner.stream, small.learner.stream
+    learner = small.learner._replace(
+        env_state=jax.tree.map(put, base.learner.env_state, small.learner.env_state),
+        stream=small_st._replace(
+            last_number=put(st.last_number, small_st.last_number),
+            last_return=put(st.last_return, small_st.last_return),
+            last_success=put(st.last_success, small_st.last_success)))
+    return small._replace(learner=learner, active=put(base.active, small.active),
+                          episode_return=put(base.episode_return, small.episode_return),
+                          next_bits=base.next_bits, pending=base.pending, index=base.index)
+
+
 def _train_streaming(state, starts, tables, env_params, agent_params, cfg, n_chunks):
     """`train_chunks` of the streaming regime: one loop for the call's chunks.
 
@@ -875,10 +967,14 @@ def _train_streaming(state, starts, tables, env_params, agent_params, cfg, n_chu
     batched step). A learner's own steps are those of chunk-by-chunk training, so the
     numbers do not change. A finished chunk's snapshot and statistics are written at its
     index, a row per learner, by a scatter that drops the learners that did not finish one.
+
+    The level's last wave (every episode started, fewer and fewer environments still in
+    one) runs in phases of fewer slots (`compaction_sizes`: 16,384, 2,048, 256): once every
+    learner's kept slots fit the next phase, they move there (`_compact`) and the loop goes
+    on at that size; the state they keep is written back at the end (`_expand`). The same
+    bits: a slot keeps its environment's words and order.
     """
     seeds = jax.tree.leaves(state)[0].shape[0]
-    step = jax.vmap(partial(_stream_step, starts=starts, tables=tables, env_params=env_params,
-                            agent_params=agent_params, cfg=cfg, n_chunks=n_chunks))
     carry = jax.vmap(partial(_begin_chunk, starts=starts, tables=tables, env_params=env_params,
                              agent_params=agent_params, cfg=cfg))(state)
     prepare = jax.vmap(partial(_prepare, starts=starts, tables=tables, env_params=env_params,
@@ -907,7 +1003,8 @@ def _train_streaming(state, starts, tables, env_params, agent_params, cfg, n_chu
             carry = carry._replace(**{f: pick(getattr(moved, f), getattr(carry, f)) for f in (
                 "completed", "steps", "iterations", "return_sum", "successes", "bound", "chunk")})
             if cfg.algorithm == "sarsa":  # a chunk's first actions: from the table at its start
-                words = jax.vmap(lambda k: rng.next_step_words(k, cfg.envs)[1])(carry.learner.key)
+                words = jax.vmap(lambda k, i: rng.next_step_words(k, cfg.envs, i)[1])(
+                    carry.learner.key, carry.index)
                 carry = carry._replace(pending=jax.tree.map(
                     lambda new, old: jnp.where(done.reshape(-1, *(1,) * (new.ndim - 1)), new, old),
                     prepare(carry.learner, words), carry.pending))
@@ -915,10 +1012,27 @@ def _train_streaming(state, starts, tables, env_params, agent_params, cfg, n_chu
 
         return jax.lax.while_loop(lambda loop: jnp.any(ended(loop[0])), end_one, loop)
 
-    carry, snapshots, stats = jax.lax.while_loop(
-        lambda loop: jnp.any(loop[0].chunk < n_chunks),
-        lambda loop: end_chunks((step(loop[0]), *loop[1:])),
-        end_chunks((carry, snapshots, stats)))
+    step = jax.vmap(partial(_stream_step, starts=starts, tables=tables, env_params=env_params,
+                            agent_params=agent_params, cfg=cfg, n_chunks=n_chunks))
+
+    def run(loop, sizes):
+        """Step until the call is done, or until every learner is in its level's last wave
+        with at most sizes[1] slots in use; then go on in that many slots and write back."""
+        cond = lambda loop: jnp.any(loop[0].chunk < n_chunks)  # noqa: E731
+        if len(sizes) > 1:
+            done = lambda c: (c.chunk >= n_chunks) | _fits(c, sizes[1], cfg)  # noqa: E731
+            cond = lambda loop: (jnp.any(loop[0].chunk < n_chunks)  # noqa: E731
+                                 & ~jnp.all(jax.vmap(done)(loop[0])))
+        carry, snapshots, stats = jax.lax.while_loop(
+            cond, lambda loop: end_chunks((step(loop[0]), *loop[1:])), loop)
+        if len(sizes) > 1:
+            small, slots = jax.vmap(partial(_compact, size=sizes[1], n=cfg.envs))(carry)
+            small, snapshots, stats = run((small, snapshots, stats), sizes[1:])
+            carry = jax.vmap(_expand)(carry, small, slots)
+        return carry, snapshots, stats
+
+    carry, snapshots, stats = run(end_chunks((carry, snapshots, stats)),
+                                  compaction_sizes(cfg.envs))
     learner = carry.learner
     state = learner._replace(stream=learner.stream._replace(
         active=carry.active, episode_return=carry.episode_return, started=carry.started,

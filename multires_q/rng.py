@@ -168,10 +168,32 @@ def draws_from_bits(words: jax.Array, num_actions: int, n_start) -> StepDraws:
     )
 
 
-def next_step_words(key: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
-    """(new key, uint32[n, 4] step words) of the batched learner step that starts from `key`."""
+def next_step_words(key: jax.Array, n: int, rows: jax.Array | None = None
+                    ) -> tuple[jax.Array, jax.Array]:
+    """(new key, uint32[n, 4] step words) of the batched learner step that starts from `key`.
+
+    `rows` (int32[m]): only those environments' words, uint32[m, 4], the same numbers as
+    rows `rows` of the full [n, 4] (a row >= n gets words no environment uses).
+    """
     key, step_key = split(key)
-    return key, bits(step_key, (n, 4))
+    if rows is None:
+        return key, bits(step_key, (n, 4))
+    return key, bits_at(step_key, n * 4, rows.astype(jnp.uint32)[:, None] * np.uint32(4)
+                        + jnp.arange(4, dtype=jnp.uint32))
+
+
+def bits_at(key: jax.Array, size: int, counters: jax.Array) -> jax.Array:
+    """Entries `counters` (uint32, flat positions) of `bits(key, (size,))`, bit-identical.
+
+    Partitionable threefry computes each entry from its position alone; other key
+    implementations draw all `size` words and gather (a position >= size gets a word that
+    no entry of the full array has).
+    """
+    if not (_is_threefry(key) and jax.config.jax_threefry_partitionable) or size >= 2**32:
+        return jnp.take(jax.random.bits(key, (size,), jnp.uint32), counters, mode="clip")
+    data = jax.random.key_data(key)
+    b1, b2 = threefry2x32(data[0], data[1], jnp.zeros_like(counters), counters)
+    return b1 ^ b2
 
 
 def run_step_words(run_key: jax.Array, t) -> jax.Array:

@@ -112,8 +112,9 @@ def shard_seeds(tree):
 
 
 # Learners whose one-seed chunk loop gives the same bits as a loop kernel as it does as a
-# thunk graph (tests/test_kernels.py). expected_sarsa's expectation over the actions rounds
-# differently inside a kernel, so it stays batched.
+# thunk graph (tests/test_kernels.py). expected_sarsa's expectation over the actions rounded
+# differently inside a kernel (it no longer does in that test, but nothing pins it), so it
+# stays batched.
 KERNEL_EXACT_ALGORITHMS = ("q_learning", "sarsa", "double_q")
 
 

@@ -151,11 +151,13 @@ def test_loop_kernels_compile_the_learner_and_the_test_into_kernels_with_the_sam
     for name in (*T.KERNEL_EXACT_ALGORITHMS, "expected_sarsa"):
         assert child[name][0] is True, f"{name} is not a loop kernel with loop kernels on"
         assert here[name][0] is False, f"{name} is a loop kernel without loop kernels"
-        same = child[name][1] == here[name][1]
-        assert same == (name in T.KERNEL_EXACT_ALGORITHMS), f"{name}: same bits {same}"
+        if name in T.KERNEL_EXACT_ALGORITHMS:
+            assert child[name][1] == here[name][1], f"{name}: other bits in a loop kernel"
     assert child["serial_rates"][0] is True
     assert child["serial_rates"][1] == here["pool_rates"][1]  # the kernel test = the pool's
-    cfg = _learner("expected_sarsa")  # its kernel rounds differently: it stays batched
+    # expected_sarsa's kernel rounded differently (before the step carried its targets,
+    # 985b5e2, this very case): not pinned either way, it stays batched.
+    cfg = _learner("expected_sarsa")
     assert not T.per_seed_calls(cfg)
 
 

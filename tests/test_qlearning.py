@@ -1,5 +1,7 @@
 """Tests of the batched Q-learner: exact TD maths, known Q*, episode counting, seeds, reference."""
 
+import types
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -190,6 +192,66 @@ def test_streaming_matches_the_numpy_reference_step_for_step(toy, paper_agent):
     np.testing.assert_allclose(np.asarray(out.q[0]), ref.q, rtol=1e-6, atol=1e-7)
     assert np.abs(ref.q).max() > 0
     assert int(out.state.env_steps[0]) == ref.env_steps
+
+
+def test_the_last_wave_in_fewer_slots_matches_the_numpy_reference(toy, paper_agent):
+    # 600 environments: once every episode has started and at most 75 environments are in
+    # one (or completed one in the last step), the learner goes on in 75 slots. The NumPy
+    # replay knows nothing of slots: same steps per chunk, returns and tables.
+    assert QL.compaction_sizes(600) == (600, 75) and QL.compaction_sizes(511) == (511,)
+    tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
+    env_params = env_params_of(0.5, 40)
+    cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32")
+    out = T.train_level([3], tables, env_params, paper_agent, cfg, per_call=8)
+    ref = train_reference_streaming(tables, env_params, paper_agent, num_envs=600,
+                                    episodes=2400, record_every=100, key=jax.random.key(3))
+    np.testing.assert_array_equal(np.asarray(out.stats.steps[0]), ref.steps)
+    np.testing.assert_allclose(np.asarray(out.stats.mean_return[0]), ref.mean_return, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(out.q[0]), ref.q, rtol=1e-6, atol=1e-7)
+    assert int(out.state.env_steps[0]) == ref.env_steps
+    assert not np.asarray(out.state.stream.active).any()
+
+
+def test_returns_of_compacted_slots_sum_as_over_every_environment_in_place():
+    # XLA reassociates a float sum by position: the same values moved to the front of 512
+    # slots sum to other bits (seed 1, checked), so `_return_sum` puts them back first.
+    r = np.random.default_rng(1)
+    full = np.where(r.random(4096) < 0.05,
+                    r.normal(size=4096) * 10.0 ** r.integers(-4, 3, 4096), 0).astype(np.float32)
+    where = np.flatnonzero(full)
+    index = np.full(512, 4096, np.int32)  # 4096: an empty slot
+    index[:len(where)] = where
+    values = np.zeros(512, np.float32)
+    values[:len(where)] = full[where]
+    cfg = types.SimpleNamespace(envs=4096)
+    total = jax.jit(lambda v, i: QL._return_sum(v, types.SimpleNamespace(index=i), cfg))(
+        jnp.asarray(values), jnp.asarray(index))
+    assert total == jax.jit(jnp.sum)(jnp.asarray(full))
+    assert jax.jit(jnp.sum)(jnp.asarray(values)) != total  # what it avoids
+
+
+@pytest.mark.parametrize("algorithm", [
+    "q_learning", pytest.param("sarsa", marks=pytest.mark.slow),
+    pytest.param("expected_sarsa", marks=pytest.mark.slow),
+    pytest.param("double_q", marks=pytest.mark.slow)])
+def test_the_last_wave_in_fewer_slots_gives_the_same_bits(algorithm, toy, paper_agent,
+                                                          monkeypatch):
+    # Every leaf of the result, with and without the phases of fewer slots (two seeds that
+    # reach the last wave at different steps; the level split over calls).
+    tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
+    cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32",
+                           algorithm=algorithm)
+    runs = []
+    for sizes in (QL.compaction_sizes, lambda n: (n,)):
+        monkeypatch.setattr(QL, "compaction_sizes", sizes)
+        jax.clear_caches()  # the jitted learner reads compaction_sizes when it traces
+        out = T.train_level([2, 5], tables, env_params_of(0.5, 40), paper_agent, cfg,
+                            per_call=12)
+        runs.append(jax.tree.leaves((out.q, out.stats, out.state._replace(
+            key=jax.random.key_data(out.state.key)))))
+    jax.clear_caches()
+    for x, y in zip(*runs, strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
 @pytest.mark.parametrize("algorithm", ["q_learning", "sarsa", "expected_sarsa", "double_q"])
