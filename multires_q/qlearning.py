@@ -621,10 +621,11 @@ def _agent_step(
         env_steps=learner.env_steps + n_valid,
         q_b=q_b,
     )
-    # Held when not running: the next step that runs is still the one `pending` prepared.
-    hold = lambda new, old: jnp.where(running, new, old)  # noqa: E731
-    pending = jax.tree.map(hold, _prepare(learner, carry.next_bits, starts, tables, env_params,
-                                          agent_params, cfg, next_actions), carry.pending)
+    # The carry-only leaves (words, pending step) are not held when not running: a learner
+    # whose chunk is complete steps no more in this loop, and `_begin_chunk` prepares the
+    # next chunk's first step from the learner (whose key is held).
+    pending = _prepare(learner, carry.next_bits, starts, tables, env_params, agent_params, cfg,
+                       next_actions)
     return _ChunkCarry(
         learner=learner,
         active=(valid & ~done) | restart,
@@ -635,9 +636,9 @@ def _agent_step(
         iterations=carry.iterations + running.astype(jnp.int32),
         return_sum=return_sum,
         successes=carry.successes + n_success,
-        next_key=hold(carry.ahead_key, carry.next_key),
-        ahead_key=hold(ahead_key, carry.ahead_key),
-        next_bits=hold(ahead_bits, carry.next_bits),
+        next_key=carry.ahead_key,
+        ahead_key=ahead_key,
+        next_bits=ahead_bits,
         pending=pending,
     )
 
@@ -702,9 +703,10 @@ def _stream_step(
             last_success=hold(done & tr.success, learner.stream.last_success),
         ),
     )
-    # Held when not running: the next step that runs is still the one `pending` prepared.
-    pending = jax.tree.map(hold, _prepare(learner, carry.next_bits, starts, tables, env_params,
-                                          agent_params, cfg, next_actions), carry.pending)
+    # The carry-only leaves (words, pending step) are not held when not running: after
+    # `_train_streaming`'s end_chunks every learner runs until its call's last chunk ends.
+    pending = _prepare(learner, carry.next_bits, starts, tables, env_params, agent_params, cfg,
+                       next_actions)
     return _ChunkCarry(
         learner=learner,
         active=hold((valid & ~done) | restart, carry.active),
@@ -715,9 +717,9 @@ def _stream_step(
         iterations=carry.iterations + running.astype(jnp.int32),
         return_sum=return_sum,
         successes=successes,
-        next_key=hold(carry.ahead_key, carry.next_key),
-        ahead_key=hold(ahead_key, carry.ahead_key),
-        next_bits=hold(ahead_bits, carry.next_bits),
+        next_key=carry.ahead_key,
+        ahead_key=ahead_key,
+        next_bits=ahead_bits,
         pending=pending,
         bound=carry.bound,
         chunk=carry.chunk,
