@@ -9,6 +9,7 @@ import pytest
 
 from multires_q import env as E
 from multires_q import qlearning as QL
+from multires_q import streaming as S
 from multires_q import td
 from multires_q import training as T
 from multires_q.errors import ConfigError
@@ -198,7 +199,7 @@ def test_the_last_wave_in_fewer_slots_matches_the_numpy_reference(toy, paper_age
     # 600 environments: once every episode has started and at most 75 environments are in
     # one (or completed one in the last step), the learner goes on in 75 slots. The NumPy
     # replay knows nothing of slots: same steps per chunk, returns and tables.
-    assert QL.compaction_sizes(600) == (600, 75) and QL.compaction_sizes(511) == (511,)
+    assert S.compaction_sizes(600) == (600, 75) and S.compaction_sizes(511) == (511,)
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
     env_params = env_params_of(0.5, 40)
     cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32")
@@ -224,7 +225,7 @@ def test_returns_of_compacted_slots_sum_as_over_every_environment_in_place():
     values = np.zeros(512, np.float32)
     values[:len(where)] = full[where]
     cfg = types.SimpleNamespace(envs=4096)
-    total = jax.jit(lambda v, i: QL._return_sum(v, types.SimpleNamespace(index=i), cfg))(
+    total = jax.jit(lambda v, i: S._return_sum(v, types.SimpleNamespace(index=i), cfg))(
         jnp.asarray(values), jnp.asarray(index))
     assert total == jax.jit(jnp.sum)(jnp.asarray(full))
     assert jax.jit(jnp.sum)(jnp.asarray(values)) != total  # what it avoids
@@ -242,8 +243,8 @@ def test_the_last_wave_in_fewer_slots_gives_the_same_bits(algorithm, toy, paper_
     cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32",
                            algorithm=algorithm)
     runs = []
-    for sizes in (QL.compaction_sizes, lambda n: (n,)):
-        monkeypatch.setattr(QL, "compaction_sizes", sizes)
+    for sizes in (S.compaction_sizes, lambda n: (n,)):
+        monkeypatch.setattr(S, "compaction_sizes", sizes)
         jax.clear_caches()  # the jitted learner reads compaction_sizes when it traces
         out = T.train_level([2, 5], tables, env_params_of(0.5, 40), paper_agent, cfg,
                             per_call=12)
