@@ -77,13 +77,16 @@ LEARNING_EPISODES = {"level 3 size (401 x 21)": {1: 1000, 64: 2000, 4096: 32000,
 # Sample-efficiency budgets (level-3-sized grid): a few waves of the largest batches.
 EFFICIENCY_EPISODES = {1: 5000, 64: 5000, 4096: 24000, 16384: 48000}
 THROUGHPUT_GOAL = 20e6  # env steps/s at >= 4,096 environments (issue 13)
+LEARNING_PASSES = 2  # each throughput row: the faster of two passes over the level
 
 
-def _timed_training(tables, params, agent, cfg, keys, keep_q: bool = False):
+def _timed_training(tables, params, agent, cfg, keys, keep_q: bool = False, passes: int = 1):
     """Train in calls of `per` chunks after one warm-up call; (state, outputs, per, call ends).
 
     `per` divides the chunk count, so one compile serves the warm-up and every timed call.
     Without `keep_q` the outputs keep only their statistics (the snapshots are dropped).
+    `passes`: train the level that many times (the same numbers each time) and keep the
+    fastest pass's timings, the machine being shared.
     """
     import jax
 
@@ -92,16 +95,20 @@ def _timed_training(tables, params, agent, cfg, keys, keep_q: bool = False):
     per = cfg.num_chunks // 4 if cfg.num_chunks % 4 == 0 else cfg.num_chunks
     state = qlearning.init_learner(keys, tables, params, cfg)
     jax.block_until_ready(qlearning.train_chunks(state, tables, params, agent, cfg, per)[1].q)
-    state = qlearning.init_learner(keys, tables, params, cfg)
-    jax.block_until_ready(state.q)
-    outs, ends = [], []
-    t0 = time.perf_counter()
-    for _ in range(cfg.num_chunks // per):
-        state, out = qlearning.train_chunks(state, tables, params, agent, cfg, per)
-        jax.block_until_ready(out.q)
-        ends.append(time.perf_counter() - t0)
-        outs.append(out if keep_q else out._replace(q=None))
-    return state, outs, per, ends
+    best = None
+    for _ in range(passes):
+        state = qlearning.init_learner(keys, tables, params, cfg)
+        jax.block_until_ready(state.q)
+        outs, ends = [], []
+        t0 = time.perf_counter()
+        for _ in range(cfg.num_chunks // per):
+            state, out = qlearning.train_chunks(state, tables, params, agent, cfg, per)
+            jax.block_until_ready(out.q)
+            ends.append(time.perf_counter() - t0)
+            outs.append(out if keep_q else out._replace(q=None))
+        if best is None or ends[-1] < best[3][-1]:
+            best = (state, outs, per, ends)
+    return best
 
 
 def _learning_profile(tables, num_envs: int, num_seeds: int, steps: int = 50) -> dict:
@@ -200,7 +207,8 @@ def bench_learning(num_seeds: int = 5) -> dict:
                                           episodes=LEARNING_EPISODES[name][n_envs],
                                           record_every=200, q_dtype="float32")
             keys = rng.seed_keys(range(num_seeds))
-            _, outs, _, ends = _timed_training(tables, params, agent, cfg, keys)
+            _, outs, _, ends = _timed_training(tables, params, agent, cfg, keys,
+                                               passes=LEARNING_PASSES)
             call_steps = [int(np.asarray(o.stats.steps, np.int64).sum()) for o in outs]
             # Batched steps of a call: the seed that took the most (each moves from chunk to
             # chunk on its own, and every loop iteration steps each running seed once).
@@ -224,7 +232,7 @@ def bench_learning(num_seeds: int = 5) -> dict:
                          "env_steps_per_s": steps / ends[-1],
                          "vs_numpy_loop": steps / ends[-1] / numpy_rate,
                          "steady_calls": len(busy), "timed_calls": len(ends),
-                         "steady_env_steps_per_s": steady,
+                         "steady_env_steps_per_s": steady, "passes": LEARNING_PASSES,
                          "load_average": os.getloadavg()[0]})
             if n_envs >= 4096:
                 profile[f"{name}, num_envs {n_envs}"] = {
