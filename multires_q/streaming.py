@@ -42,7 +42,8 @@ def _stream_step(
     cfg: LearnerConfig,
     n_chunks: int,
 ) -> _ChunkCarry:
-    """`_agent_step` of the streaming regime (module docstring); a no-op once not running."""
+    """`qlearning._agent_step` of the streaming regime (rules: the `qlearning` docstring); a
+    no-op once not running."""
     learner = carry.learner
     n, quota = cfg.envs, cfg.record_every
     running = (carry.chunk < n_chunks) & _chunk_running(carry, cfg)
