@@ -450,27 +450,7 @@ def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, env_params:
     next_key, step_bits = rng.next_step_words(learner.key, n)
     pending = _prepare(learner, step_bits, starts, tables, env_params, agent_params, cfg)
     ahead_key, next_bits = rng.next_step_words(next_key, n)
-    if cfg.streaming:
-        st = learner.stream
-        carry = _ChunkCarry(
-            learner=learner,
-            active=st.active,
-            episode_return=st.episode_return,
-            started=st.started,
-            completed=zero_i,
-            steps=zero_i,
-            iterations=zero_i,
-            return_sum=jnp.zeros((), jnp.float32),
-            successes=zero_i,
-            next_key=next_key,
-            ahead_key=ahead_key,
-            next_bits=next_bits,
-            pending=pending,
-            bound=st.snapshots * quota,
-            chunk=jnp.full((), -1, jnp.int32),
-        )
-        return carry
-    return _ChunkCarry(
+    carry = _ChunkCarry(
         learner=learner,
         active=jnp.arange(n, dtype=jnp.int32) < quota,
         episode_return=jnp.zeros((n,), jnp.float32),
@@ -485,6 +465,12 @@ def _begin_chunk(learner: LearnerState, starts, tables: LevelTables, env_params:
         next_bits=next_bits,
         pending=pending,
     )
+    if not cfg.streaming:
+        return carry
+    st = learner.stream
+    return carry._replace(active=st.active, episode_return=st.episode_return,
+                          started=st.started, bound=st.snapshots * quota,
+                          chunk=jnp.full((), -1, jnp.int32))
 
 
 class _Pending(NamedTuple):

@@ -124,15 +124,30 @@ def fold_in(key: jax.Array, data: jax.Array) -> jax.Array:
     return jax.random.wrap_key_data(jnp.stack([b1, b2]), impl=jax.random.key_impl(key))
 
 
+def _by_position(key: jax.Array, size: int) -> bool:
+    """`bits(key, (size,))` computes entry i from (key, i) alone: partitionable threefry."""
+    return _is_threefry(key) and jax.config.jax_threefry_partitionable and size < 2**32
+
+
 def bits(key: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     """`jax.random.bits(key, shape, uint32)` of a scalar typed key, bit-identical."""
     size = math.prod(shape)
-    if not (_is_threefry(key) and jax.config.jax_threefry_partitionable) or not shape \
-            or size >= 2**32:
+    if not shape or not _by_position(key, size):
         return jax.random.bits(key, shape, jnp.uint32)
+    return bits_at(key, size, jnp.arange(size, dtype=jnp.uint32).reshape(shape))
+
+
+def bits_at(key: jax.Array, size: int, counters: jax.Array) -> jax.Array:
+    """Entries `counters` (uint32, flat positions) of `bits(key, (size,))`, bit-identical.
+
+    Partitionable threefry computes each entry from its position alone; other key
+    implementations draw all `size` words and gather (a position >= size gets a word that
+    no entry of the full array has).
+    """
+    if not _by_position(key, size):
+        return jnp.take(jax.random.bits(key, (size,), jnp.uint32), counters, mode="clip")
     data = jax.random.key_data(key)
-    lo = jnp.arange(size, dtype=jnp.uint32).reshape(shape)
-    b1, b2 = threefry2x32(data[0], data[1], jnp.zeros_like(lo), lo)
+    b1, b2 = threefry2x32(data[0], data[1], jnp.zeros_like(counters), counters)
     return b1 ^ b2
 
 
@@ -180,20 +195,6 @@ def next_step_words(key: jax.Array, n: int, rows: jax.Array | None = None
         return key, bits(step_key, (n, 4))
     return key, bits_at(step_key, n * 4, rows.astype(jnp.uint32)[:, None] * np.uint32(4)
                         + jnp.arange(4, dtype=jnp.uint32))
-
-
-def bits_at(key: jax.Array, size: int, counters: jax.Array) -> jax.Array:
-    """Entries `counters` (uint32, flat positions) of `bits(key, (size,))`, bit-identical.
-
-    Partitionable threefry computes each entry from its position alone; other key
-    implementations draw all `size` words and gather (a position >= size gets a word that
-    no entry of the full array has).
-    """
-    if not (_is_threefry(key) and jax.config.jax_threefry_partitionable) or size >= 2**32:
-        return jnp.take(jax.random.bits(key, (size,), jnp.uint32), counters, mode="clip")
-    data = jax.random.key_data(key)
-    b1, b2 = threefry2x32(data[0], data[1], jnp.zeros_like(counters), counters)
-    return b1 ^ b2
 
 
 def run_step_words(run_key: jax.Array, t) -> jax.Array:

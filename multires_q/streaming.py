@@ -83,7 +83,7 @@ def _stream_step(
         ),
     )
     # The carry-only leaves (words, pending step) are not held when not running: after
-    # `_train_streaming`'s end_chunks every learner runs until its call's last chunk ends.
+    # `train`'s end_chunks every learner runs until its call's last chunk ends.
     pending = _prepare(learner, carry.next_bits, starts, tables, env_params, agent_params, cfg,
                        next_actions)
     return _ChunkCarry(
