@@ -270,11 +270,29 @@ def run(quick: bool = False, before: str | None = None) -> dict:
             f"{name} {v:.1e}" for name, v in result["fit_vs_direct_max_abs"].items()), flush=True)
         if before:
             result["before_code"] = str(before)
+            git = subprocess.run(["git", "-C", str(before), "rev-parse", "--short", "HEAD"],
+                                 capture_output=True, text=True)
+            result["before_commit"] = git.stdout.strip() if git.returncode == 0 else None
             result["before"] = _cold_set(Path(before), tables, tmp, "before", with_cache=False)
-            result["bit_identical_to_before"] = {  # direct solves: the same bits as before
-                name: bool(np.array_equal(np.load(tmp / f"direct_{name}.npy"),
-                                          np.load(tmp / f"before_{name}.npy")))
-                for name in tables}
+            # Against this code's table of the same kind: fitted if the older code fits, else
+            # every vertex solved.
+            same_kind = {name: "after" if result["before"][name]["cold"]["fit"] else "direct"
+                         for name in tables}
+            diffs = {name: np.abs(np.load(tmp / f"{same_kind[name]}_{name}.npy")
+                                  - np.load(tmp / f"before_{name}.npy")) for name in tables}
+            if any(kind == "after" for kind in same_kind.values()):  # also its direct tables
+                result["before_direct"] = _cold_set(Path(before), tables, tmp, "before_direct",
+                                                    with_cache=False, fit=False)
+                result["direct_bit_identical_to_before"] = {
+                    name: bool(np.array_equal(np.load(tmp / f"direct_{name}.npy"),
+                                              np.load(tmp / f"before_direct_{name}.npy")))
+                    for name in tables}
+            result["before_compared_with"] = same_kind
+            result["bit_identical_to_before"] = {name: bool(np.all(d == 0.0))
+                                                 for name, d in diffs.items()}
+            result["before_max_abs"] = {name: float(np.max(d)) for name, d in diffs.items()}
+            print("  |this - before| (same kind of table): " + ", ".join(
+                f"{name} {v:.1e}" for name, v in result["before_max_abs"].items()), flush=True)
         lv3 = np.load(tables["level3"])
         sample = lv3[np.random.default_rng(0).choice(len(lv3), XFOIL_AIRFOILS, replace=False)]
         print(f"XFOIL on {len(sample)} level-3 airfoils:", flush=True)

@@ -1,4 +1,9 @@
-"""NACA 4-digit section geometry: nodes for the panel solver (one airfoil; vmap for many)."""
+"""NACA 4-digit section geometry: nodes for the panel solver (one airfoil; vmap for many).
+
+The formulas take their array module as `xp` (jax.numpy by default, traced and vmapped; NumPy
+for the panel method's host path, `panel.coefficients_host`) and index from the end, so NumPy
+arguments with leading batch axes ([B, 1] thickness, camber, position) broadcast to B airfoils.
+"""
 
 import math
 
@@ -76,41 +81,41 @@ def _first(values, mask):
     return float(values[np.broadcast_to(mask, values.shape)][0])
 
 
-def _camber_line(x, m, p):
+def _camber_line(x, m, p, xp=jnp):
     """Camber y_c(x) and slope dy_c/dx for fractions m (max camber) and p (its position)."""
     # m = 0 leaves p irrelevant; a safe p keeps 0 * (1/p^2) from becoming NaN.
-    p = jnp.where(m == 0.0, 0.5, p)
+    p = xp.where(m == 0.0, 0.5, p)
     fore = x < p
-    yc = jnp.where(
+    yc = xp.where(
         fore,
         m / p**2 * (2.0 * p * x - x**2),
         m / (1.0 - p) ** 2 * ((1.0 - 2.0 * p) + 2.0 * p * x - x**2),
     )
-    dyc = jnp.where(fore, 2.0 * m / p**2 * (p - x), 2.0 * m / (1.0 - p) ** 2 * (p - x))
+    dyc = xp.where(fore, 2.0 * m / p**2 * (p - x), 2.0 * m / (1.0 - p) ** 2 * (p - x))
     return yc, dyc
 
 
-def naca4_surface(x, thickness, camber, camber_position, closed_te=True):
+def naca4_surface(x, thickness, camber, camber_position, closed_te=True, xp=jnp):
     """Upper and lower surface points at chordwise stations x (arrays [..., 2] each)."""
     t = thickness / 100.0
     m = camber / 100.0
     a4 = A4_CLOSED_TE if closed_te else A4_OPEN_TE
-    yt = 5.0 * t * (0.2969 * jnp.sqrt(x) - 0.1260 * x - 0.3516 * x**2 + 0.2843 * x**3 + a4 * x**4)
-    yc, dyc = _camber_line(x, m, camber_position)
-    theta = jnp.arctan(dyc)
+    yt = 5.0 * t * (0.2969 * xp.sqrt(x) - 0.1260 * x - 0.3516 * x**2 + 0.2843 * x**3 + a4 * x**4)
+    yc, dyc = _camber_line(x, m, camber_position, xp)
+    theta = xp.arctan(dyc)
     # Thickness perpendicular to the camber line (order ~1.8 convergence; vertical is 1st order).
-    upper = jnp.stack([x - yt * jnp.sin(theta), yc + yt * jnp.cos(theta)], axis=-1)
-    lower = jnp.stack([x + yt * jnp.sin(theta), yc - yt * jnp.cos(theta)], axis=-1)
+    upper = xp.stack([x - yt * xp.sin(theta), yc + yt * xp.cos(theta)], axis=-1)
+    lower = xp.stack([x + yt * xp.sin(theta), yc - yt * xp.cos(theta)], axis=-1)
     return upper, lower
 
 
-def cosine_stations(n_per_side):
+def cosine_stations(n_per_side, xp=jnp):
     """Chordwise stations x in [0, 1], cosine-clustered at LE and TE (n_per_side + 1 points)."""
-    beta = jnp.linspace(0.0, math.pi, n_per_side + 1)
-    return 0.5 * (1.0 - jnp.cos(beta))
+    beta = xp.linspace(0.0, math.pi, n_per_side + 1)
+    return 0.5 * (1.0 - xp.cos(beta))
 
 
-def naca4_nodes(thickness, camber, camber_position=0.4, n_panels=160, closed_te=True):
+def naca4_nodes(thickness, camber, camber_position=0.4, n_panels=160, closed_te=True, xp=jnp):
     """Panel nodes of one NACA 4-digit section, clockwise from the lower trailing edge.
 
     Args:
@@ -119,12 +124,13 @@ def naca4_nodes(thickness, camber, camber_position=0.4, n_panels=160, closed_te=
       camber_position: location p of max camber, fraction of chord (ignored when m = 0).
       n_panels: static even panel count (n_panels // 2 per surface).
       closed_te: a4 = -0.1036 (closed TE) if True, else -0.1015 (open TE).
+      xp: array module (jax.numpy; NumPy with [B, 1] arguments gives [B, n_panels + 1, 2]).
 
     Returns:
       float64 array [n_panels + 1, 2]: lower TE -> lower surface -> LE -> upper surface -> upper TE.
     """
     n_side = n_panels // 2
-    x = cosine_stations(n_side)
-    upper, lower = naca4_surface(x, thickness, camber, camber_position, closed_te)
+    x = cosine_stations(n_side, xp)
+    upper, lower = naca4_surface(x, thickness, camber, camber_position, closed_te, xp)
     # Lower surface from TE to LE (reversed), then upper from the point after LE to TE.
-    return jnp.concatenate([lower[::-1], upper[1:]], axis=0)
+    return xp.concatenate([lower[..., ::-1, :], upper[..., 1:, :]], axis=-2)

@@ -4,7 +4,8 @@ One airfoil first (`solve_nodes`, `solve_airfoil`), then `jax.vmap` (`solve_airf
 at the outside. Lift tables for many shapes (`lift_table`) run in batches sized to the CPU cache
 (or to device memory on an accelerator), in this process or, for big tables on a CPU, over one
 worker process per usable core (`plan_table` decides); the default lift method is Richardson
-extrapolation over two panel counts.
+extrapolation over two panel counts. The formulas take their array module (`xp`): the few
+solves of a fitted table run on the host through NumPy (`coefficients_host`), uncompiled.
 """
 
 import functools
@@ -52,6 +53,17 @@ MAX_DEVICE_BATCH = 16384
 # fresh worker costs ~2-3 s (Python, JAX, compile) before its first airfoil, while this
 # process's batched LU already spreads over XLA's intra-op threads.
 WORKER_MIN_POINTS = 16384
+# A fitted table's direct solves (its Chebyshev nodes and checks, and small p-groups) run on the
+# host (`coefficients_host`: NumPy and SciPy's LAPACK) while a round asks for at most this many:
+# in a fresh process the two compiled batch solvers cost ~1.4 s before their first airfoil
+# (lowering 0.44 s, XLA 0.9 s), the host ~1 ms per shape at 64 + 128 panels. The host's c_l
+# differs from the compiled solver's by at most ~1e-10 (its own noise floor, cond(A) ~ 1e4:
+# XLA contracts and vectorises the matrix entries and its sin/cos/atan differently; the LU and
+# the triangular solves are bit for bit the same), tested.
+HOST_MAX_SOLVES = 512
+# The host builds a table in blocks of about this many bytes per N x N array: NumPy allocates
+# one per operation, and blocks that stay in L2 ran ~8x faster than one [113, 128, 128] batch.
+HOST_BLOCK_BYTES = 128 << 10
 # A table's progress bar appears once it has run this long (short tables stay silent).
 PROGRESS_DELAY_S = 3.0
 METHOD_VERSION = "doublet-dirichlet/midpoint-collocation/richardson/v1"
@@ -107,63 +119,84 @@ _ATAN_Q = (
 )
 
 
-def _atan2(y, x):
+def _atan2(y, x, xp=jnp):
     """Full-range float64 atan2 (within 1 ulp of libm) that XLA fuses and vectorises.
 
     XLA's own f64 atan2 is ~4x slower on CPU and the N^2 angles dominate the solve; this one
     needs two divisions: octant reduction to r = min/max in [0, 1], then Cephes' (r-1)/(r+1)
     shift for r > 0.66, folded into one quotient.
     """
-    ax, ay = jnp.abs(x), jnp.abs(y)
-    num, den = jnp.minimum(ax, ay), jnp.maximum(ax, ay)
+    ax, ay = xp.abs(x), xp.abs(y)
+    num, den = xp.minimum(ax, ay), xp.maximum(ax, ay)
     big = num > 0.66 * den
-    r = jnp.where(big, num - den, num) / jnp.where(big, num + den, den)
+    r = xp.where(big, num - den, num) / xp.where(big, num + den, den)
     z = r * r
     p = (((_ATAN_P[0] * z + _ATAN_P[1]) * z + _ATAN_P[2]) * z + _ATAN_P[3]) * z + _ATAN_P[4]
     q = ((((z + _ATAN_Q[0]) * z + _ATAN_Q[1]) * z + _ATAN_Q[2]) * z + _ATAN_Q[3]) * z + _ATAN_Q[4]
-    a = r + r * (z * p / q) + jnp.where(big, math.pi / 4, 0.0)
-    a = jnp.where(ay > ax, math.pi / 2 - a, a)
-    a = jnp.where(x < 0, math.pi - a, a)
-    return jnp.where(y < 0, -a, a)
+    a = r + r * (z * p / q) + xp.where(big, math.pi / 4, 0.0)
+    a = xp.where(ay > ax, math.pi / 2 - a, a)
+    a = xp.where(x < 0, math.pi - a, a)
+    return xp.where(y < 0, -a, a)
 
 
-def _influence_matrix(nodes):
+def _influence_matrix(nodes, xp=jnp):
     """Dirichlet system matrix [N, N] with the Kutta wake folded in, and the collocation points.
 
-    nodes: [N + 1, 2], clockwise from the lower TE; the last node is the TE point. Written as one
-    broadcast elementwise expression so XLA fuses it into a single pass over the N^2 entries.
+    nodes: [N + 1, 2], clockwise from the lower TE; the last node is the TE point (NumPy: any
+    leading batch axes). Written as one broadcast elementwise expression so XLA fuses it into a
+    single pass over the N^2 entries.
     """
-    xa, ya, xb, yb = nodes[:-1, 0], nodes[:-1, 1], nodes[1:, 0], nodes[1:, 1]
+    xa, ya = nodes[..., :-1, 0], nodes[..., :-1, 1]
+    xb, yb = nodes[..., 1:, 0], nodes[..., 1:, 1]
     xm, ym = 0.5 * (xa + xb), 0.5 * (ya + yb)
-    n = xm.shape[0]
-    rax, ray = xa[None, :] - xm[:, None], ya[None, :] - ym[:, None]
-    rbx, rby = xb[None, :] - xm[:, None], yb[None, :] - ym[:, None]
+    n = xm.shape[-1]
+    rax, ray = xa[..., None, :] - xm[..., :, None], ya[..., None, :] - ym[..., :, None]
+    rbx, rby = xb[..., None, :] - xm[..., :, None], yb[..., None, :] - ym[..., :, None]
     # Branch-safe angle subtended by panel j at collocation point i.
-    dtheta = _atan2(rax * rby - ray * rbx, rax * rbx + ray * rby)
-    row = jax.lax.broadcasted_iota(jnp.int32, (n, n), 0)
-    col = jax.lax.broadcasted_iota(jnp.int32, (n, n), 1)
+    dtheta = _atan2(rax * rby - ray * rbx, rax * rbx + ray * rby, xp)
+    row, col = xp.arange(n)[:, None], xp.arange(n)[None, :]
     # Self-influence +1/2, approached from inside (clockwise nodes: interior on the right).
-    dtheta = jnp.where(row == col, -math.pi, dtheta)
+    dtheta = xp.where(row == col, -math.pi, dtheta)
     # Semi-infinite wake doublet from the TE along +x: only moves a branch cut.
-    dx_te, dy_te = nodes[-1, 0] - xm, nodes[-1, 1] - ym
-    c_w = -_atan2(-dy_te, dx_te) / (2.0 * math.pi)
+    dx_te, dy_te = nodes[..., -1:, 0] - xm, nodes[..., -1:, 1] - ym
+    c_w = -_atan2(-dy_te, dx_te, xp) / (2.0 * math.pi)
     # Kutta: mu_w = mu_upper,TE - mu_lower,TE, so the wake column folds into columns N-1 and 0.
-    kutta = jnp.where(col == n - 1, 1.0, 0.0) - jnp.where(col == 0, 1.0, 0.0)
-    matrix = -dtheta / (2.0 * math.pi) + c_w[:, None] * kutta
-    return matrix, jnp.stack([xm, ym], axis=-1)
+    kutta = xp.where(col == n - 1, 1.0, 0.0) - xp.where(col == 0, 1.0, 0.0)
+    matrix = -dtheta / (2.0 * math.pi) + c_w[..., :, None] * kutta
+    return matrix, xp.stack([xm, ym], axis=-1)
 
 
-def _solve_checked(matrix, rhs):
+def _lu_factor(matrix, xp):
+    """LU factors with partial pivoting: jax.scipy's, or SciPy's batched one on the host (the same
+    LAPACK getrf: jaxlib's CPU kernels call SciPy's)."""
+    if xp is jnp:
+        return jsl.lu_factor(matrix)
+    import scipy.linalg as sl
+
+    return sl.lu_factor(matrix, check_finite=False)
+
+
+def _lu_solve(factors, rhs, xp):
+    """Solve with `_lu_factor`'s factors."""
+    if xp is jnp:
+        return jsl.lu_solve(factors, rhs)
+    import scipy.linalg as sl
+
+    return sl.lu_solve(factors, rhs, check_finite=False)
+
+
+def _solve_checked(matrix, rhs, xp=jnp):
     """LU solve with cheap diagnostics: (solution, pivot ratio, relative backward error)."""
-    lu, piv = jsl.lu_factor(matrix)
-    sol = jsl.lu_solve((lu, piv), rhs)
-    d = jnp.abs(jnp.diag(lu))
-    pivot_ratio = jnp.max(d) / jnp.min(d)
+    factors = _lu_factor(matrix, xp)
+    sol = _lu_solve(factors, rhs, xp)
+    d = xp.abs(xp.diagonal(factors[0], axis1=-2, axis2=-1))
+    pivot_ratio = xp.max(d, axis=-1) / xp.min(d, axis=-1)
     resid = matrix @ sol - rhs
-    norm_a = jnp.max(jnp.sum(jnp.abs(matrix), axis=1))
-    backward_error = jnp.max(
-        jnp.max(jnp.abs(resid), axis=0)
-        / (norm_a * jnp.max(jnp.abs(sol), axis=0) + jnp.max(jnp.abs(rhs), axis=0))
+    norm_a = xp.max(xp.sum(xp.abs(matrix), axis=-1), axis=-1)
+    backward_error = xp.max(
+        xp.max(xp.abs(resid), axis=-2)
+        / (norm_a[..., None] * xp.max(xp.abs(sol), axis=-2) + xp.max(xp.abs(rhs), axis=-2)),
+        axis=-1,
     )
     return sol, pivot_ratio, backward_error
 
@@ -257,17 +290,18 @@ def _solve_airfoils(thickness, camber, camber_position, alpha_deg, *, n_panels, 
 solve_airfoils = jax.jit(_solve_airfoils, static_argnames=("n_panels", "closed_te"))
 
 
-def lift_coefficients(thickness, camber, camber_position, *, n_panels, closed_te=True):
-    """c_l(alpha) = a_cos cos(alpha) + a_sin sin(alpha) at one panel count (one airfoil).
+def lift_coefficients(thickness, camber, camber_position, *, n_panels, closed_te=True, xp=jnp):
+    """c_l(alpha) = a_cos cos(alpha) + a_sin sin(alpha) at one panel count (one airfoil; NumPy
+    `xp` with [B, 1] arguments: B airfoils, see `coefficients_host`).
 
     mu is linear in (cos alpha, sin alpha): one factorisation, two right-hand sides.
     """
-    nodes = naca4_nodes(thickness, camber, camber_position, n_panels, closed_te)
-    matrix, mid = _influence_matrix(nodes)
+    nodes = naca4_nodes(thickness, camber, camber_position, n_panels, closed_te, xp)
+    matrix, mid = _influence_matrix(nodes, xp)
     rhs = -mid  # columns: cos alpha, sin alpha
-    mu, pivot_ratio, backward_error = _solve_checked(matrix, rhs)
-    a = -2.0 * (mu[-1] - mu[0])  # c_l = 2 Gamma / (U c), Gamma = -mu_w (see solve_nodes)
-    return LiftCoefficients(a[0], a[1], pivot_ratio, backward_error)
+    mu, pivot_ratio, backward_error = _solve_checked(matrix, rhs, xp)
+    a = -2.0 * (mu[..., -1, :] - mu[..., 0, :])  # c_l = 2 Gamma / (U c), Gamma = -mu_w
+    return LiftCoefficients(a[..., 0], a[..., 1], pivot_ratio, backward_error)
 
 
 def richardson(coarse, fine, ratio, order):
@@ -495,6 +529,42 @@ def _executables(keys):
     return [_EXECUTABLES[k] for k in keys]
 
 
+def coefficients_host(shapes, n_panels, closed_te=True):
+    """`LiftCoefficients` (NumPy [K]) of shapes [K, >=3] (t, m, p) at one panel count, solved on
+    the host: `lift_coefficients` with NumPy arrays, in blocks of HOST_BLOCK_BYTES per matrix.
+
+    The same formulas as the compiled solver; no compilation, so cheaper for a few hundred shapes.
+    """
+    n = validate_panel_count(n_panels, "n_panels")
+    size = max(1, HOST_BLOCK_BYTES // (8 * n * n))
+    parts = []
+    for start in range(0, len(shapes), size):
+        rows = np.asarray(shapes[start : start + size], dtype=np.float64)
+        parts.append(lift_coefficients(rows[:, 0:1], rows[:, 1:2], rows[:, 2:3], n_panels=n,
+                                       closed_te=closed_te, xp=np))
+    return LiftCoefficients(*(np.concatenate(v) for v in zip(*parts, strict=True)))
+
+
+def _combine(levels, n_panels, order):
+    """(a_cos, a_sin, pivot_ratio, backward_error) of per-panel-count `LiftCoefficients`:
+    Richardson-extrapolated with two counts, the worst diagnostics of both."""
+    if len(levels) == 1:
+        a_cos, a_sin = levels[0].a_cos, levels[0].a_sin
+    else:
+        ratio = n_panels[1] / n_panels[0]
+        a_cos = richardson(levels[0].a_cos, levels[1].a_cos, ratio, order)
+        a_sin = richardson(levels[0].a_sin, levels[1].a_sin, ratio, order)
+    return (a_cos, a_sin, np.max([lv.pivot_ratio for lv in levels], axis=0),
+            np.max([lv.backward_error for lv in levels], axis=0))
+
+
+def _host_coefficients(shapes, n_panels, order, closed_te):
+    """What `_coefficient_chunks` returns, from `coefficients_host`."""
+    if len(shapes) == 0:
+        return tuple(np.empty(0) for _ in range(4))
+    return _combine([coefficients_host(shapes, n, closed_te) for n in n_panels], n_panels, order)
+
+
 def _coefficients_blocks(block, solver, size):
     """LiftCoefficients (NumPy) from one compiled solver for the rows of `block`, `size` at a
     time.
@@ -535,16 +605,9 @@ def _coefficient_chunks(shapes, n_panels, order, closed_te, batches, on_chunk=No
         m = block.shape[0]
         levels = [_coefficients_blocks(block, solver, b)
                   for solver, b in zip(solvers, batches, strict=True)]
-        if len(levels) == 1:
-            a_cos, a_sin = levels[0].a_cos, levels[0].a_sin
-        else:
-            ratio = n_panels[1] / n_panels[0]
-            a_cos = richardson(levels[0].a_cos, levels[1].a_cos, ratio, order)
-            a_sin = richardson(levels[0].a_sin, levels[1].a_sin, ratio, order)
         rows = slice(start, start + m)
-        out[0][rows], out[1][rows] = a_cos, a_sin
-        out[2][rows] = np.max([lv.pivot_ratio for lv in levels], axis=0)
-        out[3][rows] = np.max([lv.backward_error for lv in levels], axis=0)
+        for j, v in enumerate(_combine(levels, n_panels, order)):
+            out[j][rows] = v
         if on_chunk is not None:
             on_chunk(m)
     return tuple(out)
@@ -764,7 +827,10 @@ def lift_table_report(
     a_sin sin(alpha)). With `fit`, the shapes of each p that number at least
     `panel_fit.FIT_MIN_SHAPES` come from a verified Chebyshev interpolant in (t, m) of a few
     direct solves (`multires_q.panel_fit`: within `fit_tol` of direct solves at held-out shapes);
-    the other shapes, and every shape without `fit`, are solved directly.
+    the other shapes, and every shape without `fit`, are solved directly. With `fit`, a round of
+    at most HOST_MAX_SOLVES direct solves runs on the host (`coefficients_host`, no compiling);
+    without it every solve goes through the compiled solvers (the tables cached before the fit
+    existed stay valid).
 
     Args:
       points: [K, 4] array of (thickness %, camber %, camber_position, alpha_deg).
@@ -774,7 +840,7 @@ def lift_table_report(
       chunk: optional cap on airfoils per compiled batch; None = `plan_table`'s batches
         (CPU: about CPU_BATCH_BYTES of matrices, 128 airfoils at 64 panels, 32 at 128;
         accelerator: a quarter of device memory). The numbers do not depend on it.
-      workers: processes to use for the direct solves; None = `plan_table`'s choice (in-process
+      workers: processes to use for the compiled solves; None = `plan_table`'s choice (in-process
         on an accelerator and under WORKER_MIN_POINTS solves; else one per usable core),
         1 = this process.
       progress: show a progress bar (airfoils/s and ETA, also while workers solve) on stderr
@@ -803,6 +869,8 @@ def lift_table_report(
     shapes, inverse = distinct_shapes(pts)
 
     def solve(batch):
+        if fit and len(batch) <= HOST_MAX_SOLVES:
+            return _host_coefficients(batch, n_panels, order, bool(closed_te))
         return _direct_coefficients(batch, n_panels, order, bool(closed_te), chunk, workers,
                                     progress)
 

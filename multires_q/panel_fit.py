@@ -31,7 +31,9 @@ import numpy as np
 
 from multires_q.errors import ConfigError
 
-FIT_METHOD = "chebyshev2-tensor(t,m)/per-p/verified/v1"  # in the cache key: changes the numbers
+# In the cache key: changes the numbers. v2: rounds of few solves run on the host (see
+# panel.HOST_MAX_SOLVES), whose c_l differs from the compiled solver's by up to ~1e-10.
+FIT_METHOD = "chebyshev2-tensor(t,m)/per-p/verified/v2"
 # Chebyshev points per axis, tried in order (nested sets: 9 c 17 c 33).
 FIT_POINTS = (9, 17, 33)
 # A fit must match every check solve within this bound on |c_l error| (any alpha).

@@ -292,7 +292,8 @@ def test_panel_workers_die_within_two_seconds_of_a_sigkilled_parent():
 
     script = ("import numpy as np; from multires_q import panel; "
               "pts = np.tile([[12.0, 2.0, 0.4, 0.0]], (4096, 1)); "
-              "pts[:, 0] = np.linspace(10, 18, 4096); panel.lift_table(pts, chunk=64, workers=2)")
+              "pts[:, 0] = np.linspace(10, 18, 4096); "
+              "panel.lift_table(pts, chunk=64, workers=2, fit=False)")
     parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     try:
@@ -324,7 +325,7 @@ def _points(k: int) -> np.ndarray:
 def test_a_table_shows_a_progress_bar_with_its_rate_unless_turned_off(progress, monkeypatch,
                                                                      capsys):
     monkeypatch.setattr(panel, "PROGRESS_DELAY_S", 0.0)  # the bar of a long table, at once
-    panel.lift_table(_points(8), chunk=4, workers=1, progress=progress)
+    panel.lift_table(_points(8), chunk=4, workers=1, progress=progress, fit=False)
     err = capsys.readouterr().err
     # tqdm's bar: points done of 8, elapsed<ETA and the rate in airfoil/s (s/airfoil while
     # slow). Two chunks of a compiled shape can finish within its refresh interval, so the
@@ -336,10 +337,10 @@ def test_a_table_shows_a_progress_bar_with_its_rate_unless_turned_off(progress, 
 def test_the_progress_bar_follows_the_worker_processes(monkeypatch, capsys):
     monkeypatch.setattr(panel, "PROGRESS_DELAY_S", 0.0)
     pts = _points(256)
-    cl = panel.lift_table(pts, chunk=32, workers=2, progress=True)
+    cl = panel.lift_table(pts, chunk=32, workers=2, progress=True, fit=False)
     err = capsys.readouterr().err
     assert re.search(r"c_l table: .* [1-9]\d*/256 .*airfoil", err), err  # a worker's chunks
-    assert np.array_equal(cl[:32], panel.lift_table(pts[:32], chunk=32, workers=1))
+    assert np.array_equal(cl[:32], panel.lift_table(pts[:32], chunk=32, workers=1, fit=False))
 
 
 def test_moment_table_is_the_solvers_quarter_chord_moment_and_vanishes_for_symmetric_sections():
@@ -352,3 +353,48 @@ def test_moment_table_is_the_solvers_quarter_chord_moment_and_vanishes_for_symme
     assert abs(cm[1]) < 0.01  # a symmetric section has (nearly) no moment about c/4
     with pytest.raises(ConfigError, match=r"points must have shape \[K, 4\]"):
         panel.moment_table(pts[:, :3])
+
+
+def _random_shapes(k, seed):
+    rng = np.random.default_rng(seed)
+    shapes = np.column_stack([rng.uniform(10, 18, k), rng.uniform(0, 5, k),
+                              rng.uniform(0.2, 0.6, k)])
+    shapes[:3, 1] = 0.0  # symmetric sections too
+    return shapes
+
+
+@pytest.mark.parametrize("n_panels, closed_te", [(64, True), (128, True), (48, False)])
+def test_the_host_solver_matches_the_compiled_one_to_its_noise_floor(n_panels, closed_te):
+    """Same formulas through NumPy/SciPy (panel.HOST_MAX_SOLVES' bound of 1e-10 on c_l)."""
+    shapes = _random_shapes(40, seed=n_panels)
+    host = panel.coefficients_host(shapes, n_panels, closed_te)
+    compiled = panel._coefficient_chunks(shapes, (n_panels,), 1.6, closed_te, (16,))
+    for got, want in zip(host[:2], compiled[:2], strict=True):
+        assert np.max(np.abs(got - want)) < 1e-10
+    np.testing.assert_allclose(host.pivot_ratio, compiled[2], rtol=1e-9)
+    assert np.all(host.backward_error < 1e-14) and np.all(compiled[3] < 1e-14)
+
+
+def test_the_host_solvers_numbers_do_not_depend_on_its_blocks(monkeypatch):
+    shapes = _random_shapes(9, seed=1)
+    blocked = panel.coefficients_host(shapes, 64)  # 4 airfoils per block
+    monkeypatch.setattr(panel, "HOST_BLOCK_BYTES", 1 << 30)  # one block
+    for a, b in zip(blocked, panel.coefficients_host(shapes, 64), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_fitted_tables_solve_small_rounds_on_the_host_and_big_ones_compiled(monkeypatch):
+    """A round of at most HOST_MAX_SOLVES solves compiles nothing; fit=False always compiles."""
+    def no_compiling(keys):
+        raise AssertionError(f"compiled solvers asked for: {keys}")
+
+    pts = np.column_stack([_random_shapes(5, seed=2), np.linspace(-3, 5, 5)])
+    direct = panel.lift_table(pts, fit=False)  # compiled (before compiling is forbidden)
+    monkeypatch.setattr(panel, "_executables", no_compiling)
+    host = panel.lift_table(pts)
+    assert np.max(np.abs(host - direct)) < 1e-10
+    monkeypatch.setattr(panel, "HOST_MAX_SOLVES", 4)  # 5 shapes: one round of 5 > 4
+    with pytest.raises(AssertionError, match="compiled solvers asked for"):
+        panel.lift_table(pts)
+    with pytest.raises(AssertionError, match="compiled solvers asked for"):
+        panel.lift_table(pts[:1], fit=False)

@@ -51,8 +51,8 @@ def test_a_tables_numbers_do_not_depend_on_its_batches_or_padding():
     rng = np.random.default_rng(3)
     pts = np.column_stack([rng.uniform(10, 18, 11), rng.uniform(0, 5, 11),
                            rng.uniform(0.2, 0.6, 11), rng.uniform(-3, 5, 11)])
-    planned = panel.lift_table(pts)
-    assert np.array_equal(panel.lift_table(pts, chunk=4), planned)  # 4 + 4 + 3 (padded)
+    planned = panel.lift_table(pts, fit=False)  # every solve compiled, in batches
+    assert np.array_equal(panel.lift_table(pts, chunk=4, fit=False), planned)  # 4 + 4 + 3
 
 
 def test_solvers_compiled_ahead_give_the_jitted_functions_bits():
