@@ -9,7 +9,8 @@
     python experiments/benchmark.py dqn        # DQN sweep + best vs the multiresolution agent
     python experiments/benchmark.py operational  # flights added to a warm run; goal sequence cold
     python experiments/benchmark.py ndim       # three_dof and four_dof cold: wall, memory, success
-    python experiments/benchmark.py all        # panel, learning, run
+    python experiments/benchmark.py all        # panel, learning, run, sweep; then the README table
+    python experiments/benchmark.py table      # README's performance table from benchmarks/*.json
 
 Each subcommand prints a table and writes `benchmarks/<name>.json` (machine-readable).
 """
@@ -33,6 +34,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "experiments"))
+
+import perf_table  # noqa: E402
 
 from multires_q.io import write_json  # noqa: E402
 
@@ -922,7 +925,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("what", choices=["panel", "learning", "run", "sweep", "seeds", "dqn",
-                                         "learners", "operational", "ndim", "all"])
+                                         "learners", "operational", "ndim", "table", "all"])
     parser.add_argument("overrides", nargs="*",
                         help="seeds, dqn: Hydra overrides of the default config (seeds: "
                              "written to benchmarks/seeds_<overrides>.json)")
@@ -935,7 +938,9 @@ def main(argv=None) -> int:
     parser.add_argument("--summary", default=None,
                         help="dqn: the default run's summary.json (else a fresh default run)")
     args = parser.parse_args(argv)
-    todo = ["panel", "learning", "run"] if args.what == "all" else [args.what]
+    if args.what == "table":  # only re-render README's table from benchmarks/*.json
+        return perf_table.main([])
+    todo = ["panel", "learning", "run", "sweep"] if args.what == "all" else [args.what]
     for name in todo:
         t0 = time.perf_counter()
         if name == "panel":
@@ -963,6 +968,9 @@ def main(argv=None) -> int:
         result["machine"] = _machine()
         result["benchmark_s"] = time.perf_counter() - t0
         write_json(OUT / f"{name}.json", result)
+    if args.what == "all":
+        print(perf_table.render())
+        perf_table.main([])
     return 0
 
 

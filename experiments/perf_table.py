@@ -1,0 +1,234 @@
+"""The README's performance table, rendered from the benchmark files (issue 13's targets).
+
+    python experiments/perf_table.py            # rewrite the table in README.md
+    python experiments/perf_table.py --check    # exit 1 if README.md's table is stale
+
+`benchmark.py` writes `benchmarks/{panel,learning,run,sweep}.json`; each row here reads one of
+them: what was measured, the anchor measured in the same run (XFOIL and older code for the
+panel, the NumPy loop for learning, the run without loop kernels), and the target with
+whether it is met. The table sits in README.md between BEGIN and END; nothing else there is
+touched. `tests/test_readme.py` checks that the committed table is this render of the
+committed files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BENCHMARKS = ROOT / "benchmarks"
+README = ROOT / "README.md"
+BEGIN = "<!-- perf-table:begin (experiments/perf_table.py renders this from benchmarks/) -->"
+END = "<!-- perf-table:end -->"
+
+
+def _met(ok: bool) -> str:
+    return "**met**" if ok else "**not met**"
+
+
+def _m(x: float) -> str:
+    """Env steps/s in millions."""
+    return f"{x / 1e6:.1f} M" if x >= 1e6 else f"{x / 1e6:.2f} M"
+
+
+def _load(values) -> str:
+    lo, hi = min(values), max(values)
+    return f"{lo:.1f}" if round(lo, 1) == round(hi, 1) else f"{lo:.1f}–{hi:.1f}"
+
+
+def panel_rows(p: dict) -> list[list[str]]:
+    lv3, grid, t = p["after"]["level3"], p["after"].get("grid"), p["targets"]
+    xf = p["xfoil"]
+    rows = []
+    cold = lv3["cold"]
+    anchor = []
+    if "airfoils_per_s" in xf:
+        anchor.append(f"XFOIL (inviscid, {xf['panels']} panels, {xf['processes']} processes, "
+                      f"start-up included): {xf['airfoils_per_s']:,.0f}/s, its c_l within "
+                      f"{xf['cl_max_abs_vs_ours']:.1e} of ours; ours "
+                      f"{t['xfoil_ratio_level3_cold']['measured']:.1f}× it "
+                      f"({cold['airfoils_per_s_process'] / xf['airfoils_per_s']:.1f}× counting "
+                      "our whole fresh process)")
+    else:
+        anchor.append(f"XFOIL skipped: {xf.get('skipped')}")
+    if "before" in p:
+        b = p["before"]["level3"]["cold"]
+        anchor.append(f"older code ({p.get('before_commit') or Path(p['before_code']).name}): "
+                      f"{b['airfoils_per_s_table']:,.0f}/s, within "
+                      f"{p['before_max_abs']['level3']:.1e}")
+    direct = p["after_direct"]["level3"]["cold"]
+    anchor.append("every vertex solved (`panel.fit=false`): "
+                  f"{direct['airfoils_per_s_table']:,.0f}/s")
+    ok = t["level3_cold"]["met"] and t.get("xfoil_ratio_level3_cold", {}).get("met", False)
+    rows.append([
+        f"panel, level-3 box ({cold['vertices']:,} vertices), fresh process, empty compile "
+        "cache",
+        f"{cold['airfoils_per_s_table']:,.0f} vertices/s ({cold['table_s']:.2f} s for the "
+        f"table, {cold['fit']['solves']} direct solves + the lattice fit; "
+        f"{cold['airfoils_per_s_process']:,.0f}/s over the whole process, "
+        f"{cold['process_wall_s']:.2f} s)",
+        "; ".join(anchor),
+        f"≥ 4,000/s and ≥ 18× XFOIL: {_met(ok)}"])
+    warm = lv3["cold_process_warm_compile_cache"]
+    rows.append(["panel, level-3 box, fresh process, warm compile cache",
+                 f"{warm['airfoils_per_s_table']:,.0f} vertices/s ({warm['table_s']:.2f} s)",
+                 "every vertex solved: "
+                 f"{p['after_direct']['level3']['cold_process_warm_compile_cache']['airfoils_per_s_table']:,.0f}/s",  # noqa: E501
+                 f"≥ 4,000/s: {_met(t['level3_cold_process_warm_compile_cache']['met'])}"])
+    if grid is not None:
+        g, gd = grid["cold"], p["after_direct"]["grid"]["cold"]
+        rows.append([f"panel, full grid ({g['vertices']:,} vertices), fresh process, empty "
+                     "compile cache",
+                     f"{g['airfoils_per_s_table']:,.0f} vertices/s ({g['table_s']:.2f} s); "
+                     f"largest \\|fit − direct\\| over the table "
+                     f"{p['fit_vs_direct_max_abs']['grid']:.1e}",
+                     f"every vertex solved ({p['plan_grid']['workers']} workers): "
+                     f"{gd['airfoils_per_s_table']:,.0f}/s ({gd['table_s']:.1f} s)",
+                     f"≥ 5,000/s: {_met(t['grid']['met'])}"])
+    acc = p["accuracy"]
+    rows.append([f"panel accuracy, the paper's (t, m, p, α) box, {acc['points']} points",
+                 f"max \\|c_l − reference\\| = {acc['max_abs']:.1e}",
+                 f"reference: {acc['reference_panels'][0]}/{acc['reference_panels'][1]} "
+                 "panels, Richardson",
+                 f"≤ 0.002: {_met(t['accuracy_max_abs']['met'])}"])
+    return rows
+
+
+def learning_rows(d: dict) -> list[list[str]]:
+    rows = []
+    grids = list(dict.fromkeys(r["grid"] for r in d["rows"]))
+    goal = d["goal_env_steps_per_s"]
+    for grid in grids:
+        jax_rows = [r for r in d["rows"] if r["grid"] == grid and r["impl"] == "jax"]
+        loop = next(r for r in d["rows"] if r["grid"] == grid and r["impl"] == "numpy loop")
+        envs = " / ".join(f"{r['num_envs']:,}" for r in jax_rows)
+        whole = " / ".join(_m(r["env_steps_per_s"]) for r in jax_rows)
+        steady = [r for r in jax_rows if r.get("steady_env_steps_per_s")]
+        steady_s = ("; steady state " + " / ".join(_m(r["steady_env_steps_per_s"]) for r in steady)
+                    + " at " + " / ".join(f"{r['num_envs']:,}" for r in steady)) if steady else ""
+        big = [r for r in jax_rows if r["num_envs"] >= 4096]
+        best = max(big, key=lambda r: r["env_steps_per_s"])
+        ten = [r["num_envs"] for r in jax_rows if r["vs_numpy_loop"] >= 10]
+        ok = best["env_steps_per_s"] >= goal
+        at_4096 = next((r for r in big if r["num_envs"] == 4096), None)
+        note = ""
+        if ok and at_4096 is not None and at_4096["env_steps_per_s"] < goal:
+            note = f" at {best['num_envs']:,} envs, not at 4,096"
+        # benchmark.py's profile: "<grid>, num_envs <n>" -> one batched step's time
+        steps = [f"{ms['full_batched_step_ms']:.2f} ms at {int(key.rsplit(' ', 1)[1]):,}"
+                 for key, ms in (d.get("profile") or {}).items()
+                 if key.startswith(f"{grid}, num_envs ")]
+        steps_s = f"; one batched step {' / '.join(steps)} envs" if steps else ""
+        rows.append([
+            f"learning, {grid}, {jax_rows[0]['states']:,} states, {jax_rows[0]['seeds']} "
+            f"seeds, num_envs {envs}",
+            f"{whole} env steps/s over the whole level{steady_s}{steps_s} (load average "
+            f"{_load([r['load_average'] for r in jax_rows])})",
+            f"NumPy loop: {_m(loop['env_steps_per_s'])}/s; ours "
+            + " / ".join(f"{r['vs_numpy_loop']:.0f}×" for r in jax_rows),
+            f"≥ 20 M at ≥ 4,096 envs: {_met(ok)}{note}; ≥ 10× the loop: "
+            + (f"{_met(True)} from {min(ten):,} envs" if ten else _met(False))])
+    eff = d.get("sample_efficiency") or []
+    if eff:
+        rows.append([
+            f"sample efficiency, {eff[0]['states']:,} states, {eff[0]['seeds']} seeds, "
+            "num_envs " + " / ".join(f"{e['num_envs']:,}" for e in eff),
+            "98 % mean success after "
+            + " / ".join(f"{e['episodes_to_98']:,}" for e in eff) + " episodes, "
+            + " / ".join(f"{e['wall_s_to_98']:.2f}" for e in eff) + " s of learning",
+            "`benchmarks/sample_efficiency.png`", "reported beside the throughput"])
+    return rows
+
+
+def run_rows(r: dict) -> list[list[str]]:
+    t = r["targets"]
+
+    def job(row):
+        s = row["timings_s"]
+        return (f"{row['wall_s']:.1f} s wall, {row['cpu_s']:.1f} CPU s (panel "
+                f"{s['panel']:.1f} s, learning {s['learning']:.1f} s, evaluation "
+                f"{s['evaluation']:.1f} s, overlapping; load average "
+                f"{_load(row['load_average_1min'])})")
+
+    anchor = r["warm_no_loop_kernels"]
+    rows = [["default run (`python experiments/run.py`), cold: no panel or compile cache",
+             job(r["cold"]), f"empty compile cache, panel cache warm: "
+             f"{r['cold_compile_warm_panel']['wall_s']:.1f} s",
+             f"≤ {t['cold_wall_s']:.0f} s: {_met(r['cold']['wall_s'] <= t['cold_wall_s'])}"],
+            ["default run, warm", job(r["warm"]),
+             "loop kernels off (the previous learner and evaluation pool; "
+             + ("the same numbers" if r["anchor_same_numbers"] else "**other numbers**")
+             + f"): {anchor['wall_s']:.1f} s",
+             f"≤ {t['warm_wall_s']:.0f} s: {_met(r['warm']['wall_s'] <= t['warm_wall_s'])}"]]
+    prof = r.get("profile")
+    if prof:
+        c = prof["compile_s"]
+        rows.append(["profile of a warm default run (`run.json` `profile`)",
+                     f"{prof['wall_s']:.1f} s wall under the profiler; tracing "
+                     f"{c['jaxpr_trace']:.2f} s, lowering {c['jaxpr_to_mlir_module']:.2f} s, "
+                     f"compile or cache load {c['backend_compile']:.2f} s over "
+                     f"{prof['programs_compiled']} programs",
+                     f"{prof['aot_executables']['loads']} programs loaded whole from "
+                     f"`multires_q.aot`", "profile first: per stage and thread in the JSON"])
+    return rows
+
+
+def sweep_rows(s: dict) -> list[list[str]]:
+    t = s["targets"]
+    gib = s["peak_rss_mib"] / 1024
+    ok = s["returncode"] == 0 and s["wall_s"] <= t["wall_s"] and gib < t["peak_rss_gib"]
+    return [[f"paper sweep (`+sweep=gf_M`), {s['num_seeds']} seeds per job, cold caches",
+             f"{s['wall_s']:.0f} s wall, peak RSS {gib:.1f} GiB (load average "
+             f"{_load(s['load_average_1min'])})", "results in `benchmarks/sweep/`",
+             f"≤ {t['wall_s'] / 60:.0f} min and < {t['peak_rss_gib']:.0f} GiB: {_met(ok)}"]]
+
+
+RENDERERS = (("panel", panel_rows), ("learning", learning_rows), ("run", run_rows),
+             ("sweep", sweep_rows))
+
+
+def render(bench_dir: Path = BENCHMARKS) -> str:
+    """The markdown table (with its markers) from the JSON files present in bench_dir."""
+    lines = [BEGIN, "| benchmark | measured | anchor, same run | target |", "|---|---|---|---|"]
+    for name, rows_of in RENDERERS:
+        path = Path(bench_dir) / f"{name}.json"
+        if not path.exists():
+            lines.append(f"| {name} | not measured (no `{path.name}`) | | |")
+            continue
+        for row in rows_of(json.loads(path.read_text())):
+            lines.append("| " + " | ".join(row) + " |")
+    lines.append(END)
+    return "\n".join(lines)
+
+
+def updated(text: str, table: str) -> str:
+    """text with its table between the markers replaced by table."""
+    start, end = text.find(BEGIN), text.find(END)
+    if start < 0 or end < start:
+        raise ValueError(f"README has no table markers ({BEGIN!r} ... {END!r})")
+    return text[:start] + table + text[end + len(END):]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true", help="exit 1 if README.md is stale")
+    args = parser.parse_args(argv)
+    text = README.read_text()
+    new = updated(text, render())
+    if args.check:
+        if new != text:
+            print("README.md's performance table is stale: run python experiments/perf_table.py")
+            return 1
+        return 0
+    if new != text:
+        README.write_text(new)
+        print(f"rewrote the performance table in {README}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
