@@ -163,6 +163,12 @@ def run_rows(r: dict) -> list[list[str]]:
              + ("the same numbers" if r["anchor_same_numbers"] else "**other numbers**")
              + f"): {anchor['wall_s']:.1f} s",
              f"≤ {t['warm_wall_s']:.0f} s: {_met(r['warm']['wall_s'] <= t['warm_wall_s'])}"]]
+    fast = r.get("warm_fast_baseline")
+    if fast:
+        overrides = ", ".join(f"`{o}`" for o in fast["overrides"])
+        rows.append([f"default run, warm, fast baseline ({overrides})",
+                     job(fast), "the default baseline (one episode at a time, loop kernels): "
+                     f"{r['warm']['wall_s']:.1f} s", "its 64 environments are a batched scatter"])
     prof = r.get("profile")
     if prof:
         c = prof["compile_s"]

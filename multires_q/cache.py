@@ -41,10 +41,17 @@ def _answer_settings(settings):
     return {k: v for k, v in settings.items() if k in _ANSWER_SETTINGS}
 
 
+def _description(pts, settings):
+    """`panel.method_description` of a table of validated points pts [K, 4]."""
+    answer = _answer_settings(settings)
+    shapes = None if answer.get("fit", True) else len(panel.distinct_shapes(pts)[0])
+    return panel.method_description(**answer, shapes=shapes)
+
+
 def cache_key(points, **settings):
     """Hex digest of the points' exact bytes and every setting that changes the numbers."""
-    pts = np.ascontiguousarray(points, dtype=np.float64)
-    meta = panel.method_description(**_answer_settings(settings))
+    pts = panel.validate_points(points)
+    meta = _description(pts, settings)
     h = hashlib.sha256()
     h.update(CACHE_FORMAT.encode())
     h.update(json.dumps(meta, sort_keys=True).encode())
@@ -107,7 +114,7 @@ def cached_lift_table_info(points, *, cache_dir, **settings):
             return CachedTable(loaded[0], True, path, loaded[1])
     cl, report = panel.lift_table_report(pts, **settings)
     fit = report._asdict() if report is not None else None
-    meta = json.dumps(panel.method_description(**_answer_settings(settings)), sort_keys=True)
+    meta = json.dumps(_description(pts, settings), sort_keys=True)
     _save_atomic(path, key=np.array(key), meta=np.array(meta), points=pts, cl=cl,
                  **({"fit": np.array(json.dumps(fit))} if fit is not None else {}))
     return CachedTable(cl, False, path, fit)

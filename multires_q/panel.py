@@ -53,17 +53,20 @@ MAX_DEVICE_BATCH = 16384
 # fresh worker costs ~2-3 s (Python, JAX, compile) before its first airfoil, while this
 # process's batched LU already spreads over XLA's intra-op threads.
 WORKER_MIN_POINTS = 16384
-# A fitted table's direct solves (its Chebyshev nodes and checks, and small p-groups) run on the
-# host (`coefficients_host`: NumPy and SciPy's LAPACK) while a round asks for at most this many:
-# in a fresh process the two compiled batch solvers cost ~1.4 s before their first airfoil
-# (lowering 0.44 s, XLA 0.9 s), the host ~1 ms per shape at 64 + 128 panels. The host's c_l
+# A table's direct solves run on the host (`coefficients_host`: NumPy and SciPy's LAPACK) while
+# a round asks for at most this many: a fitted table's Chebyshev nodes and checks, the p-groups
+# too small to fit (under panel_fit.FIT_MIN_SHAPES = 1,024 shapes), and small tables without
+# the fit (then the cache key says so, `method_description`). Measured on this 2-core
+# CPU: in a fresh process the two compiled batch solvers cost ~1.4 s before their first
+# airfoil (lowering 0.44 s, XLA 0.9 s; ~0.2 s from a warm compile cache), then ~0.45 ms per
+# shape at 64 + 128 panels; the host ~0.7 ms per shape and nothing up front. The host's c_l
 # differs from the compiled solver's by at most ~1e-10 (its own noise floor, cond(A) ~ 1e4:
 # XLA contracts and vectorises the matrix entries and its sin/cos/atan differently; the LU and
 # the triangular solves are bit for bit the same), tested.
-HOST_MAX_SOLVES = 512
+HOST_MAX_SOLVES = 1024
 # The host builds a table in blocks of about this many bytes per N x N array: NumPy allocates
-# one per operation, and blocks that stay in L2 ran ~8x faster than one [113, 128, 128] batch.
-HOST_BLOCK_BYTES = 128 << 10
+# one per operation, and blocks near L2's size ran 2-8x faster than one [113, 128, 128] batch.
+HOST_BLOCK_BYTES = 256 << 10
 # A table's progress bar appears once it has run this long (short tables stay silent).
 PROGRESS_DELAY_S = 3.0
 METHOD_VERSION = "doublet-dirichlet/midpoint-collocation/richardson/v1"
@@ -124,8 +127,11 @@ def _atan2(y, x, xp=jnp):
 
     XLA's own f64 atan2 is ~4x slower on CPU and the N^2 angles dominate the solve; this one
     needs two divisions: octant reduction to r = min/max in [0, 1], then Cephes' (r-1)/(r+1)
-    shift for r > 0.66, folded into one quotient.
+    shift for r > 0.66, folded into one quotient. With NumPy (`xp=np`, the host solves) it is
+    NumPy's own arctan2, ~15x faster there than these ~25 array passes.
     """
+    if xp is np:
+        return np.arctan2(y, x)
     ax, ay = xp.abs(x), xp.abs(y)
     num, den = xp.minimum(ax, ay), xp.maximum(ax, ay)
     big = num > 0.66 * den
@@ -827,10 +833,9 @@ def lift_table_report(
     a_sin sin(alpha)). With `fit`, the shapes of each p that number at least
     `panel_fit.FIT_MIN_SHAPES` come from a verified Chebyshev interpolant in (t, m) of a few
     direct solves (`multires_q.panel_fit`: within `fit_tol` of direct solves at held-out shapes);
-    the other shapes, and every shape without `fit`, are solved directly. With `fit`, a round of
-    at most HOST_MAX_SOLVES direct solves runs on the host (`coefficients_host`, no compiling);
-    without it every solve goes through the compiled solvers (the tables cached before the fit
-    existed stay valid).
+    the other shapes, and every shape without `fit`, are solved directly. A round of at most
+    HOST_MAX_SOLVES direct solves runs on the host (`coefficients_host`, nothing compiled),
+    bigger ones through the compiled solvers (this process, workers or a device).
 
     Args:
       points: [K, 4] array of (thickness %, camber %, camber_position, alpha_deg).
@@ -869,7 +874,7 @@ def lift_table_report(
     shapes, inverse = distinct_shapes(pts)
 
     def solve(batch):
-        if fit and len(batch) <= HOST_MAX_SOLVES:
+        if solved_on_host(len(batch)):
             return _host_coefficients(batch, n_panels, order, bool(closed_te))
         return _direct_coefficients(batch, n_panels, order, bool(closed_te), chunk, workers,
                                     progress)
@@ -884,6 +889,11 @@ def lift_table_report(
     cl = a_cos[inverse] * np.cos(alpha) + a_sin[inverse] * np.sin(alpha)
     check_results(pts, cl, piv[inverse], berr[inverse])
     return cl, report
+
+
+def solved_on_host(n_solves: int) -> bool:
+    """Whether a round of n_solves direct solves runs on the host (HOST_MAX_SOLVES)."""
+    return n_solves <= HOST_MAX_SOLVES
 
 
 def distinct_shapes(pts):
@@ -983,11 +993,12 @@ def lift_coefficient(
 
 
 def method_description(n_panels=DEFAULT_PANELS, order=DEFAULT_ORDER, closed_te=True, fit=True,
-                       fit_tol=panel_fit.FIT_TOL):
+                       fit_tol=panel_fit.FIT_TOL, shapes=None):
     """Everything (besides the points) that changes a lift table's numbers, as a dict.
 
     Without `fit` the dict is what it was before the lattice fit existed, so direct tables
-    cached then stay valid.
+    cached then stay valid, unless the table's `shapes` (its distinct (t, m, p) count) are
+    solved on the host (`solved_on_host`): then it says so.
     """
     description = {
         "method": METHOD_VERSION,
@@ -997,6 +1008,8 @@ def method_description(n_panels=DEFAULT_PANELS, order=DEFAULT_ORDER, closed_te=T
         "order": _validate_order(order),
         "dtype": "float64",
     }
+    if not fit and shapes is not None and solved_on_host(int(shapes)):
+        description["solver"] = "host/v1"
     if fit:
         tol, min_shapes, checks, points = panel_fit.validate_fit(fit_tol)
         description["fit"] = {"method": panel_fit.FIT_METHOD, "tol": tol, "points": list(points),

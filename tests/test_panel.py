@@ -325,6 +325,7 @@ def _points(k: int) -> np.ndarray:
 def test_a_table_shows_a_progress_bar_with_its_rate_unless_turned_off(progress, monkeypatch,
                                                                      capsys):
     monkeypatch.setattr(panel, "PROGRESS_DELAY_S", 0.0)  # the bar of a long table, at once
+    monkeypatch.setattr(panel, "HOST_MAX_SOLVES", 0)  # compiled batches, as a big table's
     panel.lift_table(_points(8), chunk=4, workers=1, progress=progress, fit=False)
     err = capsys.readouterr().err
     # tqdm's bar: points done of 8, elapsed<ETA and the rate in airfoil/s (s/airfoil while
@@ -336,6 +337,7 @@ def test_a_table_shows_a_progress_bar_with_its_rate_unless_turned_off(progress, 
 @pytest.mark.slow
 def test_the_progress_bar_follows_the_worker_processes(monkeypatch, capsys):
     monkeypatch.setattr(panel, "PROGRESS_DELAY_S", 0.0)
+    monkeypatch.setattr(panel, "HOST_MAX_SOLVES", 0)  # compiled, over the workers
     pts = _points(256)
     cl = panel.lift_table(pts, chunk=32, workers=2, progress=True, fit=False)
     err = capsys.readouterr().err
@@ -377,24 +379,25 @@ def test_the_host_solver_matches_the_compiled_one_to_its_noise_floor(n_panels, c
 
 def test_the_host_solvers_numbers_do_not_depend_on_its_blocks(monkeypatch):
     shapes = _random_shapes(9, seed=1)
-    blocked = panel.coefficients_host(shapes, 64)  # 4 airfoils per block
+    blocked = panel.coefficients_host(shapes, 64)  # 8 airfoils per block, then 1
     monkeypatch.setattr(panel, "HOST_BLOCK_BYTES", 1 << 30)  # one block
     for a, b in zip(blocked, panel.coefficients_host(shapes, 64), strict=True):
         assert np.array_equal(a, b)
 
 
-def test_fitted_tables_solve_small_rounds_on_the_host_and_big_ones_compiled(monkeypatch):
-    """A round of at most HOST_MAX_SOLVES solves compiles nothing; fit=False always compiles."""
+def test_tables_solve_small_rounds_on_the_host_and_big_ones_compiled(monkeypatch):
+    """A round of at most HOST_MAX_SOLVES solves compiles nothing, with the fit or without."""
     def no_compiling(keys):
         raise AssertionError(f"compiled solvers asked for: {keys}")
 
     pts = np.column_stack([_random_shapes(5, seed=2), np.linspace(-3, 5, 5)])
-    direct = panel.lift_table(pts, fit=False)  # compiled (before compiling is forbidden)
+    monkeypatch.setattr(panel, "HOST_MAX_SOLVES", 0)
+    compiled = panel.lift_table(pts, fit=False)  # (before compiling is forbidden)
+    monkeypatch.setattr(panel, "HOST_MAX_SOLVES", 5)
     monkeypatch.setattr(panel, "_executables", no_compiling)
-    host = panel.lift_table(pts)
-    assert np.max(np.abs(host - direct)) < 1e-10
+    for fit in (True, False):
+        assert np.max(np.abs(panel.lift_table(pts, fit=fit) - compiled)) < 1e-10
     monkeypatch.setattr(panel, "HOST_MAX_SOLVES", 4)  # 5 shapes: one round of 5 > 4
-    with pytest.raises(AssertionError, match="compiled solvers asked for"):
-        panel.lift_table(pts)
-    with pytest.raises(AssertionError, match="compiled solvers asked for"):
-        panel.lift_table(pts[:1], fit=False)
+    for fit in (True, False):
+        with pytest.raises(AssertionError, match="compiled solvers asked for"):
+            panel.lift_table(pts, fit=fit)

@@ -115,12 +115,34 @@ def test_angles_share_one_solve_per_shape_bit_for_bit():
     assert np.array_equal(together, alone)
 
 
+def _old_direct_key(points):
+    """cache.cache_key of a direct table as it was before host solves existed."""
+    import hashlib
+    import json
+
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    h = hashlib.sha256()
+    h.update(cache.CACHE_FORMAT.encode())
+    h.update(json.dumps(panel.method_description(fit=False), sort_keys=True).encode())
+    h.update(str(pts.shape).encode())
+    h.update(pts.tobytes())
+    return h.hexdigest()
+
+
 def test_the_cache_key_separates_fitted_from_direct_tables_and_keeps_old_direct_keys():
     pts = np.array([[12.0, 2.0, 0.4, 0.0]])
     direct = cache.cache_key(pts, n_panels=(64, 128), fit=False)
     assert direct != cache.cache_key(pts, n_panels=(64, 128))  # fit=True by default
     assert direct != cache.cache_key(pts, n_panels=(64, 128), fit_tol=1e-8)
     assert "fit" not in panel.method_description(fit=False)  # the key direct tables had
+    # ... and still have unless the host solves them (a few shapes: a new key)
+    big = panel.HOST_MAX_SOLVES + 1
+    assert panel.method_description(fit=False, shapes=big) == panel.method_description(fit=False)
+    assert panel.method_description(fit=False, shapes=3)["solver"] == "host/v1"
+    many = np.column_stack([np.linspace(10, 18, big), np.full(big, 2.0), np.full(big, 0.4),
+                            np.zeros(big)])
+    assert cache.cache_key(many, fit=False) == _old_direct_key(many)
+    assert cache.cache_key(pts, fit=False) != _old_direct_key(pts)
 
 
 def test_config_rejects_a_bad_fit_setting():

@@ -47,11 +47,12 @@ def test_an_accelerator_without_memory_stats_assumes_the_default_and_big_ones_ar
     assert plan_table("gpu", 1 << 50, 1000, 4).batches == (panel.MAX_DEVICE_BATCH,) * 2
 
 
-def test_a_tables_numbers_do_not_depend_on_its_batches_or_padding():
+def test_a_tables_numbers_do_not_depend_on_its_batches_or_padding(monkeypatch):
+    monkeypatch.setattr(panel, "HOST_MAX_SOLVES", 0)  # every solve compiled, in batches
     rng = np.random.default_rng(3)
     pts = np.column_stack([rng.uniform(10, 18, 11), rng.uniform(0, 5, 11),
                            rng.uniform(0.2, 0.6, 11), rng.uniform(-3, 5, 11)])
-    planned = panel.lift_table(pts, fit=False)  # every solve compiled, in batches
+    planned = panel.lift_table(pts, fit=False)
     assert np.array_equal(panel.lift_table(pts, chunk=4, fit=False), planned)  # 4 + 4 + 3
 
 
