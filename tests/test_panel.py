@@ -12,7 +12,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from multires_q import panel  # noqa: E402
+from multires_q import panel, panel_pool  # noqa: E402
 from multires_q.airfoil import naca4_nodes  # noqa: E402
 from multires_q.errors import ConfigError  # noqa: E402
 
@@ -255,7 +255,7 @@ def test_worker_folders_of_dead_runs_are_removed_and_live_ones_kept(tmp_path):
     for d in (stale, live, other):
         d.mkdir()
         (d / "in0.npy").write_bytes(b"x")
-    assert panel.remove_stale_worker_dirs(str(tmp_path)) == [str(stale)]
+    assert panel_pool.remove_stale_worker_dirs(str(tmp_path)) == [str(stale)]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name])
 
 
@@ -264,7 +264,7 @@ def _live_workers_of(parent_pid: int) -> list[int]:
     names the temporary folder `multires_q_lift_<parent_pid>_...`."""
     import os
 
-    tag = f"{panel._WORKER_DIR_PREFIX}{parent_pid}_".encode()
+    tag = f"{panel_pool.WORKER_DIR_PREFIX}{parent_pid}_".encode()
     found = []
     for name in os.listdir("/proc"):
         if not name.isdigit():
