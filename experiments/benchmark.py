@@ -969,8 +969,9 @@ def main(argv=None) -> int:
         result["benchmark_s"] = time.perf_counter() - t0
         write_json(OUT / f"{name}.json", result)
     if args.what == "all":
-        print(perf_table.render())
-        perf_table.main([])
+        table = perf_table.render()
+        print(table)
+        perf_table.write(table)
     return 0
 
 

@@ -223,17 +223,23 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--check", action="store_true", help="exit 1 if README.md is stale")
     args = parser.parse_args(argv)
-    text = README.read_text()
-    new = updated(text, render())
     if args.check:
-        if new != text:
+        text = README.read_text()
+        if updated(text, render()) != text:
             print("README.md's performance table is stale: run python experiments/perf_table.py")
             return 1
         return 0
+    write(render())
+    return 0
+
+
+def write(table: str) -> None:
+    """Put `table` (a `render`) into README.md, if it differs from the one there."""
+    text = README.read_text()
+    new = updated(text, table)
     if new != text:
         README.write_text(new)
         print(f"rewrote the performance table in {README}")
-    return 0
 
 
 if __name__ == "__main__":

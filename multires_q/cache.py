@@ -51,7 +51,11 @@ def _description(pts, settings):
 def cache_key(points, **settings):
     """Hex digest of the points' exact bytes and every setting that changes the numbers."""
     pts = panel.validate_points(points)
-    meta = _description(pts, settings)
+    return _key(pts, _description(pts, settings))
+
+
+def _key(pts, meta):
+    """`cache_key` of validated points and their `_description`."""
     h = hashlib.sha256()
     h.update(CACHE_FORMAT.encode())
     h.update(json.dumps(meta, sort_keys=True).encode())
@@ -105,7 +109,8 @@ def cached_lift_table_info(points, *, cache_dir, **settings):
     if cache_dir is None or not str(cache_dir):
         raise ConfigError(f"cache_dir must be a directory path, got {cache_dir!r}")
     pts = panel.validate_points(points)
-    key = cache_key(pts, **settings)
+    meta = _description(pts, settings)
+    key = _key(pts, meta)
     os.makedirs(cache_dir, exist_ok=True)
     path = os.path.join(os.fspath(cache_dir), f"lift-{key[:32]}.npz")
     if os.path.exists(path):
@@ -114,8 +119,8 @@ def cached_lift_table_info(points, *, cache_dir, **settings):
             return CachedTable(loaded[0], True, path, loaded[1])
     cl, report = panel.lift_table_report(pts, **settings)
     fit = report._asdict() if report is not None else None
-    meta = json.dumps(_description(pts, settings), sort_keys=True)
-    _save_atomic(path, key=np.array(key), meta=np.array(meta), points=pts, cl=cl,
+    _save_atomic(path, key=np.array(key), meta=np.array(json.dumps(meta, sort_keys=True)),
+                 points=pts, cl=cl,
                  **({"fit": np.array(json.dumps(fit))} if fit is not None else {}))
     return CachedTable(cl, False, path, fit)
 

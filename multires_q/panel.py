@@ -132,17 +132,17 @@ def _atan2(y, x, xp=jnp):
     """
     if xp is np:
         return np.arctan2(y, x)
-    ax, ay = xp.abs(x), xp.abs(y)
-    num, den = xp.minimum(ax, ay), xp.maximum(ax, ay)
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    num, den = jnp.minimum(ax, ay), jnp.maximum(ax, ay)
     big = num > 0.66 * den
-    r = xp.where(big, num - den, num) / xp.where(big, num + den, den)
+    r = jnp.where(big, num - den, num) / jnp.where(big, num + den, den)
     z = r * r
     p = (((_ATAN_P[0] * z + _ATAN_P[1]) * z + _ATAN_P[2]) * z + _ATAN_P[3]) * z + _ATAN_P[4]
     q = ((((z + _ATAN_Q[0]) * z + _ATAN_Q[1]) * z + _ATAN_Q[2]) * z + _ATAN_Q[3]) * z + _ATAN_Q[4]
-    a = r + r * (z * p / q) + xp.where(big, math.pi / 4, 0.0)
-    a = xp.where(ay > ax, math.pi / 2 - a, a)
-    a = xp.where(x < 0, math.pi - a, a)
-    return xp.where(y < 0, -a, a)
+    a = r + r * (z * p / q) + jnp.where(big, math.pi / 4, 0.0)
+    a = jnp.where(ay > ax, math.pi / 2 - a, a)
+    a = jnp.where(x < 0, math.pi - a, a)
+    return jnp.where(y < 0, -a, a)
 
 
 def _influence_matrix(nodes, xp=jnp):
