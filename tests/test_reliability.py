@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -108,6 +109,161 @@ def test_a_run_killed_after_level_1_resumes_bit_identically(reference, panel_cac
     assert level1.read_bytes() == level1_bytes  # level 1 was not recomputed
     assert _results(resumed) == _results(ref)
     a, b = _arrays(ref_dir), _arrays(run_dir)
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+# Runs experiments/run.py with `module:attr` wrapped to send this process `signal` on its first
+# call: the signal then arrives at a known moment (inside a table, a learner call, the Monte
+# Carlo test, a figure), as a terminal's Ctrl-C or a scheduler's SIGTERM would.
+SIGNAL_DRIVER = """
+import importlib, os, runpy, signal, sys
+target, signame, script, *args = sys.argv[1:]
+module, _, attr = target.partition(":")
+owner = importlib.import_module(module)
+*path, name = attr.split(".")
+for part in path:
+    owner = getattr(owner, part)
+real, sent = getattr(owner, name), []
+def patched(*a, **k):
+    if not sent:
+        sent.append(os.kill(os.getpid(), getattr(signal, signame)))
+    return real(*a, **k)
+setattr(owner, name, patched)
+sys.argv = [script, *args]
+runpy.run_path(script, run_name="__main__")
+"""
+
+
+def _stop_line(proc: subprocess.CompletedProcess, code: int) -> str:
+    """The stopped run's one line, after checking its exit status and that nothing else shows."""
+    assert proc.returncode == code, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr and "terminate called" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q:")]
+    assert len(lines) == 1, proc.stderr[-3000:]
+    return lines[0]
+
+
+def _stopped_at(cmd: list[str], target: str, signame: str) -> str:
+    proc = subprocess.run([sys.executable, "-c", SIGNAL_DRIVER, target, signame, *cmd[1:]],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+    return _stop_line(proc, 128 + getattr(signal, signame))
+
+
+@pytest.mark.slow
+def test_a_run_stopped_by_a_signal_anywhere_resumes_to_the_uninterrupted_numbers(reference,
+                                                                                tmp_path):
+    """SIGTERM / SIGINT during a table, learning, the Monte Carlo test and the figures.
+
+    One directory, stopped four times, each time at a later moment (a cold table cache, so the
+    first stop lands inside a table): each stop exits 128 + signal with one line saying where
+    it stopped, what it kept and how to resume; the command it prints then finishes the run
+    with the uninterrupted run's numbers and tables, bit for bit.
+    """
+    ref_dir, ref = reference
+    run_dir = tmp_path / "stopped"
+    cmd = _cmd(run_dir, tmp_path / "cold_cache")
+    moments = [("multires_q.aero.fit:fitted_coefficients", "SIGTERM", "the c_l tables"),
+               ("multires_q.learning.qlearning:train_chunks", "SIGINT", "learning level 1"),
+               ("multires_q.learning.composite:composite_success", "SIGTERM",
+                "the Monte Carlo test of the composite agent"),
+               ("matplotlib.figure:Figure.savefig", "SIGINT", "the figures and tables")]
+    lines = []
+    for target, signame, phase in moments:
+        line = _stopped_at(cmd, target, signame)
+        assert line.startswith(f"multires_q: {signame}: stopped during {phase}; "), line
+        assert not (run_dir / "summary.json").exists()
+        lines.append(line)
+    assert "nothing finished yet" in lines[0]
+    assert "kept the checkpoints of level_1, level_2" in lines[2]
+    assert all(f"hydra.run.dir={run_dir}" in ln for ln in lines)
+    resume = shlex.split(lines[-1].split("; resume: ", 1)[1])
+    assert resume[:2] == ["python", RUN[1]]
+    proc = subprocess.run([sys.executable, *resume[1:]], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    log = (run_dir / "run.log").read_text()
+    assert "level 1: loaded from checkpoint" in log and "level 2: loaded from checkpoint" in log
+    resumed = json.loads((run_dir / "summary.json").read_text())
+    # The same numbers and fingerprint; the config differs only in its (cold) cache folder.
+    assert _results(resumed) == {**_results(ref), "config": resumed["config"]}
+    assert resumed["config"]["panel"] == {**ref["config"]["panel"],
+                                          "cache_dir": str(tmp_path / "cold_cache")}
+    a, b = _arrays(ref_dir), _arrays(run_dir)
+    assert a.keys() == b.keys()
+    for key in a.keys() - {"config_json"}:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_ends_the_run_cleanly(reference, panel_cache, tmp_path):
+    """A terminal's Ctrl-C reaches the run, its baseline thread and any workers at once."""
+    ref_dir, ref = reference
+    run_dir = tmp_path / "ctrl_c"
+    proc = subprocess.Popen(_cmd(run_dir, panel_cache), cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    level1 = run_dir / "checkpoints" / "level_1.npz"
+    deadline = time.monotonic() + 600
+    while not level1.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=600)
+    line = _stop_line(subprocess.CompletedProcess(proc.args, proc.returncode, out, err), 130)
+    assert line.startswith("multires_q: SIGINT: stopped during "), line
+    assert "kept the checkpoints of level_1" in line
+    assert not (run_dir / "summary.json").exists()
+    assert _results(_run(run_dir, panel_cache)) == _results(ref)
+
+
+def _submitit_tasks(sweep_dir: Path) -> list[int]:
+    """Process ids of the submitit job tasks working for `sweep_dir` (from /proc)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        try:
+            argv = (entry / "cmdline").read_bytes().split(b"\0") if entry.name.isdigit() else []
+        except OSError:
+            continue
+        if b"submitit.core._submit" in argv and any(str(sweep_dir).encode() in a for a in argv):
+            pids.append(int(entry.name))
+    return pids
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/cmdline").exists(), reason="needs /proc")
+def test_a_preempted_submitit_job_is_requeued_and_resumes_from_its_checkpoints(reference,
+                                                                              panel_cache,
+                                                                              tmp_path):
+    """submitit's pre-emption signal (what `job._interrupt()` sends) while level 2 trains."""
+    import submitit
+
+    ref_dir, ref = reference
+    sweep = tmp_path / "sweep"
+    proc = subprocess.Popen([*RUN, "-m", "launcher=submitit_local", *SIZE,
+                             f"hydra.sweep.dir={sweep}", f"panel.cache_dir={panel_cache}"],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 600
+    while not list(sweep.rglob("level_1.npz")) and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    tasks = _submitit_tasks(sweep)
+    assert len(tasks) == 1, tasks
+    os.kill(tasks[0], submitit.JobEnvironment._usr_sig())  # noqa: SLF001
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-3000:]
+    (summary_path,) = sweep.rglob("summary.json")
+    job_dir = summary_path.parent
+    job_err = "".join(p.read_text() for p in sweep.rglob(".submitit/*/*_log.err"))
+    stops = [ln for ln in job_err.splitlines() if ln.startswith("multires_q:")]
+    assert len(stops) == 1 and "submitit requeues this job" in stops[0], job_err[-3000:]
+    assert "kept the checkpoints of level_1" in stops[0]
+    job_out = "".join(p.read_text() for p in sweep.rglob(".submitit/*/*_log.out"))
+    assert "Requeued job" in job_out and job_out.count("Starting with JobEnvironment") == 2
+    assert "Traceback" not in job_err + job_out
+    log = (job_dir / "run.log").read_text()
+    assert "level 1: loaded from checkpoint" in log
+    assert _results(json.loads(summary_path.read_text())) == _results(ref)
+    a, b = _arrays(ref_dir), _arrays(job_dir)
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 

@@ -21,6 +21,7 @@ from multires_q.aero.solver import (
     coefficients_batch,
     combine_panel_counts,
 )
+from multires_q.core import interrupt
 
 # CPU batches of one panel count hold about this many bytes of influence matrices (B * N^2 * 8):
 # a batch that stays near the cores' L2 runs faster per airfoil than one whose matrices stream
@@ -179,6 +180,7 @@ def coefficient_chunks(shapes: np.ndarray, n_panels: Sequence[int], order: float
     solvers = compiled_solvers([(n, b, closed_te) for n, b in zip(n_panels, batches, strict=True)])
     step = max(batches)
     for start in range(0, k, step):
+        interrupt.check()
         block = shapes[start : start + step]
         m = block.shape[0]
         levels = [_coefficients_blocks(block, solver, b)

@@ -31,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from multires_q.core import interrupt
 from multires_q.core.errors import ConfigError
 
 # In the cache key: changes the numbers. v2: rounds of few solves run on the host (see
@@ -204,6 +205,7 @@ def fitted_coefficients(shapes: npt.ArrayLike, solve: Callable[[np.ndarray], Seq
     solves, worst, fitted, accepted = 0, 0.0, 0, []
     pending = list(range(len(groups)))
     while pending:
+        interrupt.check()
         requests, plans = [], []
         for g in pending:
             rows, p = groups[g], p_values[g]

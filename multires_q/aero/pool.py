@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from multires_q.aero.batches import coefficient_chunks
+from multires_q.core import interrupt
 
 _WORKER_ENV = {
     # One core per worker: multithreaded BLAS/XLA competing for 2 cores was 7-600x slower.
@@ -35,6 +36,10 @@ _ARM_PARENT_DEATH = (
     "    ctypes.CDLL(None).prctl(1, signal.SIGKILL, 0, 0, 0)\n"
     "if os.getppid() != {parent_pid}:\n"
     "    os._exit(1)\n"
+    # A terminal's Ctrl-C (or a scheduler's SIGTERM) reaches the whole process group: the
+    # parent decides when to stop, at a safe point, and then kills its workers itself.
+    "signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+    "signal.signal(signal.SIGTERM, signal.SIG_IGN)\n"
 )
 
 
@@ -187,7 +192,8 @@ def _follow_workers(procs, on_chunk) -> None:
         sel.register(proc.stdout, selectors.EVENT_READ)
     pending = {proc.stdout: b"" for proc in procs}
     while pending:
-        for key, _ in sel.select():
+        interrupt.check()  # a stop asked for: the caller's `finally` kills the workers
+        for key, _ in sel.select(timeout=0.2):
             data = os.read(key.fileobj.fileno(), 4096)
             if not data:
                 sel.unregister(key.fileobj)

@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
+from multires_q.core import interrupt
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
@@ -94,7 +96,8 @@ def save_npz(path: str | os.PathLike, *, compress: bool = False, **arrays: npt.A
 
 
 def save_figure(fig: Figure, path: str | os.PathLike, **kwargs: Any) -> None:
-    """Save a matplotlib figure atomically."""
+    """Save a matplotlib figure atomically (each figure is a safe point to stop a run at)."""
+    interrupt.check()
     suffix = Path(path).suffix
     with atomic_path(path, suffix=suffix) as tmp:
         fig.savefig(tmp, format=suffix.lstrip(".") or "png", **kwargs)

@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q.core import rng
+from multires_q.core import interrupt, rng
 from multires_q.core.errors import ConfigError
 from multires_q.core.io import save_npz
 from multires_q.learning import evaluate, qlearning
@@ -199,6 +199,7 @@ def train_level(
         states = [shard_seeds(qlearning.init_learner(keys, tables, env_params, cfg, q_init))]
     snaps, stats, learn_s, done, call = [], [], 0.0, 0, 0
     while done < total:
+        interrupt.check()  # a safe point: only this call's chunks would be lost
         k = min(per_call, total - done)
         t0 = time.perf_counter()
         parts = [qlearning.train_chunks(s, tables, env_params, agent_params, cfg, k)

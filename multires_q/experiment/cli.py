@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from multires_q.core import interrupt
 from multires_q.core.errors import ConfigError
 
 if TYPE_CHECKING:
+    from collections.abc import Callable, Iterator
+
     from omegaconf import DictConfig
 
 log = logging.getLogger("multires_q")
@@ -21,36 +26,118 @@ def run_from_dictconfig(cfg: DictConfig, run_dir: Path) -> dict | None:
 
     Bad input ends the process with a one-line `multires_q: error: ...` message and exit
     status 2, before any heavy work; nothing already in the run directory is touched.
+    SIGINT and SIGTERM stop the run at its next safe point (`core.interrupt`) with one line
+    (what was finished and kept, the command that resumes) and exit status 130 / 143. Under
+    submitit, its pre-emption signal does the same and then hands the job back to submitit,
+    which requeues it; the requeued job continues from the level checkpoints.
     """
+    configure_process()
+    with _stop_on_signals() as handover:
+        try:
+            doc = _run(cfg, run_dir)
+        except ConfigError as err:
+            print(f"multires_q: error: {err}", file=sys.stderr)
+            raise SystemExit(2) from None
+        except interrupt.Interrupted as stop:
+            _stopped(stop, run_dir, cfg, handover)
+        signum = interrupt.requested()
+        if signum is not None and signum not in handover:  # asked to stop as the job ended:
+            print(f"multires_q: {interrupt.signal_name(signum)}: stopped after this job was "
+                  f"complete ({run_dir / 'summary.json'})", file=sys.stderr)
+            raise SystemExit(128 + signum)  # a multirun stops here too
+    return doc
+
+
+def _run(cfg: DictConfig, run_dir: Path) -> dict | None:
     from multires_q.settings import schema
 
-    configure_process()
+    typed = schema.from_dictconfig(cfg)
+    if typed.resume:
+        run_dir = Path(typed.resume)
+        if not run_dir.is_dir():
+            raise ConfigError(f"resume: directory {str(run_dir)!r} does not exist")
+    summary_path = run_dir / "summary.json"
+    if _is_complete(summary_path, typed):
+        log.info("job already complete, skipping: %s", summary_path)
+        print(f"multires_q: {summary_path} is complete; skipping this job")
+        return json.loads(summary_path.read_text())
+    enable_compilation_cache(typed.compile_cache_dir)
+    if typed.dqn.enabled:  # experiment=dqn_baseline: the neural baseline instead
+        from multires_q.experiment.dqn_baseline import run_dqn_experiment
+
+        return run_dqn_experiment(typed, run_dir)
+    if typed.operational.goals is not None:  # a goal sequence (experiment=goal_sequence)
+        from multires_q.experiment.sequence import run_goal_sequence
+
+        return run_goal_sequence(typed, run_dir)
+    from multires_q.experiment.pipeline import run_experiment
+
+    return run_experiment(typed, run_dir)
+
+
+@contextlib.contextmanager
+def _stop_on_signals() -> Iterator[dict[int, Callable]]:
+    """`interrupt.stop_on_signals` for the command line, aware of submitit.
+
+    Yields {signal: submitit's handler} for the signals to hand back to submitit once the run
+    has stopped. In a submitit job, its pre-emption signal (USR2 by default) is one of ours, and
+    SIGTERM stays submitit's (it ignores it: SLURM sends SIGTERM before USR2 on pre-emption).
+    """
+    import signal
+
+    handover: dict[int, Callable] = {}
+    signals = [signal.SIGINT, signal.SIGTERM]
+    if os.environ.get("SUBMITIT_EXECUTOR"):
+        from submitit import JobEnvironment
+
+        usr = JobEnvironment._usr_sig()  # noqa: SLF001  submitit's own choice of signal
+        previous = signal.getsignal(usr)
+        if callable(previous):
+            handover[usr] = previous
+            signals = [signal.SIGINT, usr]
+    with interrupt.stop_on_signals(tuple(signals)):
+        yield handover
+
+
+def _stopped(stop: interrupt.Interrupted, run_dir: Path, cfg: DictConfig,
+             handover: dict[int, Callable]) -> None:
+    """The one line of a stopped run, then exit 128 + signal (or submitit's requeue)."""
+    if cfg.get("resume"):
+        run_dir = Path(cfg.resume)
+    kept = sorted(p.stem for p in (run_dir / "checkpoints").glob("[!.]*.npz"))
+    name = interrupt.signal_name(stop.signum)
+    where = run_dir / "checkpoints"
+    line = (f"multires_q: {name}: stopped during {stop.phase}; "
+            + (f"kept the checkpoints of {', '.join(kept)} in {where}" if kept else
+               f"nothing finished yet in {run_dir}"))
+    if stop.signum in handover:  # submitit checkpoints the job and requeues it
+        print(f"{line}; submitit requeues this job, which resumes from them",
+              file=sys.stderr, flush=True)
+        handover[stop.signum](stop.signum, None)
+    print(f"{line}; resume: {resume_command(run_dir)}", file=sys.stderr, flush=True)
+    raise SystemExit(128 + stop.signum)
+
+
+def resume_command(run_dir: Path) -> str:
+    """The command that continues this run: the same command line, pinned to its directory."""
+    import shlex
+
+    args = sys.argv[1:]
+    multirun = False
     try:
-        typed = schema.from_dictconfig(cfg)
-        if typed.resume:
-            run_dir = Path(typed.resume)
-            if not run_dir.is_dir():
-                raise ConfigError(f"resume: directory {str(run_dir)!r} does not exist")
-        summary_path = run_dir / "summary.json"
-        if _is_complete(summary_path, typed):
-            log.info("job already complete, skipping: %s", summary_path)
-            print(f"multires_q: {summary_path} is complete; skipping this job")
-            return json.loads(summary_path.read_text())
-        enable_compilation_cache(typed.compile_cache_dir)
-        if typed.dqn.enabled:  # experiment=dqn_baseline: the neural baseline instead
-            from multires_q.experiment.dqn_baseline import run_dqn_experiment
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
 
-            return run_dqn_experiment(typed, run_dir)
-        if typed.operational.goals is not None:  # a goal sequence (experiment=goal_sequence)
-            from multires_q.experiment.sequence import run_goal_sequence
-
-            return run_goal_sequence(typed, run_dir)
-        from multires_q.experiment.pipeline import run_experiment
-
-        return run_experiment(typed, run_dir)
-    except ConfigError as err:
-        print(f"multires_q: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
+        hydra_cfg = HydraConfig.get()
+        multirun = hydra_cfg.mode == RunMode.MULTIRUN
+        sweep_dir = Path(hydra_cfg.sweep.dir).resolve()
+    except (ImportError, ValueError):  # not under Hydra
+        pass
+    pinned = ("hydra.sweep.dir=",) if multirun else ("hydra.run.dir=", "resume=")
+    if not any(a.startswith(pinned) for a in args):
+        args = [*args, f"hydra.sweep.dir={sweep_dir}" if multirun else
+                f"hydra.run.dir={Path(run_dir).resolve()}"]
+    return " ".join(shlex.quote(a) for a in ["python", sys.argv[0], *args])
 
 
 def configure_process() -> None:

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import jax.numpy as jnp
 import numpy as np
 
+from multires_q.core import interrupt
 from multires_q.core.io import write_json
 from multires_q.core.rng import Purpose, purpose_keys
 from multires_q.discretization import crosslevel
@@ -63,7 +64,8 @@ def run_experiment(cfg: schema.Config, run_dir: Path) -> dict:
     lift = LiftTable(cfg)
 
     # 1. Discretization: every level's c_l table, pseudo-goals and region (Sections III-IV).
-    levels = adapter.build_levels(cfg, lift, check_size=guard)
+    with interrupt.phase("the c_l tables"):
+        levels = adapter.build_levels(cfg, lift, check_size=guard)
     maps = crosslevel.level_maps(levels)
     write_json(run_dir / "run_config.json",  # the directory now belongs to this config
                {"fingerprint": fingerprint, "config": result_config(cfg)})
@@ -82,28 +84,34 @@ def run_experiment(cfg: schema.Config, run_dir: Path) -> dict:
                                maps) if cfg.multiresolution else []
         # 4. The composite agent (the paper's star) and the optimal-policy ceiling.
         t0 = time.perf_counter()
-        comp = composite_summary(cfg, seeds, tables, results, maps, env_params)
+        with interrupt.phase("the Monte Carlo test of the composite agent"):
+            comp = composite_summary(cfg, seeds, tables, results, maps, env_params)
         optimal = None
         if results and not cfg.evaluation.ceiling_runs:
             optimal = ceiling.skipped("evaluation.ceiling_runs=0", None, None)
         elif results:
             ev = cfg.evaluation
-            optimal = ceiling.optimal_policy_success(
-                levels, tables, env_params, maps, gamma=cfg.agent.gamma,
-                q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,
-                random_action_prob=ev.random_action_prob, seed=cfg.seed, progress=cfg.progress)
+            with interrupt.phase("the Monte Carlo test of the optimal policies"):
+                optimal = ceiling.optimal_policy_success(
+                    levels, tables, env_params, maps, gamma=cfg.agent.gamma,
+                    q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,
+                    random_action_prob=ev.random_action_prob, seed=cfg.seed,
+                    progress=cfg.progress)
         other_eval_s = time.perf_counter() - t0
         # 5. The operational stage: the composite agent flown through the morphing dynamics.
-        flight = operational_stage(cfg, seeds, levels, maps, results, env_params, lift)
-        outputs.write_level_outputs(run_dir, cfg, levels, results, [
-            initial_q(cfg, j, tables, results, maps) for j in range(len(results))])
-        if flight is not None:  # needs no baseline: drawn while it may still train
-            outputs.write_flight_outputs(run_dir, cfg, levels, flight)
-    except Exception:
-        if base_job is not None:  # its checkpoint is kept for a rerun: nothing is lost
-            base_job.join()
+        with interrupt.phase("the operational stage"):
+            flight = operational_stage(cfg, seeds, levels, maps, results, env_params, lift)
+        with interrupt.phase("the figures and tables"):
+            outputs.write_level_outputs(run_dir, cfg, levels, results, [
+                initial_q(cfg, j, tables, results, maps) for j in range(len(results))])
+            if flight is not None:  # needs no baseline: drawn while it may still train
+                outputs.write_flight_outputs(run_dir, cfg, levels, flight)
+    except BaseException:  # an error or a stop (interrupt.Interrupted): the baseline's thread
+        if base_job is not None:  # stops at its own safe point; its checkpoint, if finished,
+            base_job.join()  # is kept for a rerun: nothing is lost
         raise
-    base = None if base_job is None else base_job.result()
+    with interrupt.phase("the single-resolution baseline"):
+        base = None if base_job is None else base_job.result()
 
     # 6. Summary, Table IV, Fig. 6, Q tables; summary.json last (its presence = complete).
     doc = run_summary.build_summary(
@@ -112,7 +120,8 @@ def run_experiment(cfg: schema.Config, run_dir: Path) -> dict:
         base_learner=adapter.learner_settings(cfg, baseline=True).config,
         composite=comp, optimal=optimal, provenance=provenance(), resources=guard.report(),
         timings_s=run_summary.timings(lift.seconds, results, base, other_eval_s))
-    outputs.write_outputs(run_dir, doc, levels, results, base, maps)
+    with interrupt.phase("the figures and tables"):
+        outputs.write_outputs(run_dir, doc, levels, results, base, maps)
     if flight is not None:
         doc["operational"] = flight.summary
     doc["timings_s"]["total"] = time.perf_counter() - t_start
@@ -136,16 +145,17 @@ def train_levels(cfg: schema.Config, run_dir: Path, fingerprint: str, seeds: Seq
         if res is not None:
             log.info("level %d: loaded from checkpoint %s", lv.level, path)
         else:
-            q_init = initial_q(cfg, j, tables, results, maps)
-            train_keys = purpose_keys(seeds, Purpose.TRAIN, lv.level)
-            res = training.train_and_evaluate(
-                tables[j], env_params[j], settings.agent, settings.config,
-                adapter.eval_settings(cfg), train_keys=train_keys,
-                eval_keys=purpose_keys(seeds, Purpose.EVAL, lv.level), q_init=q_init,
-                keep_snapshots=lv.n_states <= cfg.agent.snapshot_max_states,
-                progress=training.Progress(f"level {lv.level}/{len(levels)}", cfg.progress),
-                pad_states=training.shared_size([t.goal.shape[0] for t in tables]))
-            training.save_checkpoint(path, res, fingerprint, result_config(cfg), train_keys)
+            with interrupt.phase(f"learning level {lv.level}"):
+                q_init = initial_q(cfg, j, tables, results, maps)
+                train_keys = purpose_keys(seeds, Purpose.TRAIN, lv.level)
+                res = training.train_and_evaluate(
+                    tables[j], env_params[j], settings.agent, settings.config,
+                    adapter.eval_settings(cfg), train_keys=train_keys,
+                    eval_keys=purpose_keys(seeds, Purpose.EVAL, lv.level), q_init=q_init,
+                    keep_snapshots=lv.n_states <= cfg.agent.snapshot_max_states,
+                    progress=training.Progress(f"level {lv.level}/{len(levels)}", cfg.progress),
+                    pad_states=training.shared_size([t.goal.shape[0] for t in tables]))
+                training.save_checkpoint(path, res, fingerprint, result_config(cfg), train_keys)
         curve = run_summary.success_curve(res.episodes, res.success)
         log.info("level %d: final success %.3f, 98%% reached at %s episodes, "
                  "learn %.1f s, eval %.1f s", lv.level, curve[-1][1],
