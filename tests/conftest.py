@@ -3,6 +3,7 @@ and the tolerance of a Monte Carlo estimate against its exact value."""
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import signal
@@ -94,6 +95,15 @@ def chain_level(length: int):
     right = np.where(idx + 1 < length, idx + 1, LEAVES_DOMAIN)
     neighbors = np.stack([right, np.where(idx > 0, idx - 1, LEAVES_DOMAIN)], 1).astype(np.int32)
     return E.make_tables(idx / (length - 1), idx == length - 1, np.ones(length, bool), neighbors)
+
+
+def the_one_warning(caplog, path) -> str:
+    """The one WARNING line of the "multires_q" logger in `caplog`, checked to name `path`."""
+    lines = [r.getMessage() for r in caplog.records
+             if r.name == "multires_q" and r.levelno == logging.WARNING]
+    assert len(lines) == 1, lines
+    assert str(path) in lines[0], lines[0]
+    return lines[0]
 
 
 # Modules whose fixtures run whole experiments: with `pytest -n` (make test) each group stays

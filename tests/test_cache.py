@@ -1,9 +1,11 @@
 """Lift-table cache: hit, miss, mismatch and corruption."""
 
+import logging
 import os
 
 import numpy as np
 import pytest
+from conftest import the_one_warning
 
 from multires_q.aero import cache, solver
 from multires_q.core.errors import ConfigError
@@ -38,19 +40,21 @@ def test_anything_that_changes_the_answer_changes_the_key():
     assert cache.cache_key(POINTS, n_panels=32, chunk=7, workers=1) == base  # layout only
 
 
-def test_corrupt_file_is_reported_and_recomputed(tmp_path):
+def test_corrupt_file_is_reported_in_one_log_line_and_recomputed(tmp_path, caplog):
+    caplog.set_level(logging.WARNING, logger="multires_q")
     first = cache.cached_lift_table_info(POINTS, cache_dir=tmp_path, **SETTINGS)
     with open(first.path, "wb") as f:
         f.write(b"not an npz")
-    with pytest.warns(UserWarning, match="unreadable"):
-        again = cache.cached_lift_table_info(POINTS, cache_dir=tmp_path, **SETTINGS)
+    again = cache.cached_lift_table_info(POINTS, cache_dir=tmp_path, **SETTINGS)
+    line = the_one_warning(caplog, first.path)
+    assert "unreadable" in line and line.endswith("; recomputing") and "\n" not in line
     assert not again.hit
     np.testing.assert_array_equal(again.cl, first.cl)
     assert cache.cached_lift_table_info(POINTS, cache_dir=tmp_path, **SETTINGS).hit
 
 
 @pytest.mark.parametrize("tamper", ["key", "shape", "nan"])
-def test_mismatched_or_non_finite_file_is_never_used(tmp_path, tamper):
+def test_mismatched_or_non_finite_file_is_never_used(tmp_path, tamper, caplog):
     first = cache.cached_lift_table_info(POINTS, cache_dir=tmp_path, **SETTINGS)
     with np.load(first.path) as data:
         fields = {k: data[k] for k in data.files}
@@ -62,8 +66,9 @@ def test_mismatched_or_non_finite_file_is_never_used(tmp_path, tamper):
     else:
         fields["cl"] = np.full(3, np.nan)
     np.savez(first.path, **fields)
-    with pytest.warns(UserWarning, match="recomputing"):
-        again = cache.cached_lift_table_info(POINTS, cache_dir=tmp_path, **SETTINGS)
+    caplog.set_level(logging.WARNING, logger="multires_q")
+    again = cache.cached_lift_table_info(POINTS, cache_dir=tmp_path, **SETTINGS)
+    assert the_one_warning(caplog, first.path).endswith("; recomputing")
     assert not again.hit
     np.testing.assert_array_equal(again.cl, first.cl)
 

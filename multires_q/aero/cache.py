@@ -4,18 +4,20 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import tempfile
-import warnings
 from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 from multires_q.aero import panel, solver
-from multires_q.core.errors import ConfigError
+from multires_q.core.errors import ConfigError, one_line
 
 CACHE_FORMAT = "multires_q-lift-table/v1"
+
+log = logging.getLogger("multires_q")
 
 
 class CachedTable(NamedTuple):
@@ -65,24 +67,23 @@ def _key(pts, meta):
 
 def _load_valid(path, key, k):
     """(c_l, fit report dict or None) if the file is readable, matches key and shape, and is
-    finite; else None."""
+    finite; else None, and one log line says why (the caller recomputes). Data only: no pickle
+    is loaded, so a file another user wrote can change numbers (validated here), not run code."""
     try:
-        with np.load(path, allow_pickle=False) as data:
+        # Opened here: np.load leaves its own handle open when a truncated zip fails to parse.
+        with open(path, "rb") as f, np.load(f, allow_pickle=False) as data:
             stored_key = str(data["key"])
             cl = np.array(data["cl"], dtype=np.float64)
             fit = json.loads(str(data["fit"])) if "fit" in data.files else None
     except Exception as exc:  # corrupt, truncated, missing fields
-        warnings.warn(f"lift-table cache {path} is unreadable ({exc!r}); recomputing", stacklevel=3)
+        log.warning("lift-table cache %s is unreadable (%s); recomputing", path, one_line(exc))
         return None
     if stored_key != key:
-        warnings.warn(f"lift-table cache {path} has a mismatched key; recomputing", stacklevel=3)
+        log.warning("lift-table cache %s has a mismatched key; recomputing", path)
         return None
     if cl.shape != (k,) or not np.all(np.isfinite(cl)):
-        warnings.warn(
-            f"lift-table cache {path} has shape {cl.shape} (want ({k},)) or non-finite values; "
-            "recomputing",
-            stacklevel=3,
-        )
+        log.warning("lift-table cache %s has shape %s (want (%d,)) or non-finite values; "
+                    "recomputing", path, cl.shape, k)
         return None
     return cl, fit
 

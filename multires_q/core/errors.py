@@ -9,3 +9,9 @@ class ConfigError(ValueError):
 
 class SizeLimitError(ConfigError):
     """A run that would exceed a size limit (`limits.*`): raised before the work it names."""
+
+
+def one_line(err: BaseException) -> str:
+    """`ClassName: message` of an exception on one line, for a log line about a recovered fault."""
+    message = " ".join(str(err).split())
+    return f"{type(err).__name__}: {message}" if message else type(err).__name__

@@ -11,8 +11,8 @@ of every snapshot, for every seed. Finished levels are checkpointed atomically
 from __future__ import annotations
 
 import json
+import logging
 import time
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from multires_q.core import interrupt, rng
-from multires_q.core.errors import ConfigError
+from multires_q.core.errors import ConfigError, one_line
 from multires_q.core.io import save_npz
 from multires_q.learning import evaluate, qlearning
 from multires_q.learning.learner import ChunkStats
@@ -32,6 +32,8 @@ from multires_q.xla import kernels
 
 if TYPE_CHECKING:
     from jax.sharding import NamedSharding
+
+log = logging.getLogger("multires_q")
 
 _Tree = TypeVar("_Tree")  # any pytree
 
@@ -324,14 +326,16 @@ def load_checkpoint(path: Path, fingerprint: str) -> LevelResult | None:
     if not path.is_file():
         return None
     try:
-        with np.load(path, allow_pickle=False) as d:
+        # Opened here: np.load leaves its own handle open when a truncated zip fails to parse.
+        with open(path, "rb") as f, np.load(f, allow_pickle=False) as d:
             if str(d["fingerprint"]) != fingerprint:
                 raise ConfigError(f"checkpoint {path} was made with a different config")
             return LevelResult.from_arrays({k: d[k] for k in d.files})
     except ConfigError:
         raise
     except Exception as err:  # truncated/corrupt: recompute, never use
-        warnings.warn(f"ignoring unreadable checkpoint {path}: {err}", stacklevel=2)
+        log.warning("checkpoint %s is unreadable (%s); retraining %s", path, one_line(err),
+                    path.stem)
         return None
 
 

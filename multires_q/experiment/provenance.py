@@ -14,10 +14,9 @@ import logging
 import platform
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
-from multires_q.core.errors import ConfigError
+from multires_q.core.errors import ConfigError, one_line
 from multires_q.core.io import remove_temporaries
 from multires_q.settings import schema
 
@@ -68,8 +67,9 @@ def check_run_dir(cfg: schema.Config, run_dir: Path) -> None:
         return
     try:
         previous = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        warnings.warn(f"unreadable {path}; treating {run_dir} as a fresh run", stacklevel=2)
+    except (OSError, json.JSONDecodeError) as err:
+        log.warning("%s is unreadable (%s); treating %s as a fresh run", path, one_line(err),
+                    run_dir)
         return
     if previous.get("fingerprint") != config_fingerprint(cfg):
         diffs = config_diff(previous.get("config", {}), result_config(cfg))
