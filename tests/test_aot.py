@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import stat
 from pathlib import Path
 from typing import NamedTuple
 
@@ -9,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import the_one_warning
 
 from multires_q.core import rng
 from multires_q.xla import aot
@@ -102,6 +105,29 @@ def test_an_unreadable_file_is_compiled_again(cache):
     compiles = aot.counts["compiles"]
     np.testing.assert_array_equal(np.asarray(_draws(*_args(), n=4)), good)
     assert aot.counts["compiles"] == compiles + 1 and path.stat().st_size > 100
+
+
+@pytest.mark.parametrize("mode", [0o770, 0o1777], ids=["group", "sticky-world"])
+def test_a_program_in_a_folder_others_can_write_is_compiled_not_loaded(cache, caplog, mode):
+    """Group-writable, or world-writable even with the sticky bit (as /tmp): not unpickled;
+    compiled instead, the same bits, and one log line for the folder."""
+    assert stat.S_IMODE(cache.stat().st_mode) == 0o700  # as `enable` created it
+    expected = {n: np.asarray(_draws(*_args(), n=n)) for n in (4, 5)}
+    paths = sorted(cache.glob(f"*{aot.SUFFIX}"))
+    cache.chmod(mode)
+    _fresh_process()
+    caplog.set_level(logging.WARNING, logger="multires_q")
+    loads, compiles = aot.counts["loads"], aot.counts["compiles"]
+    for n, want in expected.items():
+        np.testing.assert_array_equal(np.asarray(_draws(*_args(), n=n)), want)
+    assert aot.counts["loads"] == loads and aot.counts["compiles"] == compiles + 2
+    line = the_one_warning(caplog, "not loading executable")
+    assert any(str(p) in line for p in paths) and f"(mode {mode:04o})" in line
+    assert line.endswith("; compiling instead")
+    cache.chmod(0o700)  # private again: the files it wrote (mode 0600) load
+    _fresh_process()
+    np.testing.assert_array_equal(np.asarray(_draws(*_args(), n=4)), expected[4])
+    assert aot.counts["loads"] == loads + 1
 
 
 def test_the_key_follows_the_package_source(tmp_path):

@@ -2,6 +2,7 @@
 
 import logging
 import os
+import stat
 
 import numpy as np
 import pytest
@@ -38,6 +39,13 @@ def test_anything_that_changes_the_answer_changes_the_key():
     moved[0, 0] += 1e-12
     assert cache.cache_key(moved, **SETTINGS) != base
     assert cache.cache_key(POINTS, n_panels=32, chunk=7, workers=1) == base  # layout only
+
+
+def test_the_cache_folder_it_creates_is_private_to_its_user(tmp_path):
+    folder = tmp_path / "shared" / "panel"
+    cache.cached_lift_table_info(POINTS, cache_dir=folder, **SETTINGS)
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    assert stat.S_IMODE(folder.parent.stat().st_mode) == 0o700
 
 
 def test_corrupt_file_is_reported_in_one_log_line_and_recomputed(tmp_path, caplog):

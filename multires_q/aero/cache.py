@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from multires_q.aero import panel, solver
+from multires_q.core import trust
 from multires_q.core.errors import ConfigError, one_line
 
 CACHE_FORMAT = "multires_q-lift-table/v1"
@@ -112,7 +113,7 @@ def cached_lift_table_info(points: npt.ArrayLike, *, cache_dir: str | os.PathLik
     pts = solver.validate_points(points)
     meta = _description(pts, settings)
     key = _key(pts, meta)
-    os.makedirs(cache_dir, exist_ok=True)
+    trust.private_dir(cache_dir)
     path = os.path.join(os.fspath(cache_dir), f"lift-{key[:32]}.npz")
     if os.path.exists(path):
         loaded = _load_valid(path, key, len(pts))
@@ -132,7 +133,7 @@ def cached_lift_table(points: npt.ArrayLike, *, cache_dir: str | os.PathLike,
 
     Args:
       points: [K, 4] array of (t %, m %, p, alpha_deg).
-      cache_dir: directory for the .npz files (created if missing).
+      cache_dir: directory for the .npz files (created mode 0700 if missing).
       **settings: n_panels, order, closed_te, fit, fit_tol (part of the key); chunk, workers,
         progress (not).
 

@@ -21,7 +21,9 @@ compiled program the jit would have built, so the same bits. The cache is off un
 folder); off, under a trace, under `jax.disable_jit`, or on several devices, `aot.jit` is
 exactly `jax.jit`. Files are written atomically; an unreadable one is ignored and rebuilt;
 `enable` keeps the `MAX_FILES` most recently used (each edit of the package makes a new set).
-The folder is a code cache: load it only from a directory you trust (it is unpickled).
+The folder is a code cache (its files are unpickled and run): `enable` creates it mode 0700, and
+a file is loaded only if neither it nor the folder can be written by another user
+(`core.trust`); otherwise it is compiled, and the refusal logged once per folder.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ from typing import Any
 
 import jax
 import numpy as np
+
+from multires_q.core import trust
 
 log = logging.getLogger("multires_q")
 
@@ -80,7 +84,7 @@ def enable(path: str | os.PathLike | None) -> None:
         if path is None:
             _state["dir"] = None
             return
-        Path(path).mkdir(parents=True, exist_ok=True)
+        trust.private_dir(path)
         _state["dir"] = Path(path)
         prune(Path(path))
 
@@ -249,11 +253,14 @@ class CachedJit:
         compiled = None
         if path.is_file():
             try:
-                payload, in_tree, out_tree = pickle.loads(path.read_bytes())
-                compiled = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
-                counts["loads"] += 1
-                with contextlib.suppress(OSError):
-                    os.utime(path)  # used: `prune` keeps the most recently used
+                data = _read_trusted(path)
+                if data is not None:
+                    payload, in_tree, out_tree = pickle.loads(data)
+                    compiled = serialize_executable.deserialize_and_load(payload, in_tree,
+                                                                         out_tree)
+                    counts["loads"] += 1
+                    with contextlib.suppress(OSError):
+                        os.utime(path)  # used: `prune` keeps the most recently used
             except Exception as err:  # truncated, corrupt, another jaxlib: rebuild it
                 log.warning("aot: ignoring unreadable %s (%r); compiling again", path, err)
         if compiled is None:
@@ -287,6 +294,16 @@ def jit(fun: Callable[..., Any] | None = None, *, static_argnames: tuple[str, ..
     if fun is None:
         return functools.partial(jit, static_argnames=tuple(static_argnames))
     return CachedJit(fun, tuple(static_argnames))
+
+
+def _read_trusted(path: Path) -> bytes | None:
+    """The bytes of the executable `path`, or None (logged once per folder) when another user
+    could have written it or its folder."""
+    try:
+        return trust.read_trusted(path)
+    except trust.UntrustedPathError as err:
+        trust.log_once(path.parent, f"not loading executable {path}: {err}; compiling instead")
+        return None
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
