@@ -29,6 +29,8 @@ defaults:
 
 hydra:
   callbacks:
+    output_dir:  # hydra.run.dir / hydra.sweep.dir checked before Hydra creates them
+      _target_: multires_q.experiment.cli.OutputDirCheck
     aggregate:
       _target_: multires_q.reporting.aggregate.AggregateCallback
   job_logging:

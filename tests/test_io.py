@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
+import re
+import shutil
 
 import numpy as np
 import pytest
 
-from multires_q.core.io import atomic_path, remove_temporaries, save_npz, write_json
+from multires_q.core.errors import WriteError
+from multires_q.core.io import (
+    atomic_path,
+    creatable_reason,
+    free_space,
+    remove_temporaries,
+    save_npz,
+    write_json,
+)
 
 
 def test_write_json_round_trips_and_leaves_no_temporary(tmp_path):
@@ -55,3 +67,41 @@ def test_remove_temporaries_deletes_only_what_atomic_path_leaves(tmp_path):
     (tmp_path / seen[0]).write_text("half")
     assert [p.name for p in remove_temporaries(tmp_path)] == seen
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*keep, ".hydra"])
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EDQUOT, errno.EFBIG])
+def test_out_of_space_names_the_file_and_the_free_space_and_leaves_nothing(tmp_path, code):
+    target = tmp_path / "summary.json"
+    target.write_text("old")  # a previous complete file stays as it was
+    with pytest.raises(WriteError) as info, atomic_path(target) as tmp:
+        tmp.write_text("partial")
+        raise OSError(code, os.strerror(code))
+    message = info.value.strerror
+    assert message.startswith(f"cannot write {target}: {os.strerror(code)} (")
+    assert message.endswith("free on its file system); nothing partial was left")
+    assert re.search(r"\(\d+(\.\d)? (bytes|KiB|MiB|GiB) free", message), message
+    assert info.value.errno == code
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["summary.json"]
+    assert target.read_text() == "old"
+
+
+def test_other_os_errors_pass_through_unchanged(tmp_path):
+    with pytest.raises(PermissionError), atomic_path(tmp_path / "x.json"):
+        raise PermissionError(errno.EACCES, "denied")
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(("free", "text"), [(512, "512 bytes"), (3 * 1024 + 512, "3.5 KiB"),
+                                            (5 * 2**30, "5.0 GiB"), (3 * 2**40, "3072.0 GiB")])
+def test_free_space_reads_in_binary_units(monkeypatch, tmp_path, free, text):
+    monkeypatch.setattr(shutil, "disk_usage", lambda _: shutil._ntuple_diskusage(0, 0, free))
+    assert free_space(tmp_path) == text
+
+
+def test_creatable_reason_names_the_file_in_the_way(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert creatable_reason(blocker / "run" / "deeper") == f"{blocker} is not a directory"
+    assert creatable_reason(blocker) == f"{blocker} is not a directory"
+    assert creatable_reason(tmp_path / "new" / "run") is None
+    assert not (tmp_path / "new").exists()  # it creates nothing

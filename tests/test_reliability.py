@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shlex
 import signal
 import subprocess
@@ -328,3 +329,46 @@ def test_unknown_keys_and_wrong_types_fail_with_hydras_message(override, needle,
     assert proc.returncode != 0
     assert needle in proc.stderr.splitlines()[0] or needle in proc.stderr.splitlines()[1]
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("setting", ["hydra.run.dir", "-m hydra.sweep.dir", "panel.cache_dir",
+                                     "compile_cache_dir"])
+def test_a_folder_that_cannot_be_made_fails_before_any_work_naming_it(setting, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    flag, _, key = setting.rpartition(" ")
+    args = [*([flag] if flag else []), "experiment=smoke", f"{key}={blocker}/sub"]
+    if not key.startswith("hydra."):
+        args.append(f"hydra.run.dir={tmp_path / 'run'}")
+    proc = subprocess.run([*RUN, *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q: error:")]
+    assert lines == [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and key in lines[0] and f"{blocker} is not a directory" in lines[0]
+    assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+@pytest.mark.slow
+def test_a_full_disk_gives_one_line_naming_the_file_and_leaves_no_partial_file(panel_cache,
+                                                                               tmp_path):
+    """A file-size limit (RLIMIT_FSIZE; what a full disk looks like to a writer, portably)."""
+    import resource
+
+    def small_files() -> None:  # in the child, before exec: writes past 10 kB fail (EFBIG)
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (10_000, 10_000))
+
+    run_dir = tmp_path / "run"
+    proc = subprocess.run(_cmd(run_dir, panel_cache), cwd=ROOT, capture_output=True, text=True,
+                          timeout=600, preexec_fn=small_files)
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q:")]
+    assert len(lines) == 1, proc.stderr[-3000:]
+    assert re.fullmatch(rf"multires_q: error: cannot write {re.escape(str(run_dir))}/\S+: File "
+                        r"too large \(.+ free on its file system\); nothing partial was left",
+                        lines[0]), lines[0]
+    assert not [p for p in run_dir.rglob(".*") if p.is_file() and ".hydra" not in p.parts]
+    assert not (run_dir / "summary.json").exists()

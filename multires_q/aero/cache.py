@@ -6,7 +6,6 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -14,7 +13,8 @@ import numpy.typing as npt
 
 from multires_q.aero import panel, solver
 from multires_q.core import trust
-from multires_q.core.errors import ConfigError, one_line
+from multires_q.core.errors import ConfigError, WriteError, one_line
+from multires_q.core.io import save_npz
 
 CACHE_FORMAT = "multires_q-lift-table/v1"
 
@@ -89,22 +89,6 @@ def _load_valid(path, key, k):
     return cl, fit
 
 
-def _save_atomic(path, **arrays):
-    """Write an .npz via a temporary file in the same directory and os.replace."""
-    directory = os.path.dirname(path)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def cached_lift_table_info(points: npt.ArrayLike, *, cache_dir: str | os.PathLike,
                            **settings: Any) -> CachedTable:
     """Like `cached_lift_table`, returning CachedTable(cl, hit, path)."""
@@ -121,9 +105,12 @@ def cached_lift_table_info(points: npt.ArrayLike, *, cache_dir: str | os.PathLik
             return CachedTable(loaded[0], True, path, loaded[1])
     cl, report = panel.lift_table_report(pts, **settings)
     fit = report._asdict() if report is not None else None
-    _save_atomic(path, key=np.array(key), meta=np.array(json.dumps(meta, sort_keys=True)),
-                 points=pts, cl=cl,
-                 **({"fit": np.array(json.dumps(fit))} if fit is not None else {}))
+    try:
+        extra = {"fit": np.array(json.dumps(fit))} if fit is not None else {}
+        save_npz(path, key=np.array(key), meta=np.array(json.dumps(meta, sort_keys=True)),
+                 points=pts, cl=cl, **extra)
+    except WriteError as err:  # out of space: the table is still good, only not kept
+        log.warning("lift-table cache: %s; going on without caching this table", err.strerror)
     return CachedTable(cl, False, path, fit)
 
 

@@ -15,3 +15,10 @@ def one_line(err: BaseException) -> str:
     """`ClassName: message` of an exception on one line, for a log line about a recovered fault."""
     message = " ".join(str(err).split())
     return f"{type(err).__name__}: {message}" if message else type(err).__name__
+
+
+class WriteError(OSError):
+    """A file could not be written (disk full, quota, size limit); nothing partial was left.
+
+    The message names the file, the reason and the space left on its file system.
+    """

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import re
+import shutil
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -15,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from multires_q.core import interrupt
+from multires_q.core.errors import WriteError
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -23,24 +26,68 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
+# What a full disk, a quota or a file-size limit look like to a writer.
+_NO_SPACE = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
+
+
 @contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
-    """Yield a temporary path in the target's directory; rename it onto `path` on success."""
+    """Yield a temporary path in the target's directory; rename it onto `path` on success.
+
+    Out of space (a full disk, a quota, a file-size limit) raises `WriteError`, naming the file
+    and the space left, once the temporary is removed: no partial file is left behind.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.", suffix=suffix or "".join(path.suffixes) or ".tmp"
-    )
-    os.close(fd)
+    tmp = None
     try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.",
+                                   suffix=suffix or "".join(path.suffixes) or ".tmp")
+        os.close(fd)
         yield Path(tmp)
         with open(tmp, "rb+") as f:  # flush to disk before the rename makes it visible
             os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs are ordinary files
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as err:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+        if isinstance(err, OSError) and err.errno in _NO_SPACE:
+            raise WriteError(err.errno, f"cannot write {path}: {err.strerror} "
+                             f"({free_space(path.parent)} free on its file system); "
+                             "nothing partial was left") from None
         raise
+
+
+def free_space(directory: str | os.PathLike) -> str:
+    """The space left on `directory`'s file system, for a message ('1.2 MiB')."""
+    try:
+        free = float(shutil.disk_usage(directory).free)
+    except OSError:
+        return "unknown space"
+    for unit in ("bytes", "KiB", "MiB", "GiB"):
+        if free < 1024 or unit == "GiB":
+            return f"{free:.0f} {unit}" if unit == "bytes" else f"{free:.1f} {unit}"
+        free /= 1024
+    return ""
+
+
+def creatable_reason(directory: str | os.PathLike) -> str | None:
+    """Why `directory` could not be created or written, or None; creates nothing.
+
+    Checks the directory if it exists, else its nearest existing ancestor: a directory in which
+    this process may create entries (`os.access`, which answers for root and read-only mounts).
+    """
+    directory = Path(directory).absolute()
+    for parent in (directory, *directory.parents):
+        if not parent.exists():
+            continue
+        if not parent.is_dir():
+            return f"{parent} is not a directory"
+        if not os.access(parent, os.W_OK | os.X_OK):
+            return f"{parent} is not writable"
+        return None
+    return None
 
 
 # atomic_path's temporaries: "." + target name + "." + mkstemp's 8 random characters + suffix.

@@ -8,10 +8,13 @@ import logging
 import os
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+from hydra.experimental.callback import Callback
 
 from multires_q.core import interrupt
-from multires_q.core.errors import ConfigError
+from multires_q.core.errors import ConfigError, WriteError
+from multires_q.core.io import creatable_reason
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -38,6 +41,9 @@ def run_from_dictconfig(cfg: DictConfig, run_dir: Path) -> dict | None:
         except ConfigError as err:
             print(f"multires_q: error: {err}", file=sys.stderr)
             raise SystemExit(2) from None
+        except WriteError as err:  # out of space: the files written so far are complete
+            print(f"multires_q: error: {err.strerror}", file=sys.stderr)
+            raise SystemExit(1) from None
         except interrupt.Interrupted as stop:
             _stopped(stop, run_dir, cfg, handover)
         signum = interrupt.requested()
@@ -56,6 +62,7 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict | None:
         run_dir = Path(typed.resume)
         if not run_dir.is_dir():
             raise ConfigError(f"resume: directory {str(run_dir)!r} does not exist")
+    check_directories(typed, run_dir)
     summary_path = run_dir / "summary.json"
     if _is_complete(summary_path, typed):
         log.info("job already complete, skipping: %s", summary_path)
@@ -73,6 +80,53 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict | None:
     from multires_q.experiment.pipeline import run_experiment
 
     return run_experiment(typed, run_dir)
+
+
+def check_directories(cfg, run_dir: Path) -> None:
+    """Fail before any work, naming the setting and the path, if a folder the run writes to
+    cannot be created or written."""
+    from multires_q.core import trust
+
+    reason = creatable_reason(run_dir)
+    if reason is not None:
+        raise ConfigError(f"the run directory {str(run_dir)!r} cannot be used: {reason}")
+    caches = []
+    if cfg.panel.use_cache and cfg.panel.cache_dir:
+        caches.append(("panel.cache_dir", Path(cfg.panel.cache_dir)))
+    if cfg.compile_cache_dir:
+        caches.append(("compile_cache_dir", Path(cfg.compile_cache_dir)))
+    for setting, folder in caches:  # made now (private, as they would be), which tells for sure
+        reason = creatable_reason(folder)
+        if reason is None:
+            try:
+                trust.private_dir(folder)
+            except OSError as err:
+                reason = f"{err.strerror or err} ({err.filename or folder})"
+        if reason is not None:
+            raise ConfigError(f"{setting} {str(folder)!r} cannot be used: {reason}")
+
+
+class OutputDirCheck(Callback):
+    """Hydra callback: Hydra's own output folder (`hydra.run.dir`, `hydra.sweep.dir`) checked
+    before Hydra makes it, so a bad path is one line, not Hydra's traceback."""
+
+    def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """Before a single run: `hydra.run.dir`."""
+        _check_hydra_dir(config, "hydra.run.dir")
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """Before a multirun: `hydra.sweep.dir`."""
+        _check_hydra_dir(config, "hydra.sweep.dir")
+
+
+def _check_hydra_dir(config: DictConfig, key: str) -> None:
+    from omegaconf import OmegaConf
+
+    folder = Path(str(OmegaConf.select(config, key)))
+    reason = creatable_reason(folder)
+    if reason is not None:
+        print(f"multires_q: error: {key}={folder} cannot be used: {reason}", file=sys.stderr)
+        raise SystemExit(2)
 
 
 @contextlib.contextmanager
