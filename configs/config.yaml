@@ -33,6 +33,8 @@ hydra:
       _target_: multires_q.experiment.cli.OutputDirCheck
     aggregate:
       _target_: multires_q.reporting.aggregate.AggregateCallback
+    progress:  # a line per finished job of a multirun: k/n done, composite success, time left
+      _target_: multires_q.reporting.sweep_progress.SweepProgressCallback
   job_logging:
     loggers:
       jax:  # backend probing ("Unable to initialize backend 'tpu'") is INFO noise; warnings show

@@ -198,6 +198,7 @@ class Sweep(NamedTuple):
     """A basic-launcher sweep that was killed after its first job and then restarted."""
 
     dir: Path
+    interrupted_log: str
     first_summary: Path
     first_bytes: bytes
     first_mtime_ns: int
@@ -212,10 +213,11 @@ def sweep_workdir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def sweep(sweep_workdir: Path) -> Sweep:
-    """Start a 2-job sweep, SIGKILL it once the first job is complete, rerun the same command.
+    """Start a 2-job sweep, SIGKILL it once the first job has ended, rerun the same command.
 
-    One per session: tests/test_sweeps.py checks it and the notebook tests read it (notebook
-    03 aggregates it, 02 draws its g_f = 0.5 job), so the same smoke sweep is not run again.
+    One per session: tests/test_sweeps.py checks it (its progress lines too) and the notebook
+    tests read it (notebook 03 aggregates it, 02 draws its g_f = 0.5 job), so the same smoke
+    sweep is not run again.
     """
     sweep_dir = sweep_workdir / "basic"
     args = ["-m", GF_SWEEP, *TINY, f"hydra.sweep.dir={sweep_dir}"]
@@ -224,22 +226,21 @@ def sweep(sweep_workdir: Path) -> Sweep:
         proc = subprocess.Popen([sys.executable, str(RUN), *args], cwd=sweep_workdir, stdout=log,
                                 stderr=subprocess.STDOUT, env=run_env(), start_new_session=True)
         deadline = time.monotonic() + TIMEOUT_S
-        done: list[Path] = []
-        try:
-            while not done:
+        try:  # the first job has ended once it says so
+            while "multires_q: sweep 1/2 done" not in log_path.read_text():
                 if proc.poll() is not None:
                     raise AssertionError(f"sweep ended ({proc.returncode}) before it could be "
                                          f"interrupted:\n{log_path.read_text()[-4000:]}")
                 if time.monotonic() > deadline:
                     raise AssertionError(f"no job finished in {TIMEOUT_S} s")
                 time.sleep(0.1)
-                done = list(sweep_dir.rglob("summary.json"))
         finally:
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)  # the whole group, panel workers included
             proc.wait()
+    done = list(sweep_dir.rglob("summary.json"))
     assert len(done) == 1, f"expected the sweep to be killed during its second job, got {done}"
     first = done[0]
     first_bytes, first_mtime_ns = first.read_bytes(), first.stat().st_mtime_ns
     restart = run_py(*args, cwd=sweep_workdir)
-    return Sweep(sweep_dir, first, first_bytes, first_mtime_ns, restart)
+    return Sweep(sweep_dir, log_path.read_text(), first, first_bytes, first_mtime_ns, restart)

@@ -1,9 +1,10 @@
 """Sweeps as a researcher runs them: `experiments/run.py -m ...` in a subprocess, at the smoke size.
 
-Covers the sweeps: one directory and one complete summary.json per job,
-the aggregated table and figure (by the Hydra callback and by `experiments/aggregate.py`), the
-`+sweep=gf_M` file, a restarted sweep that skips finished jobs, and results that do not depend
-on the launcher (basic, joblib, submitit's local executor, all real).
+Covers the sweeps: one directory and one complete summary.json per job, a line per finished job
+with the count and the time left, the aggregated table and figure (by the Hydra callback and by
+`experiments/aggregate.py`), the `+sweep=gf_M` file, a restarted sweep that skips finished
+jobs, and results that do not depend on the launcher (basic, joblib, submitit's local executor,
+all real).
 
 Every command runs with a temporary working directory, so the default panel cache
 (`panel.cache_dir=.cache/panel`, relative) lands there, is shared by all jobs of this module, and
@@ -23,6 +24,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import GF_SWEEP, TIMEOUT_S, TINY, run_env, run_py
+
+from multires_q.reporting import sweep_progress
 
 ROOT = Path(__file__).resolve().parents[1]
 AGGREGATE = ROOT / "experiments" / "aggregate.py"
@@ -172,6 +175,9 @@ def test_joblib_launcher_runs_jobs_in_parallel_with_the_basic_launchers_numbers(
     proc = run_py("-m", GF_SWEEP, *TINY, "launcher=joblib", f"hydra.sweep.dir={sweep_dir}",
                   cwd=sweep_workdir)
     assert "Joblib.Parallel(n_jobs=2" in proc.stdout + proc.stderr
+    # Each worker reports its job, and the two never claim the same count.
+    for k in (1, 2):
+        assert proc.stdout.count(f"multires_q: sweep {k}/2 done (discretization.g_f=") == 1
     basic, joblib = summaries(sweep.dir), summaries(sweep_dir)
     assert sorted(joblib) == [0.25, 0.5]
     for g_f in joblib:
@@ -197,3 +203,50 @@ def test_submitit_local_runs_a_job_of_the_sweep_file_with_the_basic_launchers_nu
     assert result_numbers(data) == result_numbers(summaries(sweep.dir)[0.5][1])
     assert_same_q_tables(path.parent, summaries(sweep.dir)[0.5][0].parent)
     assert (sweep_dir / "results.csv").is_file()
+
+
+@pytest.mark.slow
+def test_a_sweep_prints_a_line_per_finished_job_with_the_count_and_the_time_left(sweep):
+    (first,) = [line for line in sweep.interrupted_log.splitlines() if "sweep 1/2" in line]
+    assert first.startswith("multires_q: sweep 1/2 done (discretization.g_f=0.5: composite "
+                            "success ")
+    assert first.endswith(" left") and "; about " in first  # measured on the first job
+    restart = [line for line in sweep.restart.stdout.splitlines() if "multires_q: sweep" in line]
+    assert len(restart) == 2
+    assert restart[0].startswith("multires_q: sweep 1/2 done (discretization.g_f=0.5: ")
+    assert "already complete); time left not known yet" in restart[0]  # skipped: no timing
+    assert restart[1].startswith("multires_q: sweep 2/2 done (discretization.g_f=0.25: ")
+    assert "; the sweep took " in restart[1]
+
+
+def test_the_job_count_is_what_hydras_basic_sweeper_launches():
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+
+    grid = {"discretization.g_f": "0.1,0.2,0.25,0.5", "discretization.M": "2,3,4"}
+    for command_line, expected in (([], 12), (["discretization.M=3"], 4),
+                                   (["seed=range(0,3)", "num_seeds=2"], 36)):
+        parsed = sweep_progress.sweep_overrides(command_line, grid)
+        (batch,) = BasicSweeper.split_arguments(parsed, None)
+        assert sweep_progress.count_jobs(parsed) == len(batch) == expected
+
+
+@pytest.mark.parametrize(("done", "total", "left", "expected"), [
+    (3, 8, 130.4, "multires_q: sweep 3/8 done (g_f=0.25: ok); about 2 min 10 s left"),
+    (1, 8, None, "multires_q: sweep 1/8 done (g_f=0.25: ok); time left not known yet"),
+    (7, 8, 0.4, "multires_q: sweep 7/8 done (g_f=0.25: ok); nearly done"),
+    (8, 8, 0.0, "multires_q: sweep 8/8 done (g_f=0.25: ok); the sweep took 1 h 2 min"),
+])
+def test_the_progress_line_says_the_count_and_the_time_left(done, total, left, expected):
+    assert sweep_progress.progress_line(done, total, "g_f=0.25", "ok", 3725.0, left) == expected
+
+
+def test_the_time_left_counts_waves_of_parallel_jobs_and_ignores_skipped_ones():
+    ran = {"skipped": False, "seconds": 60.0}
+    skipped = {"skipped": True, "seconds": 0.5}
+    # 8 jobs one at a time, 2 run in 120 s: 6 more minutes.
+    assert sweep_progress.time_left([ran, ran], 8, 1, 120.0) == 360.0
+    # Two at a time, the first of a pair just ended: its twin ends now too, then 3 more waves.
+    assert sweep_progress.time_left([ran], 8, 2, 60.0) == 180.0
+    # A skipped job takes no time and tells nothing: 3 jobs left to run after one of 60 s.
+    assert sweep_progress.time_left([skipped, ran], 5, 1, 61.0) == pytest.approx(179.0)
+    assert sweep_progress.time_left([skipped], 5, 1, 1.0) is None
