@@ -24,6 +24,7 @@ defaults:
   - dqn: default
   - operational: default
   - launcher: basic
+  - tracker: none
   - experiment: paper
   - _self_
 
@@ -35,6 +36,8 @@ hydra:
       _target_: multires_q.reporting.aggregate.AggregateCallback
     progress:  # a line per finished job of a multirun: k/n done, composite success, time left
       _target_: multires_q.reporting.sweep_progress.SweepProgressCallback
+    tracker:  # tracker=mlflow|tensorboard: each finished job's numbers, figures and summary
+      _target_: multires_q.reporting.tracker.TrackerCallback
   job_logging:
     loggers:
       jax:  # backend probing ("Unable to initialize backend 'tpu'") is INFO noise; warnings show
@@ -51,4 +54,5 @@ hydra:
         # Keys that never change a result (or are paths) stay out of job directory names.
         exclude_keys: [progress, hydra.verbose, panel.cache_dir, panel.use_cache, compile_cache_dir,
                        resume, +sweep, sweep, launcher, limits.max_states_per_level,
-                       limits.max_memory_gib, limits.memory_fraction]
+                       limits.max_memory_gib, limits.memory_fraction, tracker, tracker.kind,
+                       tracker.uri, tracker.experiment]

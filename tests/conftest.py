@@ -108,10 +108,11 @@ def the_one_warning(caplog, path) -> str:
 
 # Modules whose fixtures run whole experiments: with `pytest -n` (make test) each group stays
 # on one worker, so its fixtures run once; every other test is scheduled on its own.
-# The notebook tests read the sweep of test_sweeps (a session fixture), so the two share one.
+# The notebook and tracker tests read the sweep of test_sweeps (a session fixture), so the three
+# share one.
 WORKER_GROUPS = {"test_dqn": "dqn", "test_ndim": "ndim", "test_operational": "operational",
                  "test_reliability": "reliability", "test_run": "run",
-                 "test_notebooks": "sweep", "test_sweeps": "sweep"}
+                 "test_notebooks": "sweep", "test_sweeps": "sweep", "test_tracker": "sweep"}
 
 
 # Scheduled first (xdist hands out work in collection order): the long groups and the longest
@@ -194,6 +195,25 @@ def run_py(*args: str, cwd: Path, script: Path = RUN) -> subprocess.CompletedPro
     return proc
 
 
+def mlflow_runs(store_dir: Path) -> dict[str, list]:
+    """experiment name -> its MLflow runs, read back from `store_dir/mlflow.db` by MLflow itself."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(f"sqlite:///{store_dir / 'mlflow.db'}")
+    return {e.name: client.search_runs([e.experiment_id]) for e in client.search_experiments()
+            if e.name != "Default"}  # MLflow's own, always empty here
+
+
+def tensorboard_scalars(log_dir: Path) -> dict[str, list[tuple[int, float]]]:
+    """tag -> [(step, value), ...] of the event files in `log_dir`, read by TensorBoard itself."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(log_dir))
+    events.Reload()
+    return {tag: [(e.step, e.value) for e in events.Scalars(tag)]
+            for tag in events.Tags()["scalars"]}
+
+
 class Sweep(NamedTuple):
     """A basic-launcher sweep that was killed after its first job and then restarted."""
 
@@ -215,18 +235,21 @@ def sweep_workdir(tmp_path_factory) -> Path:
 def sweep(sweep_workdir: Path) -> Sweep:
     """Start a 2-job sweep, SIGKILL it once the first job has ended, rerun the same command.
 
-    One per session: tests/test_sweeps.py checks it (its progress lines too) and the notebook
-    tests read it (notebook 03 aggregates it, 02 draws its g_f = 0.5 job), so the same smoke
-    sweep is not run again.
+    One per session: tests/test_sweeps.py checks it (its progress lines too),
+    tests/test_tracker.py its MLflow runs (`tracker=mlflow`, which changes no result), and the
+    notebook tests read it (notebook 03 aggregates it, 02 draws its g_f = 0.5 job), so it is
+    not run again.
     """
+    from multires_q.reporting import aggregate
+
     sweep_dir = sweep_workdir / "basic"
-    args = ["-m", GF_SWEEP, *TINY, f"hydra.sweep.dir={sweep_dir}"]
+    args = ["-m", GF_SWEEP, *TINY, "tracker=mlflow", f"hydra.sweep.dir={sweep_dir}"]
     log_path = sweep_workdir / "interrupted.log"
     with open(log_path, "w") as log:
         proc = subprocess.Popen([sys.executable, str(RUN), *args], cwd=sweep_workdir, stdout=log,
                                 stderr=subprocess.STDOUT, env=run_env(), start_new_session=True)
         deadline = time.monotonic() + TIMEOUT_S
-        try:  # the first job has ended once it says so
+        try:  # the first job has ended (and was tracked) once it says so
             while "multires_q: sweep 1/2 done" not in log_path.read_text():
                 if proc.poll() is not None:
                     raise AssertionError(f"sweep ended ({proc.returncode}) before it could be "
@@ -238,7 +261,7 @@ def sweep(sweep_workdir: Path) -> Sweep:
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)  # the whole group, panel workers included
             proc.wait()
-    done = list(sweep_dir.rglob("summary.json"))
+    done = aggregate.summary_paths(sweep_dir)
     assert len(done) == 1, f"expected the sweep to be killed during its second job, got {done}"
     first = done[0]
     first_bytes, first_mtime_ns = first.read_bytes(), first.stat().st_mtime_ns

@@ -126,7 +126,7 @@ GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/
                "discretization": "discretization/paper.yaml", "goal": "goal/paper.yaml",
                "env": "env/default.yaml", "agent": "agent/paper.yaml",
                "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml",
-               "limits": "limits/default.yaml",
+               "limits": "limits/default.yaml", "tracker": "tracker/none.yaml",
                "dqn": "dqn/default.yaml",
 
                "operational": "operational/default.yaml"}

@@ -36,17 +36,20 @@ import multires_q
 pyplot_after_package = "matplotlib.pyplot" in sys.modules
 import multires_q.envs  # gymnax's own registry imports pyplot (its bsuite envs), not the backend
 from multires_q.aero import pool
+from multires_q.reporting import sweep_progress, tracker  # the trackers load only when used
 print(json.dumps({{
     "x64": bool(jax.config.jax_enable_x64),
     "backend_unchanged": matplotlib.rcParams._get_backend_or_none() == backend,
     "pyplot_imported": pyplot_after_package,
     "package_is_real": getattr(sys.modules["multires_q"], "__file__", None) is not None,
     "loaded": sorted(m for m in sys.modules if m.startswith("multires_q.")),
+    "trackers": sorted(m for m in ("mlflow", "tensorboard") if m in sys.modules),
 }}))
 """, tmp_path)
     assert got["x64"] is x64
     assert got["backend_unchanged"] and not got["pyplot_imported"]
     assert got["package_is_real"]
+    assert got["trackers"] == []
     # The lazy __init__ loads no learner, driver or experiment module for an envs import.
     assert not [m for m in got["loaded"] if m.startswith(("multires_q.drivers",
                                                           "multires_q.experiment"))]

@@ -195,12 +195,47 @@ def _make_errors(args: list[str]) -> list[str]:
     return errors
 
 
-def command_errors(words: list[str]) -> list[str]:
-    """What is wrong with one README command (an empty list: nothing)."""
+def tracked_stores(commands: list[list[str]]) -> frozenset[str]:
+    """The MLflow stores the commands' `tracker=mlflow` runs write, as checkout-relative URIs.
+
+    A single run's is outputs/mlflow.db; a multirun's is in its `hydra.sweep.dir` (one without
+    a fixed directory writes into a dated one, which no README command can name).
+    """
+    from multires_q.reporting import tracker
+
+    stores = set()
+    for words in commands:
+        if words[0] not in PYTHONS or words[1:2] != ["experiments/run.py"]:
+            continue
+        if "tracker=mlflow" not in words:
+            continue
+        sweep_dirs = [w.split("=", 1)[1] for w in words if w.startswith("hydra.sweep.dir=")]
+        multirun = "-m" in words or any(w.startswith("+sweep=") for w in words)
+        if multirun and not sweep_dirs:
+            continue
+        root = ROOT / (sweep_dirs[-1] if multirun else "outputs")
+        uri, _ = tracker.store_location(schema.TrackerConfig(kind="mlflow"), root=root)
+        stores.add("sqlite:///" + str(Path(uri.removeprefix("sqlite:///")).relative_to(ROOT)))
+    return frozenset(stores)
+
+
+def _mlflow_errors(args: list[str], stores: frozenset[str]) -> list[str]:
+    if args[:1] != ["ui"] or "--backend-store-uri" not in args[:-1]:
+        return ["an mlflow command other than `mlflow ui --backend-store-uri URI`"]
+    uri = args[args.index("--backend-store-uri") + 1]
+    return [] if uri in stores else [f"no tracker=mlflow command writes {uri} (they write "
+                                     f"{sorted(stores)})"]
+
+
+def command_errors(words: list[str], stores: frozenset[str] = frozenset()) -> list[str]:
+    """What is wrong with one README command (an empty list: nothing); `stores`: the MLflow
+    stores that the README's tracked runs write."""
     if any(SHELL_OPERATORS.search(w) for w in words):
         return ["a placeholder or shell operator (<, >, |, ;, &) in the command"]
     if words[0] == "make":
         return _make_errors(words[1:])
+    if words[0] == "mlflow":
+        return _mlflow_errors(words[1:], stores)
     if words[0] in PYTHONS and len(words) > 1:
         if not (ROOT / words[1]).is_file():
             return [f"{words[1]} does not exist"]
@@ -218,7 +253,9 @@ def readme_errors(text: str) -> dict[str, list[str]]:
     from hydra import initialize_config_dir
 
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        found = {shlex.join(words): command_errors(words) for words in bash_commands(text)}
+        commands = bash_commands(text)
+        stores = tracked_stores(commands)
+        found = {shlex.join(words): command_errors(words, stores) for words in commands}
     return {command: errors for command, errors in found.items() if errors}
 
 
@@ -229,7 +266,8 @@ def test_the_readme_has_the_commands_it_promises():
                      "python experiments/run.py experiment=four_dof",
                      "python experiments/run.py experiment=goal_sequence",
                      "python experiments/run.py experiment=dqn_baseline",
-                     "python experiments/run.py +sweep=gf_M"):
+                     "python experiments/run.py +sweep=gf_M",
+                     "mlflow ui --backend-store-uri"):
         assert expected in commands
 
 
@@ -244,8 +282,9 @@ def test_every_readme_command_is_valid():
     ("run.py +sweep=gf_M ", "run.py +sweep=gf_M agent.gamma=2 "),
     ("make lint", "make lints"),
     ("benchmark.py learners", "benchmark.py learner"),
+    ("sqlite:///multirun/gf_M/mlflow.db", "sqlite:///multirun/gf_m/mlflow.db"),
 ], ids=["misspelt-key", "missing-experiment", "bad-sweep-value", "bad-value-beside-a-sweep-file",
-        "missing-make-target", "unknown-benchmark"])
+        "missing-make-target", "unknown-benchmark", "mlflow-store-no-run-writes"])
 def test_the_command_check_fails_on_a_broken_command(before, after):
     text = README.read_text()
     assert before in text

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import GF_SWEEP, TIMEOUT_S, TINY, run_env, run_py
+from conftest import GF_SWEEP, TIMEOUT_S, TINY, mlflow_runs, run_env, run_py, tensorboard_scalars
 
-from multires_q.reporting import sweep_progress
+from multires_q.reporting import aggregate, sweep_progress
 
 ROOT = Path(__file__).resolve().parents[1]
 AGGREGATE = ROOT / "experiments" / "aggregate.py"
@@ -35,7 +35,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def summaries(sweep_dir: Path) -> dict[float, tuple[Path, dict]]:
     """Every job's summary.json below `sweep_dir`, keyed by the job's g_f."""
     out = {}
-    for path in sorted(sweep_dir.rglob("summary.json")):
+    for path in aggregate.summary_paths(sweep_dir):
         data = json.loads(path.read_text())
         out[data["config"]["discretization"]["g_f"]] = (path, data)
     return out
@@ -172,9 +172,13 @@ def test_gf_M_sweep_file_is_a_multirun_of_the_12_jobs_of_the_paper_grid(tmp_path
 def test_joblib_launcher_runs_jobs_in_parallel_with_the_basic_launchers_numbers(sweep,
                                                                                  sweep_workdir):
     sweep_dir = sweep_workdir / "joblib"
-    proc = run_py("-m", GF_SWEEP, *TINY, "launcher=joblib", f"hydra.sweep.dir={sweep_dir}",
-                  cwd=sweep_workdir)
+    # Tracked, to see two processes log into one fresh MLflow store without a race.
+    proc = run_py("-m", GF_SWEEP, *TINY, "launcher=joblib", "tracker=mlflow",
+                  f"hydra.sweep.dir={sweep_dir}", cwd=sweep_workdir)
     assert "Joblib.Parallel(n_jobs=2" in proc.stdout + proc.stderr
+    (runs,) = mlflow_runs(sweep_dir).values()
+    assert sorted(r.data.params["discretization.g_f"] for r in runs) == ["0.25", "0.5"]
+    assert all(r.data.tags["multires_q.logged"] == "true" for r in runs)
     # Each worker reports its job, and the two never claim the same count.
     for k in (1, 2):
         assert proc.stdout.count(f"multires_q: sweep {k}/2 done (discretization.g_f=") == 1
@@ -193,7 +197,8 @@ def test_submitit_local_runs_a_job_of_the_sweep_file_with_the_basic_launchers_nu
     sweep_dir = sweep_workdir / "submitit"
     # The sweep file, narrowed on the command line to the basic sweep's g_f = 0.5 job.
     run_py("+sweep=gf_M", "discretization.g_f=0.5", "discretization.M=2", *TINY,
-           "launcher=submitit_local", f"hydra.sweep.dir={sweep_dir}", cwd=sweep_workdir)
+           "launcher=submitit_local", "tracker=tensorboard", f"hydra.sweep.dir={sweep_dir}",
+           cwd=sweep_workdir)
     logs = list((sweep_dir / ".submitit").rglob("*_log.out"))
     assert logs, "the job did not go through submitit's executor"
     jobs = summaries(sweep_dir)
@@ -203,6 +208,9 @@ def test_submitit_local_runs_a_job_of_the_sweep_file_with_the_basic_launchers_nu
     assert result_numbers(data) == result_numbers(summaries(sweep.dir)[0.5][1])
     assert_same_q_tables(path.parent, summaries(sweep.dir)[0.5][0].parent)
     assert (sweep_dir / "results.csv").is_file()
+    # tracker=tensorboard: the job's curves as event files in its directory.
+    assert tensorboard_scalars(path.parent / "tensorboard")["level_2/success"] == [
+        (row[0], pytest.approx(row[1])) for row in data["levels"][1]["success_curve"]]
 
 
 @pytest.mark.slow

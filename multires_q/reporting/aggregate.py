@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from multires_q.core.io import save_figure, write_text
+from multires_q.reporting.tracker import ARTIFACT_FOLDER
 
 if TYPE_CHECKING:
     import os
@@ -34,10 +35,17 @@ COLUMNS = ("job", "g_f", "M", "rule", "num_seeds", "composite_success", "composi
            "skipped")
 
 
+def summary_paths(sweep_dir: str | os.PathLike) -> list[Path]:
+    """Every job's summary.json below `sweep_dir`, sorted (not the tracker's artifact copies)."""
+    root = Path(sweep_dir)
+    return [p for p in sorted(root.rglob("summary.json"))
+            if ARTIFACT_FOLDER not in p.relative_to(root).parts]
+
+
 def load_summaries(sweep_dir: str | os.PathLike) -> list[tuple[Path, dict]]:
     """Every complete summary.json below `sweep_dir`, sorted by path."""
     out = []
-    for path in sorted(Path(sweep_dir).rglob("summary.json")):
+    for path in summary_paths(sweep_dir):
         try:
             data = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as err:

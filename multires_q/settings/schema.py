@@ -220,6 +220,20 @@ class OperationalConfig:
 
 
 @dataclass
+class TrackerConfig:
+    """Where a finished run's numbers also go (`multires_q.reporting.tracker`); never a result.
+
+    `tracker=mlflow` logs each job as an MLflow run: by default into a SQLite file, the sweep
+    directory's `mlflow.db` for a multirun and `outputs/mlflow.db` (under the launch directory)
+    for a single run. `tracker=tensorboard` writes event files into `<run dir>/tensorboard/`.
+    """
+
+    kind: str = "none"  # "none", "mlflow" or "tensorboard"
+    uri: str | None = None  # an MLflow tracking URI instead of the SQLite default
+    experiment: str | None = None  # the MLflow experiment; None = the config's `name`
+
+
+@dataclass
 class Config:
     """Root of the experiment configuration (`configs/config.yaml`)."""
 
@@ -234,6 +248,7 @@ class Config:
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     dqn: DQNConfig = field(default_factory=DQNConfig)
     operational: OperationalConfig = field(default_factory=OperationalConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
     name: str = "paper"
     multiresolution: bool = True  # False: train only the single-resolution baseline
     seed: int = 0
@@ -296,6 +311,7 @@ def validate(cfg: Config) -> None:
     _validate_limits(cfg.limits)
     _validate_dqn(cfg.dqn)
     _validate_operational(cfg.operational, len(cfg.airfoil.axes))
+    _validate_tracker(cfg.tracker)
 
 
 def _validate_limits(lim: LimitsConfig) -> None:
@@ -446,6 +462,22 @@ def _validate_run(cfg: Config) -> None:
     validate_fit(cfg.panel.fit_tol)
     if not cfg.multiresolution and not b.enabled:
         raise ConfigError("multiresolution=false needs baseline.enabled=true: nothing to train")
+
+
+TRACKER_PACKAGES = {"none": None, "mlflow": "mlflow", "tensorboard": "tensorboard"}
+
+
+def _validate_tracker(t: TrackerConfig) -> None:
+    """A known tracker kind whose package is installed: found now, not after the run."""
+    import importlib.util
+
+    if t.kind not in TRACKER_PACKAGES:
+        raise ConfigError(f"tracker.kind must be one of {sorted(TRACKER_PACKAGES)}, got "
+                          f"{t.kind!r}")
+    package = TRACKER_PACKAGES[t.kind]
+    if package and importlib.util.find_spec(package) is None:
+        raise ConfigError(f"tracker={t.kind} needs the {package} package: "
+                          f"pip install -e '.[track]'")
 
 
 def _validate_airfoil_box(a: AirfoilConfig) -> None:
