@@ -151,15 +151,32 @@ def _stopped_at(cmd: list[str], target: str, signame: str) -> str:
     return _stop_line(proc, 128 + getattr(signal, signame))
 
 
+def _ctrl_c_once_level_1_is_done(cmd: list[str], run_dir: Path) -> str:
+    """SIGINT to the run's process group (the run, its baseline thread, any panel workers at
+    once), as soon as level 1's checkpoint appears; the stop line."""
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    level1 = run_dir / "checkpoints" / "level_1.npz"
+    deadline = time.monotonic() + 600
+    while not level1.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=600)
+    line = _stop_line(subprocess.CompletedProcess(proc.args, proc.returncode, out, err), 130)
+    assert line.startswith("multires_q: SIGINT: stopped during "), line
+    return line
+
+
 @pytest.mark.slow
 def test_a_run_stopped_by_a_signal_anywhere_resumes_to_the_uninterrupted_numbers(reference,
                                                                                 tmp_path):
     """SIGTERM / SIGINT during a table, learning, the Monte Carlo test and the figures.
 
-    One directory, stopped four times, each time at a later moment (a cold table cache, so the
-    first stop lands inside a table): each stop exits 128 + signal with one line saying where
-    it stopped, what it kept and how to resume; the command it prints then finishes the run
-    with the uninterrupted run's numbers and tables, bit for bit.
+    One directory, stopped five times, each time at a later moment (a cold table cache, so the
+    first stop lands inside a table; the second and third stop learning, the third by a Ctrl-C
+    to the process group): each stop exits 128 + signal with one line saying where it stopped,
+    what it kept and how to resume; the command it prints then finishes the run with the
+    uninterrupted run's numbers and tables, bit for bit.
     """
     ref_dir, ref = reference
     run_dir = tmp_path / "stopped"
@@ -175,8 +192,11 @@ def test_a_run_stopped_by_a_signal_anywhere_resumes_to_the_uninterrupted_numbers
         assert line.startswith(f"multires_q: {signame}: stopped during {phase}; "), line
         assert not (run_dir / "summary.json").exists()
         lines.append(line)
-    assert "nothing finished yet" in lines[0]
-    assert "kept the checkpoints of level_1, level_2" in lines[2]
+        if phase == "learning level 1":  # and a terminal's Ctrl-C, to the whole process group
+            lines.append(_ctrl_c_once_level_1_is_done(cmd, run_dir))
+    assert "nothing finished yet" in lines[0] and "nothing finished yet" in lines[1]
+    assert "kept the checkpoints of level_1" in lines[2]
+    assert "kept the checkpoints of level_1, level_2" in lines[3]
     assert all(f"hydra.run.dir={run_dir}" in ln for ln in lines)
     resume = shlex.split(lines[-1].split("; resume: ", 1)[1])
     assert resume[:2] == ["python", RUN[1]]
@@ -194,26 +214,6 @@ def test_a_run_stopped_by_a_signal_anywhere_resumes_to_the_uninterrupted_numbers
     assert a.keys() == b.keys()
     for key in a.keys() - {"config_json"}:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-
-
-@pytest.mark.slow
-def test_ctrl_c_to_the_process_group_ends_the_run_cleanly(reference, panel_cache, tmp_path):
-    """A terminal's Ctrl-C reaches the run, its baseline thread and any workers at once."""
-    ref_dir, ref = reference
-    run_dir = tmp_path / "ctrl_c"
-    proc = subprocess.Popen(_cmd(run_dir, panel_cache), cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-    level1 = run_dir / "checkpoints" / "level_1.npz"
-    deadline = time.monotonic() + 600
-    while not level1.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=600)
-    line = _stop_line(subprocess.CompletedProcess(proc.args, proc.returncode, out, err), 130)
-    assert line.startswith("multires_q: SIGINT: stopped during "), line
-    assert "kept the checkpoints of level_1" in line
-    assert not (run_dir / "summary.json").exists()
-    assert _results(_run(run_dir, panel_cache)) == _results(ref)
 
 
 def _submitit_tasks(sweep_dir: Path) -> list[int]:
@@ -306,8 +306,15 @@ BAD_INPUT = [
 ]
 
 
+# Through the whole command (Hydra's main, a fresh process): a setting checked by the schema, one
+# that needs the level-1 table, and a size limit. The others go through the same function the
+# command calls, in this process (`test_bad_input_..._in_process`).
+BAD_INPUT_END_TO_END = {"discretization.g_f=0", "goal.value=5.0", "panel.n_panels=33"}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize(("override", "needle"), BAD_INPUT)
+@pytest.mark.parametrize(("override", "needle"),
+                         [b for b in BAD_INPUT if b[0] in BAD_INPUT_END_TO_END])
 def test_bad_input_gives_one_specific_line_before_any_work(override, needle, tmp_path,
                                                            panel_cache):
     proc = subprocess.run([*RUN, "experiment=smoke", override, f"hydra.run.dir={tmp_path}",
@@ -318,6 +325,34 @@ def test_bad_input_gives_one_specific_line_before_any_work(override, needle, tmp
     assert len(lines) == 1, proc.stderr
     assert needle in lines[0]
     assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "checkpoints").exists() and not (tmp_path / "summary.json").exists()
+
+
+@pytest.mark.parametrize(("override", "needle"),
+                         [b for b in BAD_INPUT if b[0] not in BAD_INPUT_END_TO_END])
+def test_bad_input_gives_one_specific_line_before_any_work_in_process(override, needle, tmp_path,
+                                                                      panel_cache, monkeypatch,
+                                                                      capsys):
+    """`cli.run_from_dictconfig`, what Hydra's main calls, on the composed config."""
+    from hydra import compose, initialize_config_dir
+
+    from multires_q.experiment import cli
+    from multires_q.settings.schema import register_configs
+
+    register_configs()
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        cfg = compose(config_name="config", overrides=[
+            "experiment=smoke", override, f"panel.cache_dir={panel_cache}",
+            "compile_cache_dir=null"])  # no process-wide cache switched on in this worker
+    monkeypatch.setattr(cli, "configure_process", lambda: None)  # conftest did it (float64)
+    with pytest.raises(SystemExit) as info:
+        cli.run_from_dictconfig(cfg, tmp_path)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("multires_q: error:")]
+    assert len(lines) == 1, err
+    assert needle in lines[0]
+    assert "Traceback" not in err
     assert not (tmp_path / "checkpoints").exists() and not (tmp_path / "summary.json").exists()
 
 
@@ -354,15 +389,16 @@ def test_a_folder_that_cannot_be_made_fails_before_any_work_naming_it(setting, t
 def test_a_full_disk_gives_one_line_naming_the_file_and_leaves_no_partial_file(panel_cache,
                                                                                tmp_path):
     """A file-size limit (RLIMIT_FSIZE; what a full disk looks like to a writer, portably)."""
-    import resource
-
-    def small_files() -> None:  # in the child, before exec: writes past 10 kB fail (EFBIG)
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, (10_000, 10_000))
-
     run_dir = tmp_path / "run"
-    proc = subprocess.run(_cmd(run_dir, panel_cache), cwd=ROOT, capture_output=True, text=True,
-                          timeout=600, preexec_fn=small_files)
+    # Set in the child itself, then the run: writes past 10 kB fail with EFBIG, not SIGXFSZ.
+    small_files = ("import resource, runpy, signal, sys\n"
+                   "signal.signal(signal.SIGXFSZ, signal.SIG_IGN)\n"
+                   "resource.setrlimit(resource.RLIMIT_FSIZE, (10_000, 10_000))\n"
+                   "sys.argv = sys.argv[1:]\n"
+                   "runpy.run_path(sys.argv[0], run_name='__main__')\n")
+    cmd = _cmd(run_dir, panel_cache)
+    proc = subprocess.run([sys.executable, "-c", small_files, *cmd[1:]], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 1, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("multires_q:")]
