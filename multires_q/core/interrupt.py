@@ -105,9 +105,13 @@ def stop_on_signals(signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM),
                     on_second: Callable[[int], None] | None = None) -> Iterator[None]:
     """Within the block, `signals` request a stop at the next `check()` instead of acting.
 
-    Main thread only (Python's rule for signal handlers). The previous handlers come back on
-    exit, and the request is cleared, so a library caller can run twice in one process.
+    The previous handlers come back on exit, and the request is cleared, so a library caller
+    can run twice in one process. Off the main thread (where Python allows no handler) the
+    block runs with the process's handlers as they are.
     """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
     previous = {s: signal.signal(s, _handler) for s in signals}
     if on_second is not None:
         _on_second.append(on_second)
