@@ -231,45 +231,50 @@ def test_returns_of_compacted_slots_sum_as_over_every_environment_in_place():
     assert jax.jit(jnp.sum)(jnp.asarray(values)) != total  # what it avoids
 
 
-@pytest.mark.parametrize("algorithm", [
-    "q_learning", pytest.param("sarsa", marks=pytest.mark.slow),
-    pytest.param("expected_sarsa", marks=pytest.mark.slow),
-    pytest.param("double_q", marks=pytest.mark.slow)])
-def test_the_last_wave_in_fewer_slots_gives_the_same_bits(algorithm, toy, paper_agent,
-                                                          monkeypatch):
-    # Every leaf of the result, with and without the phases of fewer slots (two seeds that
-    # reach the last wave at different steps; the level split over calls).
-    tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32",
-                           algorithm=algorithm)
-    runs = []
-    for sizes in (S.compaction_sizes, lambda n: (n,)):
-        monkeypatch.setattr(S, "compaction_sizes", sizes)
-        jax.clear_caches()  # the jitted learner reads compaction_sizes when it traces
-        out = T.train_level([2, 5], tables, env_params_of(0.5, 40), paper_agent, cfg,
-                            per_call=12)
-        runs.append(jax.tree.leaves((out.q, out.stats, out.state._replace(
-            key=jax.random.key_data(out.state.key)))))
-    jax.clear_caches()
-    for x, y in zip(*runs, strict=True):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+def _leaves(out):
+    """Every leaf of a `train_level` result (the keys as their words)."""
+    return jax.tree.leaves((out.q, out.stats, out.state._replace(
+        key=jax.random.key_data(out.state.key))))
 
 
 @pytest.mark.parametrize("algorithm", ["q_learning", "sarsa", "expected_sarsa", "double_q"])
-def test_every_algorithm_runs_the_streaming_regime(algorithm, toy, paper_agent):
+def test_every_algorithm_streams_the_same_bits_in_fewer_slots_and_in_any_calls(
+        algorithm, toy, paper_agent, monkeypatch):
+    # The streaming regime (600 environments > record_every: episodes carry over snapshots)
+    # of every algorithm. Each variant is another compiled program (compile time is most of
+    # this test), so one level serves both comparisons:
+    # - every leaf of the result, with and without the phases of fewer slots (two seeds that
+    #   reach the last wave at different steps; the level split over calls);
+    # - one call per chunk, every chunk started by `_begin_chunk`, gives the same numbers as
+    #   calls in which each seed moves from chunk to chunk on its own (sarsa: a chunk's
+    #   first actions come from the table at its start either way).
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=48, episodes=120, record_every=20, q_dtype="float32",
+    cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32",
                            algorithm=algorithm)
-    out = T.train_level([2, 4], tables, env_params_of(0.5, 40), paper_agent, cfg, per_call=6)
-    np.testing.assert_array_equal(out.stats.episodes[0], [20, 40, 60, 80, 100, 120])
-    np.testing.assert_array_equal(out.state.episodes, 120)
+    assert cfg.streaming and S.compaction_sizes(600) == (600, 75)
+
+    def run(per_call):
+        return T.train_level([2, 5], tables, env_params_of(0.5, 40), paper_agent, cfg,
+                             per_call=per_call)
+
+    # The jitted learner reads compaction_sizes when it traces: the one-size run first, then
+    # the real one (traced afresh and left in the caches, as any later caller would trace it).
+    sizes = S.compaction_sizes
+    monkeypatch.setattr(S, "compaction_sizes", lambda n: (n,))
+    jax.clear_caches()
+    one_size = run(12)
+    monkeypatch.setattr(S, "compaction_sizes", sizes)
+    jax.clear_caches()
+    out = run(12)
+    for x, y in zip(_leaves(out), _leaves(one_size), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+    np.testing.assert_array_equal(out.stats.episodes, [list(range(100, 2401, 100))] * 2)
+    np.testing.assert_array_equal(out.state.episodes, 2400)
     np.testing.assert_array_equal(np.asarray(out.stats.steps).sum(axis=1), out.state.env_steps)
     assert np.asarray(out.stats.finite).all() and np.abs(np.asarray(out.q)).max() > 0
     assert not np.asarray(out.state.stream.active).any()
-    # One call per chunk, every chunk started by `_begin_chunk`, gives the same numbers as
-    # one call in which each seed moves from chunk to chunk on its own (sarsa: a chunk's
-    # first actions come from the table at its start either way).
-    apart = T.train_level([2, 4], tables, env_params_of(0.5, 40), paper_agent, cfg, per_call=1)
+    apart = run(1)
     for x, y in zip(jax.tree.leaves((out.q, out.stats)), jax.tree.leaves((apart.q, apart.stats)),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
