@@ -195,24 +195,6 @@ def test_streaming_matches_the_numpy_reference_step_for_step(toy, paper_agent):
     assert int(out.state.env_steps[0]) == ref.env_steps
 
 
-def test_the_last_wave_in_fewer_slots_matches_the_numpy_reference(toy, paper_agent):
-    # 600 environments: once every episode has started and at most 75 environments are in
-    # one (or completed one in the last step), the learner goes on in 75 slots. The NumPy
-    # replay knows nothing of slots: same steps per chunk, returns and tables.
-    assert S.compaction_sizes(600) == (600, 75) and S.compaction_sizes(511) == (511,)
-    tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
-    env_params = env_params_of(0.5, 40)
-    cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32")
-    out = T.train_level([3], tables, env_params, paper_agent, cfg, per_call=8)
-    ref = train_reference_streaming(tables, env_params, paper_agent, num_envs=600,
-                                    episodes=2400, record_every=100, key=jax.random.key(3))
-    np.testing.assert_array_equal(np.asarray(out.stats.steps[0]), ref.steps)
-    np.testing.assert_allclose(np.asarray(out.stats.mean_return[0]), ref.mean_return, atol=1e-6)
-    np.testing.assert_allclose(np.asarray(out.q[0]), ref.q, rtol=1e-6, atol=1e-7)
-    assert int(out.state.env_steps[0]) == ref.env_steps
-    assert not np.asarray(out.state.stream.active).any()
-
-
 def test_returns_of_compacted_slots_sum_as_over_every_environment_in_place():
     # XLA reassociates a float sum by position: the same values moved to the front of 512
     # slots sum to other bits (seed 1, checked), so `_return_sum` puts them back first.
@@ -247,7 +229,8 @@ def test_every_algorithm_streams_the_same_bits_in_fewer_slots_and_in_any_calls(
     #   reach the last wave at different steps; the level split over calls);
     # - one call per chunk, every chunk started by `_begin_chunk`, gives the same numbers as
     #   calls in which each seed moves from chunk to chunk on its own (sarsa: a chunk's
-    #   first actions come from the table at its start either way).
+    #   first actions come from the table at its start either way);
+    # - q_learning: the NumPy replay of the same level, step for step.
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
     cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32",
                            algorithm=algorithm)
@@ -278,6 +261,19 @@ def test_every_algorithm_streams_the_same_bits_in_fewer_slots_and_in_any_calls(
     for x, y in zip(jax.tree.leaves((out.q, out.stats)), jax.tree.leaves((apart.q, apart.stats)),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    if algorithm == "q_learning":
+        # Once every episode has started and at most 75 environments are in one (or
+        # completed one in the last step), the learner goes on in 75 slots. The NumPy
+        # replay knows nothing of slots: same steps per chunk, returns and tables (seed 2).
+        assert S.compaction_sizes(511) == (511,)
+        ref = train_reference_streaming(tables, env_params_of(0.5, 40), paper_agent,
+                                        num_envs=600, episodes=2400, record_every=100,
+                                        key=jax.random.key(2))
+        np.testing.assert_array_equal(np.asarray(out.stats.steps[0]), ref.steps)
+        np.testing.assert_allclose(np.asarray(out.stats.mean_return[0]), ref.mean_return,
+                                   atol=1e-6)
+        np.testing.assert_allclose(np.asarray(out.q[0]), ref.q, rtol=1e-6, atol=1e-7)
+        assert int(out.state.env_steps[0]) == ref.env_steps
 
 
 @pytest.fixture(scope="module")
