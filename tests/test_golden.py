@@ -127,6 +127,48 @@ def test_the_default_run_reproduces_its_pinned_numbers_and_q_tables(default_run)
     check_golden(default_run)
 
 
+@pytest.mark.slow
+def test_the_default_hierarchy_flies_into_the_final_band_wherever_the_monte_carlo_succeeds(
+        default_run):
+    """The default run's own agent (seed 0 of its tables): flights of the composite agent
+    succeed exactly where the Monte Carlo at epsilon = 0 does (same keys, same runs), each such
+    flight settles in the final band, and the table c_l agrees with the panel solver within
+    operational.cl_tolerance (1e-4) along the run's flights."""
+    import jax.numpy as jnp
+
+    from multires_q.discretization import crosslevel
+    from multires_q.experiment import flights
+    from multires_q.learning import composite
+    from multires_q.learning.level_env import level_tables
+    from multires_q.settings import adapter, schema
+    from multires_q.settings.lift_table import LiftTable
+
+    summary = json.loads((default_run / "summary.json").read_text())
+    s = summary["operational"]
+    cfg = schema.Config()
+    cfg.panel.cache_dir = summary["config"]["panel"]["cache_dir"]  # the run's own tables
+    cfg.progress = False
+    assert s["cl_table_vs_panel"]["max_abs"] <= cfg.operational.cl_tolerance == 1e-4
+    assert s["cl_table_vs_panel"]["points"] == cfg.operational.cl_check_points
+    assert (default_run / "operational.png").is_file()
+
+    levels = adapter.build_levels(cfg, LiftTable(cfg))
+    maps = crosslevel.level_maps(levels)
+    with np.load(default_run / "q_tables.npz") as d:
+        qs = [jnp.asarray(d[f"level{lv.level}_q"][:1]) for lv in levels]  # seed 0
+    level_params = [adapter.env_params(lv.grid, cfg) for lv in levels]
+    f, keys = flights.fly_run(cfg, [0], levels, maps, qs, level_params)
+    rate = composite.composite_success(
+        keys, [level_tables(lv) for lv in levels], qs, maps.up, maps.down, level_params,
+        runs=cfg.operational.starts, random_action_prob=0.0)
+    agent = np.asarray(f.final.success)
+    np.testing.assert_array_equal(agent.mean(axis=1), np.asarray(rate))
+    assert agent.mean() > 0.95
+    assert np.all(f.settled[agent])
+    # The run's summary came from the same flights, bit for bit (seed 0 of its seeds).
+    assert s["success"]["per_seed"][0] == float(f.settled.mean(axis=1)[0])
+
+
 if __name__ == "__main__":
     write_golden(Path(sys.argv[1]))
     print(f"wrote {GOLDEN} and {GOLDEN_Q}")

@@ -242,47 +242,6 @@ def test_the_lag_reaches_each_command_so_travel_matches_the_path(hier):
     assert np.mean(travel.sum(-1) > np.abs(x[:, :, -1] - x[:, :, 0]).sum(-1) + 0.1) > 0.5
 
 
-@pytest.mark.slow
-def test_the_default_hierarchy_flies_into_the_final_band_wherever_the_monte_carlo_succeeds(
-        tmp_path, panel_cache):
-    """The default run's levels (seed 0, no baseline or ceiling): flights of the learned
-    composite agent succeed exactly where the Monte Carlo at epsilon = 0 does (same keys, same
-    runs), each such flight settles in the final band, and the table c_l agrees with the panel
-    solver within operational.cl_tolerance (1e-4) along the flights."""
-    import os
-
-    from multires_q.experiment import flights, pipeline
-    from multires_q.settings import adapter as params
-    from multires_q.settings.lift_table import LiftTable
-
-    cfg = schema.Config()
-    cfg.panel.cache_dir = os.environ.get("MULTIRES_Q_GOLDEN_PANEL_CACHE") or str(panel_cache)
-    cfg.baseline.enabled, cfg.evaluation.ceiling_runs = False, 0
-    cfg.num_seeds, cfg.evaluation.runs = 1, 100  # the learning curves are not under test
-    cfg.progress, cfg.compile_cache_dir = False, None
-    doc = pipeline.run_experiment(cfg, tmp_path / "run")
-    s = doc["operational"]
-    assert s["cl_table_vs_panel"]["max_abs"] <= cfg.operational.cl_tolerance == 1e-4
-    assert s["cl_table_vs_panel"]["points"] == cfg.operational.cl_check_points
-    assert (tmp_path / "run" / "operational.png").is_file()
-
-    levels = params.build_levels(cfg, LiftTable(cfg))
-    maps = crosslevel.level_maps(levels)
-    with np.load(tmp_path / "run" / "q_tables.npz") as d:
-        qs = [jnp.asarray(d[f"level{lv.level}_q"]) for lv in levels]
-    level_params = [params.env_params(lv.grid, cfg) for lv in levels]
-    f, keys = flights.fly_run(cfg, [0], levels, maps, qs, level_params)
-    rate = composite.composite_success(
-        keys, [level_tables(lv) for lv in levels], qs, maps.up, maps.down, level_params,
-        runs=cfg.operational.starts, random_action_prob=0.0)
-    agent = np.asarray(f.final.success)
-    np.testing.assert_array_equal(agent.mean(axis=1), np.asarray(rate))
-    assert agent.mean() > 0.95
-    assert np.all(f.settled[agent])
-    # The summary came from the same flights, bit for bit.
-    assert s["success"]["per_seed"] == [float(v) for v in f.settled.mean(axis=1)]
-
-
 def test_the_batched_flight_equals_one_flight_at_a_time(hier):
     """fly_batch (vmap over seeds and runs) gives each run what `fly` gives it alone."""
     keys = purpose_keys([0, 1], Purpose.OPERATIONAL, 0)
