@@ -35,6 +35,7 @@ def run_from_dictconfig(cfg: DictConfig, run_dir: Path) -> dict | None:
     which requeues it; the requeued job continues from the level checkpoints.
     """
     configure_process()
+    where = Path(cfg.resume) if cfg.get("resume") else run_dir  # for the stop lines
     with _stop_on_signals() as handover:
         try:
             doc = _run(cfg, run_dir)
@@ -45,11 +46,11 @@ def run_from_dictconfig(cfg: DictConfig, run_dir: Path) -> dict | None:
             print(f"multires_q: error: {err.strerror}", file=sys.stderr)
             raise SystemExit(1) from None
         except interrupt.Interrupted as stop:
-            _stopped(stop, run_dir, cfg, handover)
+            _stopped(stop, where, handover)
         signum = interrupt.requested()
         if signum is not None and signum not in handover:  # asked to stop as the job ended:
             print(f"multires_q: {interrupt.signal_name(signum)}: stopped after this job was "
-                  f"complete ({run_dir / 'summary.json'})", file=sys.stderr)
+                  f"complete ({where / 'summary.json'})", file=sys.stderr)
             raise SystemExit(128 + signum)  # a multirun stops here too
     return doc
 
@@ -153,11 +154,9 @@ def _stop_on_signals() -> Iterator[dict[int, Callable]]:
         yield handover
 
 
-def _stopped(stop: interrupt.Interrupted, run_dir: Path, cfg: DictConfig,
+def _stopped(stop: interrupt.Interrupted, run_dir: Path,
              handover: dict[int, Callable]) -> None:
     """The one line of a stopped run, then exit 128 + signal (or submitit's requeue)."""
-    if cfg.get("resume"):
-        run_dir = Path(cfg.resume)
     kept = sorted(p.stem for p in (run_dir / "checkpoints").glob("[!.]*.npz"))
     name = interrupt.signal_name(stop.signum)
     where = run_dir / "checkpoints"
