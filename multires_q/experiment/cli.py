@@ -35,7 +35,8 @@ def run_from_dictconfig(cfg: DictConfig, run_dir: Path) -> dict | None:
     which requeues it; the requeued job continues from the level checkpoints.
     """
     configure_process()
-    where = Path(cfg.resume) if cfg.get("resume") else run_dir  # for the stop lines
+    if cfg.get("resume"):
+        run_dir = Path(cfg.resume)
     with _stop_on_signals() as handover:
         try:
             doc = _run(cfg, run_dir)
@@ -46,23 +47,22 @@ def run_from_dictconfig(cfg: DictConfig, run_dir: Path) -> dict | None:
             print(f"multires_q: error: {err.strerror}", file=sys.stderr)
             raise SystemExit(1) from None
         except interrupt.Interrupted as stop:
-            _stopped(stop, where, handover)
+            _stopped(stop, run_dir, handover)
         signum = interrupt.requested()
         if signum is not None and signum not in handover:  # asked to stop as the job ended:
             print(f"multires_q: {interrupt.signal_name(signum)}: stopped after this job was "
-                  f"complete ({where / 'summary.json'})", file=sys.stderr)
+                  f"complete ({run_dir / 'summary.json'})", file=sys.stderr)
             raise SystemExit(128 + signum)  # a multirun stops here too
     return doc
 
 
 def _run(cfg: DictConfig, run_dir: Path) -> dict | None:
+    """The job in `run_dir` (the `resume=` directory when one is given)."""
     from multires_q.settings import schema
 
     typed = schema.from_dictconfig(cfg)
-    if typed.resume:
-        run_dir = Path(typed.resume)
-        if not run_dir.is_dir():
-            raise ConfigError(f"resume: directory {str(run_dir)!r} does not exist")
+    if typed.resume and not run_dir.is_dir():
+        raise ConfigError(f"resume: directory {str(run_dir)!r} does not exist")
     check_directories(typed, run_dir)
     summary_path = run_dir / "summary.json"
     if _is_complete(summary_path, typed):
