@@ -65,11 +65,13 @@ def free_space(directory: str | os.PathLike) -> str:
         free = float(shutil.disk_usage(directory).free)
     except OSError:
         return "unknown space"
-    for unit in ("bytes", "KiB", "MiB", "GiB"):
-        if free < 1024 or unit == "GiB":
-            return f"{free:.0f} {unit}" if unit == "bytes" else f"{free:.1f} {unit}"
+    if free < 1024:
+        return f"{free:.0f} bytes"
+    for unit in ("KiB", "MiB"):
         free /= 1024
-    return ""
+        if free < 1024:
+            return f"{free:.1f} {unit}"
+    return f"{free / 1024:.1f} GiB"
 
 
 def creatable_reason(directory: str | os.PathLike) -> str | None:
