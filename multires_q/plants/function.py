@@ -1,0 +1,105 @@
+"""Any Python function as a plant: `FunctionPlant(fn, axes, outputs)`.
+
+`fn(points: float64[K, N]) -> float64[K, n_outputs]` (or float64[K] for one output) is called
+on whole tables; with ``vectorized=False`` it is called once per point, ``fn(point[N]) ->
+float | sequence``. `load_function` resolves a dotted path the way Hydra's ``_target_`` does
+(`hydra.utils.get_object`), so a config can name ``mypackage.module.function``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from multires_q.core.errors import ConfigError
+from multires_q.plants.base import Axis, Output, Plant
+
+
+def _axis(spec) -> Axis:
+    if isinstance(spec, Axis):
+        return spec
+    if isinstance(spec, dict) or hasattr(spec, "keys"):
+        return Axis(**dict(spec))
+    name, lower, upper, *unit = spec
+    return Axis(name, lower, upper, *unit)
+
+
+def _output(spec) -> Output:
+    if isinstance(spec, Output):
+        return spec
+    if isinstance(spec, str):
+        return Output(spec)
+    if isinstance(spec, dict) or hasattr(spec, "keys"):
+        return Output(**dict(spec))
+    return Output(*spec)
+
+
+def load_function(target: str, setting: str = "plant.target") -> Callable:
+    """The callable a dotted path names (Hydra's `_target_` resolution), or a ConfigError."""
+    from hydra.utils import get_object
+
+    if not isinstance(target, str) or not target:
+        raise ConfigError(f"{setting} must name a callable as 'package.module.function', got "
+                          f"{target!r}")
+    try:
+        fn = get_object(target)
+    except Exception as err:
+        raise ConfigError(f"{setting}={target!r} cannot be imported: "
+                          f"{' '.join(str(err).split())}") from None
+    if not callable(fn):
+        raise ConfigError(f"{setting}={target!r} is not callable: {type(fn).__name__}")
+    return fn
+
+
+class FunctionPlant(Plant):
+    """A plant evaluated by a Python function.
+
+    Args:
+      fn: ``fn(points[K, N]) -> values[K, n_outputs]`` (``[K]`` for one output).
+      axes: (name, lower, upper[, unit]) tuples, dicts or `Axis`, in the order of fn's columns.
+      outputs: names, (name, unit) tuples, dicts or `Output`.
+      name: what messages and the summary call it (default: the function's qualified name).
+      vectorized: False = fn takes one point [N] and returns a float or n_outputs floats.
+      identity: a string that fixes fn's numbers, for the on-disk cache (default: the
+        function's module, name and source text; None caches nothing: set it to a version
+        string when fn reads data the source does not show).
+    """
+
+    def __init__(self, fn: Callable, axes: Sequence, outputs: Sequence = ("y",), *,
+                 name: str | None = None, vectorized: bool = True,
+                 identity: str | None | bool = True):
+        if not callable(fn):
+            raise ConfigError(f"FunctionPlant needs a callable, got {type(fn).__name__}")
+        self.fn = fn
+        self.axes = tuple(_axis(a) for a in axes)
+        self.outputs = tuple(_output(o) for o in outputs)
+        qual = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}"
+        self.name = name or getattr(fn, "__qualname__", None) or "function"
+        self.vectorized = bool(vectorized)
+        if identity is True:
+            try:
+                source = inspect.getsource(fn)
+            except (OSError, TypeError):
+                source = None  # a lambda typed at a prompt, a C function: no cache by default
+            identity = None if source is None else \
+                f"{qual}:{hashlib.sha256(source.encode()).hexdigest()[:16]}"
+        self._identity = identity or None
+
+    def evaluate(self, points: np.ndarray) -> np.ndarray:
+        if self.vectorized:
+            values = np.asarray(self.fn(points), dtype=np.float64)
+        else:
+            values = np.asarray([np.atleast_1d(np.asarray(self.fn(p), dtype=np.float64))
+                                 for p in points]).reshape(len(points), -1)
+        if values.ndim == 1 and len(self.outputs) == 1:
+            values = values[:, None]
+        return values
+
+    def identity(self) -> str | None:
+        if self._identity is None:
+            return None
+        spec = [(a.name, a.lower, a.upper) for a in self.axes], self.output_names
+        return f"function:{self._identity}:{spec}:vectorized={self.vectorized}"
