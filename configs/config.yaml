@@ -8,11 +8,13 @@
 # num_seeds: 5
 # num_envs: 1                  parallel episodes per learner; 1 = the paper's sequential algorithm
 # progress: true               a progress bar per level
+# figures: true                false = no figures (summary.json, tables, Q tables and CSVs only)
 # resume: null                 a run directory to continue
 # compile_cache_dir: .cache/jax  persistent XLA cache (null disables it)
 defaults:
   - base_config
   - airfoil: naca_thickness_camber
+  - plant: panel
   - panel: default
   - discretization: paper
   - goal: paper
@@ -52,7 +54,7 @@ hydra:
     config:
       override_dirname:
         # Keys that never change a result (or are paths) stay out of job directory names.
-        exclude_keys: [progress, hydra.verbose, panel.cache_dir, panel.use_cache, compile_cache_dir,
+        exclude_keys: [progress, figures, hydra.verbose, panel.cache_dir, panel.use_cache, compile_cache_dir,
                        resume, +sweep, sweep, launcher, limits.max_states_per_level,
                        limits.max_memory_gib, limits.memory_fraction, tracker, tracker.kind,
                        tracker.uri, tracker.experiment]

@@ -6,13 +6,21 @@ loaded lazily: importing the package changes nothing in the process (no JAX flag
 matplotlib backend) and imports no module until one of its names is used.
 
 Layers, bottom up (each imports only those below it; `docs/architecture.md`): core, xla,
-aero and discretization, learning and agents, drivers, settings, envs, reporting, experiment.
+aero and discretization, plants, learning and agents, drivers, settings, envs, reporting,
+experiment.
 """
 
 from multires_q.core.exports import lazy_exports
 
 _EXPORTS = {
     "AgentParams": "learning.learner",
+    "Axis": "plants.base",
+    "FunctionPlant": "plants.function",
+    "LearnResult": "experiment.api",
+    "Output": "plants.base",
+    "PanelPlant": "plants.panel",
+    "Plant": "plants.base",
+    "PlantError": "plants.base",
     "Config": "settings.schema",
     "ConfigError": "core.errors",
     "EnvParams": "learning.level_env",
@@ -25,6 +33,7 @@ _EXPORTS = {
     "float64": "core.precision",
     "hierarchy_counts": "discretization.hierarchy",
     "init_learner": "learning.qlearning",
+    "learn": "experiment.api",
     "level_maps": "discretization.crosslevel",
     "lift_coefficient": "aero.panel",
     "lift_table": "aero.panel",

@@ -291,7 +291,8 @@ def test_the_default_config_builds_todays_hierarchy_and_a_capped_one_respects_it
     ("disc", "pattern"),
     [
         (dict(area_cost="area"), r"^discretization\.area_cost must be one of \('constant', "
-                                 r"'moment', 'shape_distance'\), got 'area'$"),
+                                 r"'moment', 'shape_distance'\) or an output of plant=panel "
+                                 r"\['c_l', 'c_m'\], got 'area'$"),
         (dict(area_cost="shape_distance"),
          r"^discretization\.area_cost=shape_distance needs discretization\.area_reference .*None$"),
         (dict(area_cap=100), r"^discretization\.area_cap=100 is smaller than one patch: .* 121 "),

@@ -123,6 +123,7 @@ def test_bad_values_raise_a_config_error_naming_the_setting(override, setting):
 
 
 GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/default.yaml",
+               "plant": "plant/panel.yaml",
                "discretization": "discretization/paper.yaml", "goal": "goal/paper.yaml",
                "env": "env/default.yaml", "agent": "agent/paper.yaml",
                "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml",

@@ -141,7 +141,7 @@ def test_the_default_hierarchy_flies_into_the_final_band_wherever_the_monte_carl
     from multires_q.learning import composite
     from multires_q.learning.level_env import level_tables
     from multires_q.settings import adapter, schema
-    from multires_q.settings.lift_table import LiftTable
+    from multires_q.settings.plant_table import goal_table
 
     summary = json.loads((default_run / "summary.json").read_text())
     s = summary["operational"]
@@ -152,7 +152,7 @@ def test_the_default_hierarchy_flies_into_the_final_band_wherever_the_monte_carl
     assert s["cl_table_vs_panel"]["points"] == cfg.operational.cl_check_points
     assert (default_run / "operational.png").is_file()
 
-    levels = adapter.build_levels(cfg, LiftTable(cfg))
+    levels = adapter.build_levels(cfg, goal_table(cfg))
     maps = crosslevel.level_maps(levels)
     with np.load(default_run / "q_tables.npz") as d:
         qs = [jnp.asarray(d[f"level{lv.level}_q"][:1]) for lv in levels]  # seed 0

@@ -101,10 +101,10 @@ import jax.numpy as jnp
 import numpy as np
 import gymnasium
 import multires_q.envs as envs
-from multires_q.settings import lift_table
+from multires_q.plants.panel import PanelPlant
 # A cheap stand-in for the panel table: this test is about dtypes, not c_l.
-lift_table.LiftTable.__call__ = lambda self, points: (
-    0.115 * np.asarray(points)[:, 1] + 0.002 * (np.asarray(points)[:, 0] - 14.0))
+PanelPlant.lift = lambda self, full, direct=False: (
+    0.115 * np.asarray(full)[:, 1] + 0.002 * (np.asarray(full)[:, 0] - 14.0))
 out = {}
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")

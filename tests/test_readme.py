@@ -42,11 +42,12 @@ def test_the_environment_section_has_a_gymnax_and_a_gymnasium_example():
 
 @pytest.mark.parametrize("which", [0, 1], ids=["gymnax", "gymnasium"])
 def test_the_environment_examples_run(which, monkeypatch, tmp_path, capsys):
-    from multires_q.settings import lift_table as lift
+    from multires_q.plants.panel import PanelPlant
 
     # A cheap stand-in for the panel table (the examples would otherwise solve up to 100,651
     # airfoils into ./.cache/panel on a fresh clone); everything else runs as written.
-    monkeypatch.setattr(lift.LiftTable, "__call__", lambda self, points: _cheap_lift(points))
+    monkeypatch.setattr(PanelPlant, "lift", lambda self, full, direct=False: _cheap_lift(
+        full[:, :2]))
     monkeypatch.chdir(tmp_path)
     ns = {}
     exec(compile(_section_blocks("Use the environment from your own code")[which],

@@ -4,6 +4,6 @@
 # M: 3                         number of levels
 # rule: box                    next region: bounding box of the pseudo-goals +- one step (box), or the band around them (band)
 # bands: null                  null = delta^j = goal.band g_f^(j-1) (0.05, 0.01, 0.002); or one +-band per level
-# area_cost: constant          cost ranking the pseudo-goals for a capped next region: constant, moment (|c_m,c/4|), shape_distance
+# area_cost: constant          ranks the pseudo-goals for a capped next region: constant, moment (|c_m|), shape_distance, or a plant output (c_d)
 # area_cap: null               most states of a refined level (>= one patch); null: no cap, the box/band rule above unchanged
 # area_reference: null         shape_distance's reference shape, one value per state axis

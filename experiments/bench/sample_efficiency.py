@@ -43,13 +43,13 @@ def sample_efficiency(config, agent, num_seeds: int) -> list[dict]:
     from multires_q.learning import level_env as env
     from multires_q.reporting import run_summary as summary
     from multires_q.settings import adapter as params_mod
-    from multires_q.settings.lift_table import LiftTable
+    from multires_q.settings.plant_table import goal_table
 
     cfg = config
     if not Path(cfg.panel.cache_dir).is_absolute():
         cfg = dataclasses.replace(cfg, panel=dataclasses.replace(
             cfg.panel, cache_dir=str(common.ROOT / cfg.panel.cache_dir)))
-    level = params_mod.build_levels(cfg, LiftTable(cfg))[-1]
+    level = params_mod.build_levels(cfg, goal_table(cfg))[-1]
     tables = env.level_tables(level)
     params = params_mod.env_params(level.grid, cfg)
     ev = cfg.evaluation

@@ -269,6 +269,8 @@ def _evaluate_cl(cl_fn: Callable, states: SparseLevel) -> np.ndarray:
     pts = states.coords()
     try:
         vals = np.asarray(cl_fn(pts), dtype=np.float64)
+    except ConfigError:  # a plant's own message (it names the plant, point and output)
+        raise
     except (TypeError, ValueError) as exc:
         raise ConfigError(
             f"cl_fn={cl_fn!r} failed on points float64{list(pts.shape)}: {exc}"
@@ -277,13 +279,13 @@ def _evaluate_cl(cl_fn: Callable, states: SparseLevel) -> np.ndarray:
 
 
 def _empty_band_error(j: int, states: SparseLevel, cl, goal: float, band: float,
-                      setting: str) -> ConfigError:
+                      setting: str, output: str = "c_l") -> ConfigError:
     """The error of a level whose goal band holds no vertex: the nearest c_l, and where."""
     dist = np.abs(cl - goal)
     k = int(np.nanargmin(dist))
     return ConfigError(
-        f"level j={j}: the goal band |c_l - {goal!r}| <= {band:.6g} ({setting}) holds no "
-        f"vertex of the region; nearest c_l found is {cl[k]:.6g} (off by {dist[k]:.3g}) at "
+        f"level j={j}: the goal band |{output} - {goal!r}| <= {band:.6g} ({setting}) holds no "
+        f"vertex of the region; nearest {output} found is {cl[k]:.6g} (off by {dist[k]:.3g}) at "
         f"{tuple(np.round(states.coords(k), 12).tolist())}; widen the band or refine h1"
     )
 
@@ -303,6 +305,7 @@ def build_hierarchy(
     check_size: Callable[[LevelSize], None] | None = None,
     cost: Callable[[np.ndarray], np.ndarray] | None = None,
     cap: int | None = None,
+    output: str = "c_l",
 ) -> list[Level]:
     """Build all M levels up front: pseudo-goals and regions depend only on c_l, not on learning.
 
@@ -328,6 +331,7 @@ def build_hierarchy(
         ``cap=None`` (default) the cost cannot change anything and `refine` is used, exactly
         as before. With a cap, level j < M keeps as its pseudo-goals only those in the chosen
         patch (`AreaOfInterest.in_patch`), the goals that lead into level j+1.
+      output: the name of what cl_fn returns (the plant output the goal is on), for messages.
     Returns:
       [Level j=1, ..., Level j=M].
     """
@@ -354,15 +358,15 @@ def build_hierarchy(
             lo, hi = float(np.min(cl)), float(np.max(cl))
             if not lo <= goal <= hi:
                 raise ConfigError(
-                    f"goal={goal!r} is outside the c_l range [{lo:.6g}, {hi:.6g}] found on the "
-                    f"level-1 vertices of the domain [{dlo}, {dhi}]"
+                    f"goal={goal!r} is outside the {output} range [{lo:.6g}, {hi:.6g}] found on "
+                    f"the level-1 vertices of the domain [{dlo}, {dhi}]"
                 )
         band = schedule.bands[j - 1]
         pg = pseudo_goals(cl, goal, band)
         if not pg.any():
             setting = f"bands[{j - 1}]={band!r}" if bands is not None else (
                 f"delta1={delta1!r} (delta^{j}={band:.6g})")
-            raise _empty_band_error(j, states, cl, goal, band, setting)
+            raise _empty_band_error(j, states, cl, goal, band, setting, output)
         goals = pg  # with a cap, level j's goals are the pseudo-goals leading into level j+1
         if j < M:
             keys = states.keys[pg]  # the pseudo-goals' lattice multi-indices on level j's frame

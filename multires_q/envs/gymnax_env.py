@@ -351,10 +351,11 @@ def grid_airfoil(config: schema.Config | None = None, level: int = 1,
                  params: level_env.EnvParams | None = None) -> GridAirfoil:
     """Level `level` (1..M) of the configured hierarchy, or the given `tables` and `params`.
 
-    `cl_fn(points[K, N]) -> c_l[K]` defaults to the cached panel table (`panel.cache_dir`).
+    `cl_fn(points[K, N]) -> c_l[K]` defaults to the configured plant's goal output (cached in
+    `panel.cache_dir`).
     """
     from multires_q.settings import adapter
-    from multires_q.settings.lift_table import LiftTable
+    from multires_q.settings.plant_table import airfoil_points, goal_table
 
     if tables is not None:
         if params is None:
@@ -365,10 +366,10 @@ def grid_airfoil(config: schema.Config | None = None, level: int = 1,
     M = cfg.discretization.M
     if isinstance(level, bool) or not isinstance(level, int) or not 1 <= level <= M:
         raise ConfigError(f"level must be an integer in [1, {M}] (discretization.M), got {level!r}")
-    lift = LiftTable(cfg)
+    lift = goal_table(cfg)
     lv = adapter.build_levels(cfg, cl_fn if cl_fn is not None else lift)[level - 1]
     return GridAirfoil(level_env.level_tables(lv), adapter.env_params(lv.grid, cfg),
-                       coords=lv.coords(), airfoil_points=lift.airfoil_points)
+                       coords=lv.coords(), airfoil_points=airfoil_points(lift.table))
 
 
 def continuous_airfoil(config: schema.Config | None = None,
@@ -388,12 +389,17 @@ def continuous_airfoil(config: schema.Config | None = None,
       cl_fn: for "table", `points[K, N] -> c_l[K]` replacing the cached panel table.
       start: "lattice" or "uniform" (see the module docstring).
     """
-    from multires_q.settings.lift_table import LiftTable
+    from multires_q.settings.plant_table import airfoil_points, plant_table
 
     cfg = config if config is not None else schema.Config()
     schema.validate(cfg)
     if cl_source not in CL_SOURCES:
         raise ConfigError(f"cl_source must be one of {CL_SOURCES}, got {cl_source!r}")
+    if cl_source == "solver" and (cfg.plant.kind != "panel" or cfg.goal.output != "c_l"):
+        raise ConfigError(f"cl_source='solver' solves the panel method's c_l on every step: it "
+                          f"needs plant.kind=panel and goal.output=c_l, got plant.kind="
+                          f"{cfg.plant.kind!r}, goal.output={cfg.goal.output!r}")
+    table = plant_table(cfg)
     a = cfg.airfoil
     spacing = finest_spacing(cfg) if spacing is None else tuple(np.broadcast_to(
         np.asarray(spacing, np.float64), (len(a.axes),)))
@@ -404,7 +410,8 @@ def continuous_airfoil(config: schema.Config | None = None,
                          boundary_penalty=cfg.env.boundary_penalty, max_steps_in_episode=cap)
     lift, cl_range = None, None
     if cl_source == "table":
-        lift = table_lift(cfg, table_spacing, cl_fn)
+        lift = table_lift(cfg, table_spacing, cl_fn if cl_fn is not None
+                          else table.output(cfg.goal.output))
         values = np.asarray(lift.values)
         cl_range = (float(values.min()), float(values.max()))
         if not np.any(np.abs(values - cfg.goal.value) <= band + BAND_ATOL):
@@ -414,7 +421,7 @@ def continuous_airfoil(config: schema.Config | None = None,
     else:
         fn = solver_lift(cfg)
     return ContinuousAirfoil(a.lower, a.upper, spacing, fn, params, start=start,
-                             cl_range=cl_range, airfoil_points=LiftTable(cfg).airfoil_points,
+                             cl_range=cl_range, airfoil_points=airfoil_points(table),
                              lift=lift)
 
 

@@ -67,14 +67,15 @@ def table_lift(cfg: schema.Config, spacing: Sequence[float] | None = None,
                cl_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> LiftGrid:
     """The panel table over the configured box at `spacing` (default: the finest level's h^M).
 
-    `cl_fn(points[K, N]) -> c_l[K]` defaults to the cached panel table (`settings.lift_table`).
+    `cl_fn(points[K, N]) -> c_l[K]` defaults to the configured plant's goal output
+    (`settings.plant_table.goal_table`).
     """
-    from multires_q.settings.lift_table import LiftTable
+    from multires_q.settings.plant_table import goal_table
 
     a = cfg.airfoil
     grid = GridLevel(tuple(a.lower), tuple(a.upper), finest_spacing(cfg) if spacing is None
                      else tuple(float(s) for s in spacing))
-    cl_fn = cl_fn if cl_fn is not None else LiftTable(cfg)
+    cl_fn = cl_fn if cl_fn is not None else goal_table(cfg)
     return lift_grid(grid, cl_fn(grid.vertices()))
 
 

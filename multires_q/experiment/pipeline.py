@@ -11,7 +11,6 @@ from (seed, purpose, level), the resumed run is bit-identical to an uninterrupte
 
 from __future__ import annotations
 
-import functools
 import logging
 import time
 from pathlib import Path
@@ -37,7 +36,7 @@ from multires_q.learning import composite
 from multires_q.learning.level_env import level_tables
 from multires_q.reporting import outputs, run_summary
 from multires_q.settings import adapter, limits, schema
-from multires_q.settings.lift_table import LiftTable
+from multires_q.settings.plant_table import goal_fn, plant_table
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -47,12 +46,22 @@ if TYPE_CHECKING:
     from multires_q.discretization.crosslevel import LevelMaps
     from multires_q.discretization.hierarchy import Level
     from multires_q.learning.level_env import EnvParams, LevelTables
+    from multires_q.plants.base import OutputFn, Plant
 
 log = logging.getLogger("multires_q")
 
 
-def run_experiment(cfg: schema.Config, run_dir: Path) -> dict:
-    """Run (or continue) one experiment in `run_dir`; return the summary (also summary.json)."""
+def run_experiment(cfg: schema.Config, run_dir: Path, plant: Plant | None = None) -> dict:
+    """Run (or continue) one experiment in `run_dir`; return the summary (also summary.json).
+
+    `plant`: what the hierarchy morphs (default: the plant `cfg.plant` configures).
+    """
+    return run(cfg, run_dir, plant)[0]
+
+
+def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
+        ) -> tuple[dict, list[Level], list[np.ndarray]]:
+    """`run_experiment`, also returning the levels and each level's final Q [seeds, S, A]."""
     t_start = time.perf_counter()
     schema.validate(cfg)
     guard = limits.check_start(cfg)  # sizes and memory, before any work (limits.SizeGuard)
@@ -61,7 +70,8 @@ def run_experiment(cfg: schema.Config, run_dir: Path) -> dict:
              guard.estimate()["total"])
     run_dir = prepare_run_dir(cfg, run_dir)
     fingerprint, seeds = config_fingerprint(cfg), adapter.seeds(cfg)
-    lift = LiftTable(cfg)
+    table = plant_table(cfg, plant)  # the config against the plant, before any table
+    lift = goal_fn(cfg, table)
 
     # 1. Discretization: every level's c_l table, pseudo-goals and region (Sections III-IV).
     with interrupt.phase("the c_l tables"):
@@ -119,18 +129,19 @@ def run_experiment(cfg: schema.Config, run_dir: Path) -> dict:
         results=results, base=base,
         base_learner=adapter.learner_settings(cfg, baseline=True).config,
         composite=comp, optimal=optimal, provenance=provenance(), resources=guard.report(),
-        timings_s=run_summary.timings(lift.seconds, results, base, other_eval_s))
+        timings_s=run_summary.timings(table.seconds, results, base, other_eval_s))
     with interrupt.phase("the figures and tables"):
-        outputs.write_outputs(run_dir, doc, levels, results, base, maps)
+        outputs.write_outputs(run_dir, doc, levels, results, base, maps, cfg.figures)
     if flight is not None:
         doc["operational"] = flight.summary
+    doc["plant"] = table.plant.describe()
     doc["timings_s"]["total"] = time.perf_counter() - t_start
     doc["complete"] = True
     write_json(run_dir / "summary.json", doc)
     log.info("done in %.1f s: composite success %s; states %d (single resolution %d); %s",
              doc["timings_s"]["total"], None if comp is None else f"{comp['mean']:.3f}",
              doc["multiresolution"]["states"], doc["single_resolution"]["states"], run_dir)
-    return doc
+    return doc, list(levels), [np.asarray(r.q_final) for r in results]
 
 
 def train_levels(cfg: schema.Config, run_dir: Path, fingerprint: str, seeds: Sequence[int],
@@ -187,7 +198,7 @@ def composite_summary(cfg: schema.Config, seeds: Sequence[int], tables: Sequence
 def operational_stage(cfg: schema.Config, seeds: Sequence[int], levels: Sequence[Level],
                       maps: LevelMaps, results: Sequence[LevelResult],
                       env_params: Sequence[EnvParams],
-                      lift: LiftTable) -> flights.FlightReport | None:
+                      lift: OutputFn) -> flights.FlightReport | None:
     """The operational evaluation (`flights.evaluate`), timed; None when off or nothing learned."""
     if not (results and cfg.operational.enabled):
         return None
@@ -197,7 +208,7 @@ def operational_stage(cfg: schema.Config, seeds: Sequence[int], levels: Sequence
     # then traces and compiles no panel solver, about 1 s of its critical path. `direct`: the
     # solver itself, never the lattice fit, whatever `panel.fit` says.
     report = flights.evaluate(cfg, seeds, levels, maps, results, env_params,
-                              functools.partial(lift, direct=True))
+                              goal_fn(cfg, lift.table, direct=True))
     report.summary["seconds"] = time.perf_counter() - t0
     s = report.summary
     median = s["settling_time_s"]["median"]  # None when no flight settled

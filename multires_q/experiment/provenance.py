@@ -23,7 +23,7 @@ from multires_q.settings import schema
 log = logging.getLogger("multires_q")
 
 # Keys of the config that never change a result (excluded from the fingerprint).
-NON_RESULT_KEYS = ("progress", "resume", "compile_cache_dir", "panel.cache_dir",
+NON_RESULT_KEYS = ("progress", "figures", "resume", "compile_cache_dir", "panel.cache_dir",
                    "panel.use_cache", "baseline.concurrent", "limits", "tracker")
 PACKAGES = ("jax", "jaxlib", "numpy", "scipy", "optax", "chex", "hydra-core", "matplotlib")
 
@@ -39,6 +39,10 @@ def result_config(cfg: schema.Config) -> dict:
         node.pop(leaf, None)
     if not cfg.dqn.enabled:  # the tabular runs do not read these: their fingerprint stays
         d.pop("dqn", None)
+    if cfg.plant == schema.PlantConfig():  # the panel plant: fingerprints as before plants
+        d.pop("plant", None)
+    if cfg.goal.output == "c_l":
+        d["goal"].pop("output", None)
     return d
 
 

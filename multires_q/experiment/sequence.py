@@ -38,7 +38,7 @@ from multires_q.experiment.provenance import (
 from multires_q.learning.level_env import level_tables
 from multires_q.reporting import outputs
 from multires_q.settings import adapter, limits, schema
-from multires_q.settings.lift_table import LiftTable
+from multires_q.settings.plant_table import goal_table
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -97,7 +97,7 @@ def run_goal_sequence(cfg: schema.Config, run_dir: Path) -> dict:
     # Sizes and memory of every goal's hierarchy, before any work (as `pipeline` does).
     guards = {g: limits.check_start(cfgs[g]) for g in distinct}
     run_dir = prepare_run_dir(cfg, run_dir)
-    fingerprint, seeds, lift = config_fingerprint(cfg), adapter.seeds(cfg), LiftTable(cfg)
+    fingerprint, seeds, lift = config_fingerprint(cfg), adapter.seeds(cfg), goal_table(cfg)
     reach = check_goals_reachable(cfg, lift)
     # Every hierarchy first, so an empty band of any goal fails before any learning.
     hier = {g: adapter.build_levels(cfgs[g], lift, check_size=guards[g]) for g in distinct}
@@ -134,7 +134,7 @@ def run_goal_sequence(cfg: schema.Config, run_dir: Path) -> dict:
                           **operational.summarize_flights(s)}
                          for g, d, s in zip(goals, dwell, segs, strict=True)],
         },
-        "timings_s": {"panel": lift.seconds, "flights": fly_s},
+        "timings_s": {"panel": lift.table.seconds, "flights": fly_s},
         "config": schema.to_dict(cfg), "provenance": provenance(),
     }
     doc["timings_s"]["total"] = time.perf_counter() - t_start

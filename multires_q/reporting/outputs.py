@@ -128,9 +128,12 @@ def write_level_outputs(run_dir: Path, cfg: schema.Config, levels: Sequence[Leve
 
     lv1 = levels[0]
     pts = lv1.coords()
-    header = ",".join(cfg.airfoil.axes) + ",cl"
+    header = ",".join(cfg.airfoil.axes) + ("," + cfg.goal.output if cfg.goal.output != "c_l"
+                                           else ",cl")
     rows = [",".join(f"{v:.6g}" for v in p) + f",{c:.8f}" for p, c in zip(pts, lv1.cl, strict=True)]
     write_text(run_dir / "cl_level1.csv", header + "\n" + "\n".join(rows) + "\n")
+    if not cfg.figures:
+        return
     if levels[0].grid.ndim != 2:
         return write_ndim_outputs(run_dir, cfg, levels, results, q_initial)
     labels = axis_labels(cfg)
@@ -174,14 +177,15 @@ def q_table_arrays(levels: Sequence[Level], results: Sequence[LevelResult],
 
 def write_outputs(run_dir: Path, doc: dict, levels: Sequence[Level],
                   results: Sequence[LevelResult], base: LevelResult | None,
-                  level_maps: LevelMaps) -> None:
-    """Table IV, Fig. 6 and the Q tables."""
+                  level_maps: LevelMaps, figures: bool = True) -> None:
+    """Table IV, Fig. 6 (`figures`) and the Q tables."""
     from multires_q.reporting import plots
 
     md, csv = run_summary.table_iv(doc)
     write_text(run_dir / "table4.md", md)
     write_text(run_dir / "table4.csv", csv)
-    plots.plot_success(doc, run_dir / "fig6_success.png")
+    if figures:
+        plots.plot_success(doc, run_dir / "fig6_success.png")
     arrays = q_table_arrays(levels, results, base, level_maps)
     if arrays:
         save_npz(run_dir / "q_tables.npz", config_json=np.str_(json.dumps(doc["config"])),
@@ -194,12 +198,13 @@ def write_flight_outputs(run_dir: Path, cfg: schema.Config, levels: Sequence[Lev
     from multires_q.reporting import plots
 
     cl_map = None
-    if len(cfg.airfoil.axes) == 2:
+    if cfg.figures and len(cfg.airfoil.axes) == 2:
         lv = levels[0]
         cl_map = (lv.grid.axis_coords(0), lv.grid.axis_coords(1), lv.cl.reshape(lv.grid.shape))
-    plots.plot_flights(report.times, report.x, report.cmd, report.cl, report.goal, report.band,
-                       run_dir / f"{name}.png", labels=axis_labels(cfg), cl_map=cl_map,
-                       segments=report.segments)
+    if cfg.figures:
+        plots.plot_flights(report.times, report.x, report.cmd, report.cl, report.goal,
+                           report.band, run_dir / f"{name}.png", labels=axis_labels(cfg),
+                           cl_map=cl_map, segments=report.segments)
     save_npz(run_dir / f"{name}.npz", times=report.times, x=report.x, cmd=report.cmd,
              cl=report.cl, goal=np.broadcast_to(np.asarray(report.goal), report.times.shape))
 

@@ -19,6 +19,7 @@ from multires_q.discretization.area import make_cost
 from multires_q.discretization.grid import GridLevel
 from multires_q.drivers import training
 from multires_q.learning import level_env, qlearning
+from multires_q.plants.base import PlantError
 from multires_q.settings import schema
 
 if TYPE_CHECKING:
@@ -105,7 +106,8 @@ def build_levels(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] |
                  ) -> list[hierarchy.Level]:
     """The configured hierarchy (Sections III-IV): every level's c_l table, pseudo-goals, region.
 
-    `cl_fn(points[K, N]) -> c_l[K]` defaults to the cached panel table (`lift.LiftTable`). A
+    `cl_fn(points[K, N]) -> c_l[K]` defaults to the configured plant's goal output
+    (`plant_table.goal_fn`). A
     bad setting raises a ConfigError naming the config settings, before any learning;
     `check_size` (`limits.SizeGuard`) sees every level's size before its c_l table exists.
     """
@@ -139,26 +141,41 @@ def build_single_resolution(cfg: schema.Config, levels: Sequence[hierarchy.Level
     return _hierarchy(cfg, cl_fn, levels[-1].grid.h, 1, [levels[-1].goal_band])[0]
 
 
-def area_cost(cfg: schema.Config) -> Callable[[np.ndarray], np.ndarray]:
+def area_cost(cfg: schema.Config, table=None) -> Callable[[np.ndarray], np.ndarray]:
     """The configured cost of `area.choose_area`, ``points[K, N] -> float[K]``.
 
-    ``moment``: |c_m,c/4| by `panel.moment_table` at the state points (the other airfoil
-    parameters fixed, as for c_l); ``shape_distance``: to `discretization.area_reference`,
-    each axis scaled by the domain's extent.
+    ``moment``: |c_m| of the plant at the state points (the panel plant: c_m,c/4 by
+    `panel.moment_table`); ``shape_distance``: to `discretization.area_reference`, each axis
+    scaled by the domain's extent; any output name of the plant (``c_d``): that output, lower
+    is better. `table`: the run's `PlantTable` (default: the configured plant's).
     """
-    from multires_q.settings.lift_table import LiftTable
+    from multires_q.settings.plant_table import plant_table
 
     a, d = cfg.airfoil, cfg.discretization
+    table = plant_table(cfg) if table is None else table
 
     def moment(points: np.ndarray) -> np.ndarray:
-        """c_m,c/4 at state points [K, N]."""
-        from multires_q.aero import panel
+        """c_m at state points [K, N]."""
+        return table(points, ("c_m",))[:, 0]
 
-        return panel.moment_table(LiftTable(cfg).airfoil_points(points))
+    if d.area_cost not in area_costs():
+        name = d.area_cost
+        table.plant.output_index(name, "discretization.area_cost")
 
+        def output(points: np.ndarray) -> np.ndarray:
+            return table(points, (name,))[:, 0]
+
+        return output
     scale = [hi - lo for lo, hi in zip(a.lower, a.upper, strict=True)]
     return make_cost(d.area_cost, moment_fn=moment, reference=d.area_reference,
-                            scale=scale, setting="discretization.area_cost")
+                     scale=scale, setting="discretization.area_cost")
+
+
+def area_costs() -> tuple[str, ...]:
+    """The named costs besides the plant's outputs."""
+    from multires_q.discretization.area import COSTS
+
+    return COSTS
 
 
 def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[hierarchy.Level]:
@@ -166,16 +183,19 @@ def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[hi
 
     `area`: refine by the cost-chosen area of interest (`discretization.area_*`).
     """
-    from multires_q.settings.lift_table import LiftTable
+    from multires_q.settings.plant_table import goal_fn, plant_table
 
     a, d = cfg.airfoil, cfg.discretization
-    cl_fn = cl_fn if cl_fn is not None else LiftTable(cfg)
-    extra = dict(cost=area_cost(cfg), cap=d.area_cap) if area else {}
+    if cl_fn is None:
+        cl_fn = goal_fn(cfg, plant_table(cfg))
+    extra = dict(cost=area_cost(cfg, getattr(cl_fn, "table", None)), cap=d.area_cap) \
+        if area else {}
     try:
         return hierarchy.build_hierarchy(
             tuple(a.lower), tuple(a.upper), h1, d.g_f, M, cfg.goal.value,
-            bands=bands, cl_fn=cl_fn, rule=d.rule, check_size=check_size, **extra)
-    except SizeLimitError:
+            bands=bands, cl_fn=cl_fn, rule=d.rule, check_size=check_size,
+            output=cfg.goal.output, **extra)
+    except (SizeLimitError, PlantError):  # a plant's error names the plant and the point
         raise
     except ConfigError as err:  # name the config settings behind the function's arguments
         raise ConfigError(

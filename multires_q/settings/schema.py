@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from omegaconf import DictConfig
 
 AXIS_NAMES = ("thickness", "camber", "camber_position", "alpha_deg")
+PLANT_KINDS = ("panel", "neuralfoil", "function")  # `settings.plant_table.make_plant`
 
 
 @dataclass
@@ -50,6 +51,19 @@ class PanelConfig:
 
 
 @dataclass
+class PlantConfig:
+    """What the hierarchy morphs (`multires_q.plants`): the panel method, NeuralFoil, a function."""
+
+    kind: str = "panel"  # panel (inviscid c_l, c_m), neuralfoil (viscous c_l, c_d, c_m), function
+    reynolds: float = 1.0e6  # neuralfoil: chord Reynolds number
+    mach: float = 0.0  # neuralfoil: free-stream Mach number
+    model_size: str = "large"  # neuralfoil: its network size
+    target: str | None = None  # function: 'package.module.name', resolved as Hydra's _target_
+    outputs: list[str] = field(default_factory=lambda: ["y"])  # function: its output names
+    fixed: dict[str, float] = field(default_factory=dict)  # function: values of non-state axes
+
+
+@dataclass
 class DiscretizationConfig:
     """The paper's Table I: coarsest spacing per axis, refinement factor g_f, number of levels M."""
 
@@ -59,7 +73,8 @@ class DiscretizationConfig:
     rule: str = "box"  # refinement region rule: "box" or "band"
     bands: list[float] | None = None  # +-band per level (length M); None: goal.band*g_f^(j-1)
     # The cost-chosen area of interest (area.choose_area); area_cap None is today's rule.
-    area_cost: str = "constant"  # ranks pseudo-goals: constant, moment (|c_m,c/4|), shape_distance
+    # ranks pseudo-goals: constant, moment (|c_m|), shape_distance, or a plant output (c_d)
+    area_cost: str = "constant"
     area_cap: int | None = None  # most states of a refined level; None: no cap
     area_reference: list[float] | None = None  # shape_distance's reference, one per state axis
 
@@ -70,6 +85,7 @@ class GoalConfig:
 
     value: float = 0.2
     band: float = 0.05
+    output: str = "c_l"  # the plant output the goal is on
 
 
 @dataclass
@@ -238,6 +254,7 @@ class Config:
     """Root of the experiment configuration (`configs/config.yaml`)."""
 
     airfoil: AirfoilConfig = field(default_factory=AirfoilConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
     panel: PanelConfig = field(default_factory=PanelConfig)
     discretization: DiscretizationConfig = field(default_factory=DiscretizationConfig)
     goal: GoalConfig = field(default_factory=GoalConfig)
@@ -255,6 +272,7 @@ class Config:
     num_seeds: int = 5
     num_envs: int = 1  # 1 = the paper's sequential algorithm, exactly; > record_every: streaming
     progress: bool = True
+    figures: bool = True  # false: no figures (summary.json, tables, Q tables and CSVs only)
     resume: str | None = None
     compile_cache_dir: str | None = ".cache/jax"  # persistent XLA cache; null disables
 
@@ -303,11 +321,13 @@ def validate(cfg: Config) -> None:
     library layers keep only type and shape guards, and a check that both need is defined
     once, in the library, and called here with the config's setting name.
     """
-    _validate_state(cfg.airfoil, cfg.discretization)
+    _validate_plant(cfg.plant)
+    _validate_state(cfg.airfoil, cfg.discretization, naca=cfg.plant.kind != "function")
     _validate_discretization(cfg)
     _validate_agent(cfg.agent)
     _validate_run(cfg)
-    _validate_airfoil_box(cfg.airfoil)
+    if cfg.plant.kind != "function":
+        _validate_airfoil_box(cfg.airfoil)
     _validate_limits(cfg.limits)
     _validate_dqn(cfg.dqn)
     _validate_operational(cfg.operational, len(cfg.airfoil.axes))
@@ -324,13 +344,37 @@ def _validate_limits(lim: LimitsConfig) -> None:
     _in_range("limits.memory_fraction", lim.memory_fraction, 0, 1, lo_open=True)
 
 
-def _validate_state(a: AirfoilConfig, d: DiscretizationConfig) -> None:
-    """The state variables, their box and their coarsest spacing."""
+def plant_outputs(kind: str) -> tuple[str, ...] | None:
+    """The output names of a built-in airfoil plant (None for a function plant)."""
+    if kind == "panel":
+        from multires_q.plants.panel import PanelPlant
+
+        return tuple(o.name for o in PanelPlant.outputs)
+    if kind == "neuralfoil":
+        from multires_q.plants.neuralfoil import NeuralFoilPlant
+
+        return tuple(o.name for o in NeuralFoilPlant.outputs)
+    return None
+
+
+def _validate_plant(p: PlantConfig) -> None:
+    """A known plant kind; the settings a plant needs that no plant object is needed to check."""
+    if p.kind not in PLANT_KINDS:
+        raise ConfigError(f"plant.kind must be one of {PLANT_KINDS}, got {p.kind!r}")
+    if p.kind == "function" and not p.target:
+        raise ConfigError("plant.kind=function needs plant.target='package.module.name' (a "
+                          "function of points[K, N], or a multires_q Plant)")
+    if p.kind == "function" and not p.outputs:
+        raise ConfigError("plant.outputs must name at least one output, got []")
+
+
+def _validate_state(a: AirfoilConfig, d: DiscretizationConfig, naca: bool = True) -> None:
+    """The state variables, their box and their coarsest spacing (NACA axes for an airfoil)."""
     n = len(a.axes)
     if n == 0:
         raise ConfigError("airfoil.axes must name at least one state variable, got []")
     for axis in a.axes:
-        if axis not in AXIS_NAMES:
+        if naca and axis not in AXIS_NAMES:
             raise ConfigError(f"airfoil.axes: unknown axis {axis!r}; choose from {AXIS_NAMES}")
     if len(set(a.axes)) != n:
         raise ConfigError(f"airfoil.axes must not repeat an axis, got {a.axes}")
@@ -378,8 +422,14 @@ def _validate_area(cfg: Config) -> None:
     from multires_q.discretization.area import COSTS, check_cap
 
     d = cfg.discretization
-    if d.area_cost not in COSTS:
-        raise ConfigError(f"discretization.area_cost must be one of {COSTS}, got {d.area_cost!r}")
+    outputs = plant_outputs(cfg.plant.kind)  # None: a function plant, checked once it is made
+    if not (isinstance(d.area_cost, str) and d.area_cost) or (
+            outputs is not None and d.area_cost not in COSTS + outputs):
+        raise ConfigError(f"discretization.area_cost must be one of {COSTS} or an output of "
+                          f"plant={cfg.plant.kind} {list(outputs or ())}, got {d.area_cost!r}")
+    if outputs is not None and cfg.goal.output not in outputs:
+        raise ConfigError(f"goal.output must be an output of plant={cfg.plant.kind} "
+                          f"{list(outputs)}, got {cfg.goal.output!r}")
     n = len(cfg.airfoil.axes)
     if d.area_cost == "shape_distance" and (d.area_reference is None
                                             or len(d.area_reference) != n):

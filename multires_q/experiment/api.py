@@ -1,0 +1,188 @@
+"""The method on a researcher's own system: `learn(plant, goal=..., ...)` in one call.
+
+`learn` builds the same typed `Config` the command line composes, checks it the same way, and
+runs the same pipeline as `experiments/run.py` (`pipeline.run_experiment`) on the given plant,
+in float64 inside a scope (`multires_q.float64`) that leaves the caller's JAX settings as they
+were. It returns a `LearnResult`: the levels, the learned Q tables, the composite agent's
+Monte Carlo success with the optimal-policy ceiling beside it, and the run directory holding
+summary.json, the checkpoints and (with ``figures=True``) the figures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from multires_q.core.errors import ConfigError
+from multires_q.plants.base import Plant, check_plant
+from multires_q.settings import schema
+
+
+class LearnResult(NamedTuple):
+    """What `learn` found.
+
+    Attributes:
+      success: the composite agent's mean Monte Carlo success over seeds (the paper's test).
+      ceiling: the same test of the levels' optimal policies (Q*), the most this hierarchy's
+        tabular agent can score; None when `evaluation.ceiling_runs=0`.
+      levels: the hierarchy (`discretization.hierarchy.Level`: states, goal output, goals).
+      q_tables: each level's learned Q, float[seeds, S_j, 2N].
+      summary: summary.json as a dict (per-seed rates, intervals, state counts, timings).
+      run_dir: the run's directory (summary.json, checkpoints, tables, figures).
+    """
+
+    success: float
+    ceiling: float | None
+    levels: list
+    q_tables: list
+    summary: dict
+    run_dir: Path
+
+
+def _setting(overrides: Mapping[str, Any], cfg: schema.Config) -> schema.Config:
+    """`cfg` with dotted overrides (``{"agent.gamma": 0.99}``) set; unknown keys name themselves."""
+    for key, value in overrides.items():
+        *parents, leaf = key.split(".")
+        node = cfg
+        for part in parents:
+            if not dataclasses.is_dataclass(node) or not hasattr(node, part):
+                raise ConfigError(f"learn: unknown setting {key!r}")
+            node = getattr(node, part)
+        if not dataclasses.is_dataclass(node) or leaf not in {f.name for f in
+                                                              dataclasses.fields(node)}:
+            raise ConfigError(f"learn: unknown setting {key!r}")
+        setattr(node, leaf, value)
+    return cfg
+
+
+def make_config(plant: Plant, *, goal: float, band: float | None = None,
+                bands: Sequence[float] | None = None, output: str | None = None,
+                axes: Sequence[str] | None = None, lower: Sequence[float] | None = None,
+                upper: Sequence[float] | None = None, h: float | Sequence[float] | None = None,
+                g_f: float = 0.2, M: int = 3, seeds: int | Sequence[int] = 5,
+                fixed: Mapping[str, float] | None = None, area_cost: str | None = None,
+                area_cap: int | None = None, figures: bool = False,
+                overrides: Mapping[str, Any] | None = None) -> schema.Config:
+    """The `Config` that `learn` runs (see `learn` for the arguments), validated."""
+    from multires_q.plants import naca
+
+    if not isinstance(plant, Plant):
+        raise ConfigError(f"learn: plant must be a multires_q Plant (see multires_q.plants), got "
+                          f"{type(plant).__name__}; wrap a function in FunctionPlant(fn, axes, "
+                          f"outputs)")
+    check_plant(plant)
+    if (band is None) == (bands is None):
+        raise ConfigError("learn: give the goal band as band= (the first level's; each finer "
+                          "level's is g_f times smaller) or bands= (one per level), not both")
+    axes = list(plant.axis_names if axes is None else axes)
+    decl = {a.name: a for a in plant.axes}
+    unknown = [a for a in axes if a not in decl]
+    if unknown:
+        raise ConfigError(f"learn: axes {unknown} are not axes of plant {plant.name!r} "
+                          f"({list(decl)})")
+    lower = [decl[a].lower for a in axes] if lower is None else [float(v) for v in lower]
+    upper = [decl[a].upper for a in axes] if upper is None else [float(v) for v in upper]
+    if h is None:  # ten intervals per axis
+        h = [(hi - lo) / 10 for lo, hi in zip(lower, upper, strict=False)]
+    h = list(np.broadcast_to(np.asarray(h, np.float64), (len(axes),)).tolist())
+    if isinstance(seeds, int | np.integer):
+        first, count = 0, int(seeds)
+    else:
+        seeds = [int(s) for s in seeds]
+        if not seeds or seeds != list(range(seeds[0], seeds[0] + len(seeds))):
+            raise ConfigError(f"learn: seeds must be a count or consecutive integers, got {seeds}")
+        first, count = seeds[0], len(seeds)
+    cfg = schema.Config()
+    cfg.name = f"learn-{plant.name}"
+    cfg.airfoil.axes, cfg.airfoil.lower, cfg.airfoil.upper = axes, lower, upper
+    is_naca = plant.axis_names == naca.AXIS_NAMES
+    if type(plant).__module__ in ("multires_q.plants.panel", "multires_q.plants.neuralfoil"):
+        cfg.plant.kind = plant.name  # a built-in airfoil plant
+    else:
+        cfg.plant.kind = "function"
+        # The object itself is run; its identity keeps resumes and fingerprints honest.
+        cfg.plant.target = f"<object {plant.name}: {plant.identity()}>"
+        cfg.plant.outputs = list(plant.output_names)
+    for name, value in dict(fixed or {}).items():
+        if is_naca and name in naca.AXIS_NAMES:
+            setattr(cfg.airfoil, name, float(value))
+        elif name in decl:
+            cfg.plant.fixed[name] = float(value)
+        else:
+            raise ConfigError(f"learn: fixed={{{name!r}: ...}} is not an axis of plant "
+                              f"{plant.name!r} ({list(decl)})")
+    cfg.goal.value = float(goal)
+    cfg.goal.output = output if output is not None else plant.output_names[0]
+    if band is not None:
+        cfg.goal.band = float(band)
+    else:
+        cfg.discretization.bands = [float(b) for b in bands]
+    d = cfg.discretization
+    d.h, d.g_f, d.M = h, float(g_f), int(M)
+    if area_cost is not None:
+        d.area_cost = area_cost
+    d.area_cap = area_cap
+    cfg.seed, cfg.num_seeds = first, count
+    cfg.figures, cfg.progress = bool(figures), False
+    cfg.operational.enabled = False
+    cfg.baseline.enabled = False
+    if area_cap is not None:  # draws each level's agent along the goal set into its patch
+        cfg.env.goal_reward = 1.0  # (the N-D experiments' setting; override to change it)
+    _setting(dict(overrides or {}), cfg)
+    schema.validate(cfg)
+    return cfg
+
+
+def learn(plant: Plant, *, goal: float, band: float | None = None,
+          bands: Sequence[float] | None = None, output: str | None = None,
+          axes: Sequence[str] | None = None, lower: Sequence[float] | None = None,
+          upper: Sequence[float] | None = None, h: float | Sequence[float] | None = None,
+          g_f: float = 0.2, M: int = 3, seeds: int | Sequence[int] = 5,
+          fixed: Mapping[str, float] | None = None, area_cost: str | None = None,
+          area_cap: int | None = None, figures: bool = False,
+          run_dir: str | Path | None = None, **overrides: Any) -> LearnResult:
+    """Learn to drive `plant`'s `output` to `goal` on progressively finer grids (the paper).
+
+    Args:
+      plant: a `multires_q.plants.base.Plant` (`PanelPlant`, `NeuralFoilPlant`,
+        `FunctionPlant(fn, axes, outputs)` or your own subclass).
+      goal: the target value of `output` (Eq. 13's g); output: default the plant's first.
+      band: delta^1, the first level's +-band (delta^j = band g_f^(j-1)); or bands: one per
+        level.
+      axes, lower, upper: the state (default: every plant axis over its declared bounds);
+        fixed: values of the plant axes not in the state.
+      h: the coarsest spacing (scalar or per axis; default a tenth of each axis); g_f, M: the
+        refinement factor and the number of levels (Table I).
+      seeds: a count (seeds 0..n-1) or consecutive integers, learned in parallel (vmapped).
+      area_cost, area_cap: rank the pseudo-goals by a cost (a plant output such as ``"c_d"``,
+        or constant, moment, shape_distance) and cap each refined level's states: each finer
+        level then sits where the goal set is cheapest (a capped run rewards reaching a goal,
+        `env.goal_reward` = 1, as the N-D experiments do).
+      figures: also draw the run's figures into run_dir.
+      run_dir: where summary.json, checkpoints and figures go (default: a new temporary
+        directory); a rerun in the same directory resumes from its checkpoints.
+      **overrides: any other setting by its dotted name, e.g. ``**{"agent.gamma": 0.99}``.
+
+    Every setting is checked before any table is computed; a bad one raises `ConfigError`
+    naming it and its value.
+    """
+    from multires_q.core.precision import float64
+    from multires_q.experiment import pipeline
+
+    cfg = make_config(plant, goal=goal, band=band, bands=bands, output=output, axes=axes,
+                      lower=lower, upper=upper, h=h, g_f=g_f, M=M, seeds=seeds, fixed=fixed,
+                      area_cost=area_cost, area_cap=area_cap, figures=figures,
+                      overrides=overrides)
+    run_dir = Path(tempfile.mkdtemp(prefix="multires_q-learn-") if run_dir is None
+                   else run_dir)
+    with float64():
+        doc, levels, q_tables = pipeline.run(cfg, run_dir, plant)
+    ceiling = ((doc.get("optimal_policy") or {}).get("composite") or {}).get("mean")
+    return LearnResult(float(doc["composite_success"]["mean"]),
+                       None if ceiling is None else float(ceiling), levels, q_tables, doc,
+                       run_dir)
