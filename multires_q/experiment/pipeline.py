@@ -25,7 +25,7 @@ from multires_q.core.rng import Purpose, purpose_keys
 from multires_q.discretization import crosslevel
 from multires_q.drivers import ceiling, training
 from multires_q.drivers.training import LevelResult, shard_seeds
-from multires_q.experiment import flights, single_resolution
+from multires_q.experiment import flights, optimum, single_resolution
 from multires_q.experiment.provenance import (
     config_fingerprint,
     prepare_run_dir,
@@ -107,6 +107,10 @@ def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
                     q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,
                     random_action_prob=ev.random_action_prob, seed=cfg.seed,
                     progress=cfg.progress)
+        best = None
+        if results and cfg.evaluation.optimum:
+            with interrupt.phase("the optimum of the goal set"):
+                best = optimum.evaluate(cfg, table, levels, tables, results, maps, env_params)
         other_eval_s = time.perf_counter() - t0
         # 5. The operational stage: the composite agent flown through the morphing dynamics.
         with interrupt.phase("the operational stage"):
@@ -135,6 +139,8 @@ def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
     if flight is not None:
         doc["operational"] = flight.summary
     doc["plant"] = table.plant.describe()
+    if best is not None:
+        doc["optimum"] = best
     doc["timings_s"]["total"] = time.perf_counter() - t_start
     doc["complete"] = True
     write_json(run_dir / "summary.json", doc)

@@ -43,6 +43,9 @@ def result_config(cfg: schema.Config) -> dict:
         d.pop("plant", None)
     if cfg.goal.output == "c_l":
         d["goal"].pop("output", None)
+    if not cfg.evaluation.optimum and cfg.evaluation.optimum_h is None:
+        d["evaluation"].pop("optimum", None)
+        d["evaluation"].pop("optimum_h", None)
     return d
 
 

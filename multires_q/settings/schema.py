@@ -137,6 +137,10 @@ class EvaluationConfig:
     # Monte Carlo runs of the optimal policy (Q* by value iteration) of every level and of the
     # composite agent: the ceiling the learned tables are measured against. 0 disables it.
     ceiling_runs: int = 10_000
+    # The cost output (discretization.area_cost) at the shapes the composite agent ends at,
+    # against its brute-force minimum over the goal set (`experiment.optimum`).
+    optimum: bool = False
+    optimum_h: list[float] | None = None  # its lattice spacing per axis; None: h^M
 
 
 @dataclass
@@ -485,6 +489,11 @@ def _validate_run(cfg: Config) -> None:
         raise ConfigError(f"evaluation.ceiling_runs must be an integer >= 0, got "
                           f"{ev.ceiling_runs!r}")
     _in_range("evaluation.random_action_prob", ev.random_action_prob, 0, 1)
+    if ev.optimum_h is not None:
+        if len(ev.optimum_h) != len(cfg.airfoil.axes) or not all(
+                math.isfinite(h) and h > 0 for h in ev.optimum_h):
+            raise ConfigError(f"evaluation.optimum_h needs one spacing > 0 per axis "
+                              f"{cfg.airfoil.axes}, got {list(ev.optimum_h)}")
     if not cfg.env.step_cap_factor > 0:
         raise ConfigError(f"env.step_cap_factor must be > 0, got {cfg.env.step_cap_factor}")
     if not (math.isfinite(cfg.env.goal_reward) and cfg.env.goal_reward >= 0):

@@ -1,0 +1,156 @@
+"""Optimality by a cost: where the composite agent ends, against the best shape of the goal set.
+
+With `discretization.area_cost` naming a plant output (``c_d``) and a cap, each finer level sits
+where the goal set is cheapest, so the hierarchy should end at the cheapest shape meeting the
+goal. `evaluate` measures it (`evaluation.optimum=true`):
+
+- **Where the agent ends.** The composite agent of each seed is flown greedily (no random
+  actions, ties to the lowest action) from every valid level-1 start, with the composite
+  test's rules (`learning.composite`: hand-offs up at pseudo-goals, down on leaving a finer
+  region, failure on leaving the domain, the summed step cap). Each run that ends at a final-
+  level pseudo-goal contributes the cost output there.
+- **The best shape.** The minimum of the same output over the goal set ``|goal output - g| <=
+  delta^M`` on a dense lattice of the whole state box (`evaluation.optimum_h` per axis,
+  default the finest level's spacing h^M, on which every final-level vertex lies), by brute
+  force on the same plant.
+
+Reported per seed: runs ended at a goal, the cost at the end (mean, max), and their relative
+excess over the minimum; with where the minimum lies (on a face of the box or inside it).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+import numpy as np
+
+from multires_q.discretization.grid import LEAVES_DOMAIN, LEAVES_REGION, GridLevel
+from multires_q.plants.base import PlantTable
+from multires_q.settings import schema
+
+log = logging.getLogger("multires_q")
+CHUNK = 200_000  # lattice points per plant call of the brute force
+
+
+def greedy_ends(levels: Sequence, tables: Sequence, q: Sequence[np.ndarray],
+                up: Sequence[np.ndarray], down: Sequence[np.ndarray], cap: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(final-level state index or -1, ended at a final goal) for every valid level-1 start.
+
+    `q[j]`: level j's table [S_j, A] (one seed). The composite rules of `learning.composite`
+    without random actions; ties go to the lowest action index.
+    """
+    M = len(tables)
+    start = np.flatnonzero(np.asarray(tables[0].start))
+    state = start.copy()
+    lev = np.zeros(len(start), np.int64)
+    done = np.zeros(len(start), bool)
+    ok = np.zeros(len(start), bool)
+    goal = [np.asarray(t.goal) for t in tables]
+    nbr = [np.asarray(t.neighbors) for t in tables]
+    act = [np.argmax(np.asarray(qj), axis=-1) for qj in q]
+
+    def promote():
+        """Chain up while on a pseudo-goal; a final-level pseudo-goal is success."""
+        while True:
+            at_goal = ~done & np.array([goal[lj][s] for lj, s in zip(lev, state, strict=True)],
+                                       dtype=bool)
+            final = at_goal & (lev == M - 1)
+            ok[final] = True
+            done[final] = True
+            move = at_goal & (lev < M - 1)
+            if not move.any():
+                return
+            for i in np.flatnonzero(move):
+                state[i] = up[lev[i]][state[i]]
+                lev[i] += 1
+
+    promote()
+    for _ in range(int(cap)):
+        live = np.flatnonzero(~done)
+        if not len(live):
+            break
+        for i in live:
+            nxt = nbr[lev[i]][state[i], act[lev[i]][state[i]]]
+            if nxt == LEAVES_DOMAIN or (nxt == LEAVES_REGION and lev[i] == 0):
+                done[i] = True  # failure
+            elif nxt == LEAVES_REGION:
+                state[i] = down[lev[i]][state[i]]
+                lev[i] -= 1
+            else:
+                state[i] = nxt
+        promote()
+    end = np.where(ok, state, -1)
+    return end, ok
+
+
+def brute_force_minimum(cfg: schema.Config, table: PlantTable, cost: str, band: float,
+                        spacing: Sequence[float]) -> dict:
+    """The minimum of output `cost` over the goal set on the lattice `spacing` of the box."""
+    a = cfg.airfoil
+    grid = GridLevel(tuple(a.lower), tuple(a.upper), tuple(float(h) for h in spacing))
+    names = (cfg.goal.output, cost)
+    best, where, members = np.inf, None, 0
+    n = grid.n_vertices
+    for s in range(0, n, CHUNK):
+        idx = np.arange(s, min(n, s + CHUNK))
+        pts = grid.coords(idx)
+        vals = table(pts, names)
+        inside = np.abs(vals[:, 0] - cfg.goal.value) <= band
+        members += int(inside.sum())
+        if inside.any():
+            k = np.flatnonzero(inside)[np.argmin(vals[inside, 1])]
+            if vals[k, 1] < best:
+                best, where = float(vals[k, 1]), pts[k]
+    if where is None:
+        return {"points": n, "goal_set_points": 0, "minimum": None, "at": None}
+    on_face = [a.axes[i] + ("=lower" if np.isclose(where[i], a.lower[i]) else "=upper")
+               for i in range(len(a.axes))
+               if np.isclose(where[i], a.lower[i]) or np.isclose(where[i], a.upper[i])]
+    return {"spacing": [float(h) for h in spacing], "points": n, "goal_set_points": members,
+            "minimum": best, "at": dict(zip(a.axes, map(float, where), strict=True)),
+            "on_faces": on_face}
+
+
+def evaluate(cfg: schema.Config, table: PlantTable, levels: Sequence, tables: Sequence,
+             results: Sequence, maps, env_params: Sequence) -> dict:
+    """summary.json's ``optimum``: the cost at the composite agent's ends vs the brute force."""
+    import time
+
+    t0 = time.perf_counter()
+    cost = cfg.discretization.area_cost
+    if cost in ("constant", "shape_distance", "moment"):
+        cost = {"moment": "c_m"}.get(cost, cost)
+    if cost not in table.plant.output_names:
+        return {"skipped": f"discretization.area_cost={cfg.discretization.area_cost!r} is not "
+                           f"an output of plant {table.plant.name!r}"}
+    band = levels[-1].goal_band
+    spacing = cfg.evaluation.optimum_h or list(levels[-1].grid.h)
+    ref = brute_force_minimum(cfg, table, cost, band, spacing)
+    cap = int(sum(int(p.max_steps) for p in env_params))
+    seeds = []
+    final = levels[-1]
+    for k in range(np.asarray(results[0].q_final).shape[0]):
+        q = [np.asarray(r.q_final)[k] for r in results]
+        end, ok = greedy_ends(levels, tables, q, maps.up, maps.down, cap)
+        pts = final.coords()[end[ok]] if ok.any() else np.empty((0, len(cfg.airfoil.axes)))
+        values = table(pts, (cost,))[:, 0] if len(pts) else np.empty(0)
+        row = {"runs": int(len(end)), "ended_at_goal": float(ok.mean()) if len(end) else 0.0}
+        if len(values):
+            row.update(mean=float(values.mean()), max=float(values.max()),
+                       min=float(values.min()))
+            if ref["minimum"]:
+                row.update(mean_excess=float(values.mean() / ref["minimum"] - 1),
+                           max_excess=float(values.max() / ref["minimum"] - 1))
+        seeds.append(row)
+    worst = max((r.get("mean_excess", np.inf) for r in seeds), default=None)
+    out = {"output": cost, "goal_band": band, "reference": ref, "seeds": seeds,
+           "worst_mean_excess": None if worst is None or not np.isfinite(worst) else worst,
+           "seconds": time.perf_counter() - t0}
+    log.info("optimum: %s at the composite agent's ends %s; minimum over the goal set %s at %s "
+             "(%s lattice points)", cost,
+             ", ".join(f"{r['mean']:.5g}" for r in seeds if "mean" in r) or "-",
+             None if ref["minimum"] is None else f"{ref['minimum']:.5g}", ref["at"],
+             f"{ref['points']:,}")
+    return out
