@@ -86,31 +86,59 @@ def greedy_ends(levels: Sequence, tables: Sequence, q: Sequence[np.ndarray],
 
 
 def brute_force_minimum(cfg: schema.Config, table: PlantTable, cost: str, band: float,
-                        spacing: Sequence[float]) -> dict:
-    """The minimum of output `cost` over the goal set on the lattice `spacing` of the box."""
+                        spacing: Sequence[float], coarse: int = 5) -> dict:
+    """The minimum of output `cost` over the goal set on the lattice `spacing` of the box.
+
+    Every lattice point that can be in the goal set is evaluated: the goal output is first
+    tabled on the lattice thinned `coarse` times per axis (where that divides it), and the
+    dense lattice is evaluated in every coarse cell whose corners come within the band plus a
+    margin, the largest corner spread of any cell (a cell is left out only if its goal output
+    would have to vary inside it by more than it does across any whole cell). ``coarse=1``
+    evaluates the whole lattice.
+    """
     a = cfg.airfoil
     grid = GridLevel(tuple(a.lower), tuple(a.upper), tuple(float(h) for h in spacing))
+    g = cfg.goal.value
+    steps = np.asarray(grid.shape) - 1
+    f = np.array([coarse if s % coarse == 0 and s >= coarse else 1 for s in steps])
+    if np.all(f == 1):
+        candidates = np.arange(grid.n_vertices)
+    else:
+        thin = GridLevel(grid.lower, grid.upper, tuple(np.asarray(grid.h) * f))
+        c = table(thin.vertices(), (cfg.goal.output,))[:, 0].reshape(thin.shape)
+        lo, hi = c, c
+        for axis in range(c.ndim):  # min and max over each cell's 2^N corners
+            take = [slice(None)] * c.ndim
+            first, second = list(take), list(take)
+            first[axis], second[axis] = slice(0, -1), slice(1, None)
+            lo = np.minimum(lo[tuple(first)], lo[tuple(second)])
+            hi = np.maximum(hi[tuple(first)], hi[tuple(second)])
+        margin = float(np.max(hi - lo))
+        cells = np.argwhere((hi + margin >= g - band) & (lo - margin <= g + band))
+        offsets = np.stack(np.meshgrid(*[np.arange(k + 1) for k in f], indexing="ij"),
+                           -1).reshape(-1, len(f))
+        multi = (cells[:, None, :] * f + offsets[None]).reshape(-1, len(f))
+        candidates = np.unique(grid.flat_index(multi))
     names = (cfg.goal.output, cost)
     best, where, members = np.inf, None, 0
-    n = grid.n_vertices
-    for s in range(0, n, CHUNK):
-        idx = np.arange(s, min(n, s + CHUNK))
-        pts = grid.coords(idx)
+    for s in range(0, len(candidates), CHUNK):
+        pts = grid.coords(candidates[s:s + CHUNK])
         vals = table(pts, names)
-        inside = np.abs(vals[:, 0] - cfg.goal.value) <= band
+        inside = np.abs(vals[:, 0] - g) <= band
         members += int(inside.sum())
         if inside.any():
             k = np.flatnonzero(inside)[np.argmin(vals[inside, 1])]
             if vals[k, 1] < best:
                 best, where = float(vals[k, 1]), pts[k]
+    out = {"spacing": [float(h) for h in spacing], "lattice_points": int(grid.n_vertices),
+           "evaluated": int(len(candidates)), "goal_set_points": members}
     if where is None:
-        return {"points": n, "goal_set_points": 0, "minimum": None, "at": None}
+        return dict(out, minimum=None, at=None, on_faces=[])
     on_face = [a.axes[i] + ("=lower" if np.isclose(where[i], a.lower[i]) else "=upper")
                for i in range(len(a.axes))
                if np.isclose(where[i], a.lower[i]) or np.isclose(where[i], a.upper[i])]
-    return {"spacing": [float(h) for h in spacing], "points": n, "goal_set_points": members,
-            "minimum": best, "at": dict(zip(a.axes, map(float, where), strict=True)),
-            "on_faces": on_face}
+    return dict(out, minimum=best, at=dict(zip(a.axes, map(float, where), strict=True)),
+                on_faces=on_face)
 
 
 def evaluate(cfg: schema.Config, table: PlantTable, levels: Sequence, tables: Sequence,
@@ -149,8 +177,8 @@ def evaluate(cfg: schema.Config, table: PlantTable, levels: Sequence, tables: Se
            "worst_mean_excess": None if worst is None or not np.isfinite(worst) else worst,
            "seconds": time.perf_counter() - t0}
     log.info("optimum: %s at the composite agent's ends %s; minimum over the goal set %s at %s "
-             "(%s lattice points)", cost,
+             "(%s lattice points evaluated)", cost,
              ", ".join(f"{r['mean']:.5g}" for r in seeds if "mean" in r) or "-",
              None if ref["minimum"] is None else f"{ref['minimum']:.5g}", ref["at"],
-             f"{ref['points']:,}")
+             f"{ref['evaluated']:,} of {ref['lattice_points']:,}")
     return out
