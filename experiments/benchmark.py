@@ -13,10 +13,23 @@ from __future__ import annotations
 import argparse
 
 import perf_table
-from bench import common, dqn, learners, learning, ndim, operational, panel, run, seeds, sweep
+from bench import (
+    common,
+    dqn,
+    learners,
+    learning,
+    ndim,
+    operational,
+    panel,
+    plants,
+    run,
+    seeds,
+    sweep,
+)
 
 BENCHMARKS = {"panel": panel, "learning": learning, "run": run, "sweep": sweep, "seeds": seeds,
-              "learners": learners, "dqn": dqn, "operational": operational, "ndim": ndim}
+              "learners": learners, "dqn": dqn, "operational": operational, "ndim": ndim,
+              "plants": plants}
 ALL = ("panel", "learning", "run", "sweep")  # the benchmarks behind the performance table
 
 

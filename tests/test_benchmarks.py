@@ -18,7 +18,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = ("panel", "learning", "run", "sweep", "seeds", "learners", "dqn", "operational", "ndim")
+NAMES = ("panel", "learning", "run", "sweep", "seeds", "learners", "dqn", "operational", "ndim",
+         "plants")
 
 
 def busy(seconds: float = 0.05) -> None:

@@ -42,6 +42,18 @@ def write_result(name: str, result: dict, started: float, out: Path = OUT) -> Pa
     return path
 
 
+def update_result(name: str, key: str, result: dict, started: float, out: Path = OUT) -> Path:
+    """Write `result` (with the machine and seconds) under `key` of `out/<name>.json`, keeping
+    the file's other keys: one file that several benchmarks fill."""
+    from multires_q.core.io import write_json
+
+    path = Path(out) / f"{name}.json"
+    data = json.loads(path.read_text()) if path.exists() else {}
+    data[key] = {**result, "machine": machine(), "benchmark_s": time.perf_counter() - started}
+    write_json(path, data)
+    return path
+
+
 def check_checkout() -> None:
     """Exit unless `import multires_q` finds this checkout's package.
 
