@@ -1,6 +1,6 @@
-"""The rendered tables of docs/: the performance table and the N-D results table.
+"""The rendered tables of docs/: the performance table, the N-D results table, the plants table.
 
-    python experiments/perf_table.py            # rewrite both tables in docs/
+    python experiments/perf_table.py            # rewrite every table in docs/
     python experiments/perf_table.py --check    # exit 1 if a committed table is stale
 
 `benchmark.py` writes `benchmarks/{panel,learning,run,sweep,ndim}.json`. The performance table
@@ -8,7 +8,8 @@
 the same run (XFOIL and older code for the panel, the NumPy loop for learning, the run without
 loop kernels), and the target with whether it is met. The N-D results table (docs/results.md)
 is `ndim.json`'s learning results: states per level, success per level against Q*, the
-composite agent and its ceiling. Each table sits in its file between its BEGIN and END
+composite agent and its ceiling. The plants table (docs/plants.md) is `plants.json`'s
+NeuralFoil-vs-XFOIL differences. Each table sits in its file between its BEGIN and END
 markers; nothing else there is touched. `tests/test_docs.py` checks that the committed tables
 are this render of the committed files.
 """
@@ -31,6 +32,10 @@ END = "<!-- perf-table:end -->"
 NDIM_BEGIN = ("<!-- ndim-table:begin (experiments/perf_table.py renders this from "
               "benchmarks/ndim.json) -->")
 NDIM_END = "<!-- ndim-table:end -->"
+PLANTS = ROOT / "docs" / "plants.md"
+PLANTS_BEGIN = ("<!-- plants-table:begin (experiments/perf_table.py renders this from "
+                "benchmarks/plants.json) -->")
+PLANTS_END = "<!-- plants-table:end -->"
 
 
 def _met(ok: bool) -> str:
@@ -288,6 +293,54 @@ def render_ndim(bench_dir: Path = BENCHMARKS) -> str:
     return "\n".join(lines)
 
 
+def _max_median(stats: dict, digits: str = ".4f") -> str:
+    return f"{stats['max_abs']:{digits}} / {stats['median_abs']:{digits}}"
+
+
+def plants_rows(v: dict) -> list[list[str]]:
+    """NeuralFoil - XFOIL per box and over all points; then NeuralFoil's stated accuracy."""
+    names = {"thickness_camber": "t 10–18 %, m 0–5 %, p 0.4, α 0° (the paper's 2-D box)",
+             "camber_alpha": "t 12 %, m 0–5 %, p 0.4, α −2…4°"}
+    rows = []
+    for name, c in [*v["boxes_compared"].items(), ("all", v["all"])]:
+        rel = c["c_d_relative"]
+        rows.append([names.get(name, name), f"{c['points']:,} ({c['not_converged']})",
+                     _max_median(c["c_l"]), _max_median(c["c_d"], ".5f"),
+                     f"{rel['max'] * 100:.1f} % / {rel['median'] * 100:.1f} %",
+                     _max_median(c["c_m"]),
+                     f"{c['c_l']['mean_abs']:.4f} / {c['ln_c_d']['mean_abs']:.3f} / "
+                     f"{c['c_m']['mean_abs']:.4f}"])
+    s = v["stated_mae_vs_xfoil"]
+    rows.append([f"NeuralFoil's stated accuracy (`{v['model_size']}`, its test set)", "", "", "",
+                 "", "", f"{s['c_l']:.3f} / {s['ln_c_d']:.3f} / {s['c_m']:.3f}"])
+    return rows
+
+
+def render_plants(bench_dir: Path = BENCHMARKS) -> str:
+    """The NeuralFoil-vs-XFOIL table (with its markers) from bench_dir/plants.json."""
+    path = Path(bench_dir) / "plants.json"
+    header = ("| box | points (XFOIL not converged) | c_l max / median \\|Δ\\| | "
+              "c_d max / median \\|Δ\\| | c_d relative max / median | "
+              "c_m max / median \\|Δ\\| | mean \\|Δ\\| c_l / ln c_d / c_m |")
+    lines = [PLANTS_BEGIN, header, "|---|---:|---:|---:|---:|---:|---:|"]
+    v = json.loads(path.read_text()).get("viscous_vs_xfoil") if path.exists() else None
+    if v is None or "all" not in v:
+        why = (v or {}).get("xfoil", {}).get("skipped") or f"no `viscous_vs_xfoil` in `{path.name}`"
+        lines.append(f"| not measured ({why}) |" + " |" * 6)
+    else:
+        lines += ["| " + " | ".join(row) + " |" for row in plants_rows(v)]
+        nf, xf = v["neuralfoil"], v["xfoil"]
+        lines += ["", f"Re {v['reynolds']:.0e}, Mach {v['mach']:g}, NeuralFoil `{v['model_size']}`"
+                  f" against XFOIL (`ITER {v['xfoil_iter']}`, {v['xfoil_panels']}). Throughput: "
+                  f"NeuralFoil {nf['points_per_s']:,.0f} points/s (warm; its first call, imports "
+                  f"included, {nf['first_call_s']:.1f} s), XFOIL {xf['points_per_s']:,.1f} "
+                  f"points/s ({xf['parallel']} processes at a time, {xf['processes']} in all, "
+                  f"start-up included; {xf['timed_out_jobs']} timed out): "
+                  f"{v['speed_ratio']:,.0f}×."]
+    lines.append(PLANTS_END)
+    return "\n".join(lines)
+
+
 class Table(NamedTuple):
     """A rendered table: the file it lives in, its markers and its renderer."""
 
@@ -297,7 +350,8 @@ class Table(NamedTuple):
     render: Callable[[Path], str]
 
 
-TABLES = (Table(PERFORMANCE, BEGIN, END, render), Table(RESULTS, NDIM_BEGIN, NDIM_END, render_ndim))
+TABLES = (Table(PERFORMANCE, BEGIN, END, render), Table(RESULTS, NDIM_BEGIN, NDIM_END, render_ndim),
+          Table(PLANTS, PLANTS_BEGIN, PLANTS_END, render_plants))
 
 
 def updated(text: str, table: str, begin: str = BEGIN, end: str = END) -> str:
@@ -315,7 +369,7 @@ def stale(bench_dir: Path = BENCHMARKS) -> list[Path]:
 
 
 def main(argv=None) -> int:
-    """Render both tables into docs/, or with --check only compare them."""
+    """Render every table into docs/, or with --check only compare them."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--check", action="store_true", help="exit 1 if a table is stale")
@@ -326,7 +380,8 @@ def main(argv=None) -> int:
             print(f"{path}'s table is stale: run python experiments/perf_table.py")
         return 1 if paths else 0
     write(render())
-    _write(TABLES[1], render_ndim())
+    for target in TABLES[1:]:
+        _write(target, target.render(BENCHMARKS))
     return 0
 
 
