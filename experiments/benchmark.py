@@ -18,6 +18,7 @@ from bench import (
     dqn,
     learners,
     learning,
+    min_drag,
     ndim,
     operational,
     panel,
@@ -29,7 +30,7 @@ from bench import (
 
 BENCHMARKS = {"panel": panel, "learning": learning, "run": run, "sweep": sweep, "seeds": seeds,
               "learners": learners, "dqn": dqn, "operational": operational, "ndim": ndim,
-              "plants": plants}
+              "plants": plants, "min_drag": min_drag}
 ALL = ("panel", "learning", "run", "sweep")  # the benchmarks behind the performance table
 
 

@@ -36,6 +36,9 @@ PLANTS = ROOT / "docs" / "plants.md"
 PLANTS_BEGIN = ("<!-- plants-table:begin (experiments/perf_table.py renders this from "
                 "benchmarks/plants.json) -->")
 PLANTS_END = "<!-- plants-table:end -->"
+MIN_DRAG_BEGIN = ("<!-- min-drag-table:begin (experiments/perf_table.py renders this from "
+                  "benchmarks/plants.json) -->")
+MIN_DRAG_END = "<!-- min-drag-table:end -->"
 
 
 def _met(ok: bool) -> str:
@@ -341,6 +344,33 @@ def render_plants(bench_dir: Path = BENCHMARKS) -> str:
     return "\n".join(lines)
 
 
+def render_min_drag(bench_dir: Path = BENCHMARKS) -> str:
+    """The minimum-drag table (with its markers) from bench_dir/plants.json's `min_drag`."""
+    path = Path(bench_dir) / "plants.json"
+    header = ("| experiment | state | c_d min over the goal set (where) | c_d where the agent "
+              "ends, per seed | excess, worst seed | composite success per seed | mean "
+              "(Q* ceiling) | states | cold run |")
+    lines = [MIN_DRAG_BEGIN, header, "|---|---|---|---|---:|---|---|---:|---:|"]
+    v = json.loads(path.read_text()).get("min_drag") if path.exists() else None
+    if not v:
+        lines.append(f"| not measured (no `min_drag` in `{path.name}`) |" + " |" * 8)
+    for name, r in (v or {}).items():
+        if not isinstance(r, dict) or "reference" not in r:  # machine, benchmark_s
+            continue
+        ref = r["reference"]
+        where = ", ".join(f"{k} {x:.3g}" for k, x in ref["at"].items())
+        face = "; on the face " + ", ".join(ref["on_faces"]) if ref["on_faces"] else "; inside"
+        ends = " / ".join(f"{s['mean']:.5f}" for s in r["seeds"])
+        comp = " / ".join(f"{c:.3f}" for c in r["composite"]["per_seed"])
+        ceiling = "" if r["ceiling"] is None else f" ({r['ceiling']['mean']:.3f})"
+        lines.append(f"| `{name}` | {', '.join(r['axes'])} | {ref['minimum']:.5f} ({where}{face}) "
+                     f"| {ends} | {r['worst_mean_excess'] * 100:.2f} % | {comp} | "
+                     f"{r['composite']['mean']:.3f}{ceiling} | {r['states']:,} | "
+                     f"{r['wall_s_cold']:.0f} s |")
+    lines.append(MIN_DRAG_END)
+    return "\n".join(lines)
+
+
 class Table(NamedTuple):
     """A rendered table: the file it lives in, its markers and its renderer."""
 
@@ -351,7 +381,8 @@ class Table(NamedTuple):
 
 
 TABLES = (Table(PERFORMANCE, BEGIN, END, render), Table(RESULTS, NDIM_BEGIN, NDIM_END, render_ndim),
-          Table(PLANTS, PLANTS_BEGIN, PLANTS_END, render_plants))
+          Table(PLANTS, PLANTS_BEGIN, PLANTS_END, render_plants),
+          Table(PLANTS, MIN_DRAG_BEGIN, MIN_DRAG_END, render_min_drag))
 
 
 def updated(text: str, table: str, begin: str = BEGIN, end: str = END) -> str:

@@ -76,6 +76,22 @@ def _run_library_block() -> dict:
     return namespace
 
 
+def test_the_bring_your_own_system_example_learns_its_toy_plant(capsys, tmp_path,
+                                                                 monkeypatch):
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # learn()'s run directory
+    (block,) = _section_blocks("Bring your own system")
+    assert len(block.strip().splitlines()) <= 20
+    ns = {}
+    exec(compile(block, "README block", "exec"), ns)
+    result = ns["result"]
+    assert result.success >= 0.97 and result.ceiling >= 0.97
+    assert [lv.n_states for lv in result.levels] == [1331, 1331]
+    assert (result.run_dir / "summary.json").is_file()
+    assert capsys.readouterr().out.startswith(f"success {result.success:.3f} (Q* ceiling")
+
+
 def test_the_library_example_runs(monkeypatch, capsys):
     import multires_q
 

@@ -285,6 +285,7 @@ def test_resume_option_continues_a_directory_and_refuses_a_different_config(refe
     assert (ref_dir / "summary.json").read_bytes() == before
 
 
+FN = "plant=function plant.target=multires_q.testing.plants"
 BAD_INPUT = [
     ("discretization.g_f=0", "discretization.g_f"),
     ("discretization.g_f=1", "discretization.g_f"),
@@ -303,6 +304,21 @@ BAD_INPUT = [
     ("panel.n_panels=33", "panel.n_panels"),
     ("airfoil.upper=[45,5]", "thickness"),
     ("airfoil.camber_position=1.5", "camber_position"),
+    # A plant that fails, before any learning: each line names the plant, the point, the output.
+    (f"{FN}.returns_nan plant.outputs=[c_l]",
+     "plant 'multires_q.testing.plants.returns_nan' returned nan for output 'c_l' at "
+     "{'thickness': 10.0, 'camber': 2.5}"),
+    (f"{FN}.wrong_shape plant.outputs=[c_l]", "returned shape (99, 2) for 99 points; expected "
+                                              "(99, 1)"),
+    (f"{FN}.raises plant.outputs=[c_l]", "raised RuntimeError: the solver diverged"),
+    (f"{FN}.no_such_plant", "plant.target='multires_q.testing.plants.no_such_plant' cannot be "
+                            "imported"),
+    (f"{FN}.lift_like plant.outputs=[c_l] goal.value=3", "goal=3.0 is outside the c_l range"),
+    ("goal.output=c_d", "goal.output must be an output of plant=panel ['c_l', 'c_m'], got 'c_d'"),
+    (f"{FN}.UNIT_SQUARE airfoil.axes=[x,y] airfoil.lower=[0,0] airfoil.upper=[2,1] "
+     "discretization.h=[0.5,0.5] goal.output=s goal.value=1",
+     "airfoil.lower/upper: axis 'x' spans [0, 2], outside plant 'unit_square''s declared "
+     "bounds [0, 1]"),
 ]
 
 
@@ -342,7 +358,7 @@ def test_bad_input_gives_one_specific_line_before_any_work_in_process(override, 
     register_configs()
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         cfg = compose(config_name="config", overrides=[
-            "experiment=smoke", override, f"panel.cache_dir={panel_cache}",
+            "experiment=smoke", *override.split(), f"panel.cache_dir={panel_cache}",
             "compile_cache_dir=null"])  # no process-wide cache switched on in this worker
     monkeypatch.setattr(cli, "configure_process", lambda: None)  # conftest did it (float64)
     with pytest.raises(SystemExit) as info:

@@ -7,3 +7,4 @@
 # area_cost: constant          ranks the pseudo-goals for a capped next region: constant, moment (|c_m|), shape_distance, or a plant output (c_d)
 # area_cap: null               most states of a refined level (>= one patch); null: no cap, the box/band rule above unchanged
 # area_reference: null         shape_distance's reference shape, one value per state axis
+# area_final: false            with a cap, the finest level's goals chosen the same way (as if for one more level): the hierarchy ends at the cost's minimum over the goal set

@@ -306,6 +306,7 @@ def build_hierarchy(
     cost: Callable[[np.ndarray], np.ndarray] | None = None,
     cap: int | None = None,
     output: str = "c_l",
+    final_area: bool = False,
 ) -> list[Level]:
     """Build all M levels up front: pseudo-goals and regions depend only on c_l, not on learning.
 
@@ -332,6 +333,9 @@ def build_hierarchy(
         as before. With a cap, level j < M keeps as its pseudo-goals only those in the chosen
         patch (`AreaOfInterest.in_patch`), the goals that lead into level j+1.
       output: the name of what cl_fn returns (the plant output the goal is on), for messages.
+      final_area: with a cap, the finest level's goals are chosen the same way, as if for a
+        level M+1 (its pseudo-goals in the patch around the cheapest ones): the hierarchy then
+        ends at the cost's minimum over the goal set, not anywhere on it.
     Returns:
       [Level j=1, ..., Level j=M].
     """
@@ -347,6 +351,10 @@ def build_hierarchy(
     for j in range(1, M):  # every level's cap against one patch, before any c_l
         check_cap(cap, float_tuple("h", schedule.spacings[j - 1], grid.ndim),
                   float_tuple("h", schedule.spacings[j], grid.ndim))
+    final_area = bool(final_area) and cap is not None
+    h_after = tuple(float(v) * g_f for v in float_tuple("h", schedule.spacings[-1], grid.ndim))
+    if final_area:
+        check_cap(cap, float_tuple("h", schedule.spacings[-1], grid.ndim), h_after)
     dlo, dhi = grid.lower, grid.upper
     states = from_mask(grid)  # level 1: the whole domain
     levels: list[Level] = []
@@ -379,6 +387,11 @@ def build_hierarchy(
             else:
                 next_states = refine_states(states.frame, keys, schedule.spacings[j], rule=rule,
                                             domain_lower=dlo, domain_upper=dhi)
+        if j == M and final_area:  # the finest goals: those a level M+1 would be placed on
+            area = choose_area(states.frame, states.keys[pg], h_after, cost=cost, cap=cap,
+                               rule=rule, domain_lower=dlo, domain_upper=dhi)
+            goals = np.zeros_like(pg)
+            goals[np.flatnonzero(pg)] = area.in_patch
         levels.append(Level(j, states, cl, float(goal), band, goals))
         if j < M:
             states = next_states

@@ -41,6 +41,8 @@ def result_config(cfg: schema.Config) -> dict:
         d.pop("dqn", None)
     if cfg.plant == schema.PlantConfig():  # the panel plant: fingerprints as before plants
         d.pop("plant", None)
+    if not cfg.discretization.area_final:
+        d["discretization"].pop("area_final", None)
     if cfg.goal.output == "c_l":
         d["goal"].pop("output", None)
     if not cfg.evaluation.optimum and cfg.evaluation.optimum_h is None:

@@ -37,8 +37,9 @@ def _output(spec) -> Output:
     return Output(*spec)
 
 
-def load_function(target: str, setting: str = "plant.target") -> Callable:
-    """The callable a dotted path names (Hydra's `_target_` resolution), or a ConfigError."""
+def load_function(target: str, setting: str = "plant.target") -> Callable | Plant:
+    """The callable (or Plant) a dotted path names (Hydra's `_target_` resolution), or a
+    ConfigError."""
     from hydra.utils import get_object
 
     if not isinstance(target, str) or not target:
@@ -49,8 +50,9 @@ def load_function(target: str, setting: str = "plant.target") -> Callable:
     except Exception as err:
         raise ConfigError(f"{setting}={target!r} cannot be imported: "
                           f"{' '.join(str(err).split())}") from None
-    if not callable(fn):
-        raise ConfigError(f"{setting}={target!r} is not callable: {type(fn).__name__}")
+    if not callable(fn) and not isinstance(fn, Plant):
+        raise ConfigError(f"{setting}={target!r} is neither callable nor a Plant: "
+                          f"{type(fn).__name__}")
     return fn
 
 
@@ -61,7 +63,7 @@ class FunctionPlant(Plant):
       fn: ``fn(points[K, N]) -> values[K, n_outputs]`` (``[K]`` for one output).
       axes: (name, lower, upper[, unit]) tuples, dicts or `Axis`, in the order of fn's columns.
       outputs: names, (name, unit) tuples, dicts or `Output`.
-      name: what messages and the summary call it (default: the function's qualified name).
+      name: what messages and the summary call it (default: the function's name).
       vectorized: False = fn takes one point [N] and returns a float or n_outputs floats.
       identity: a string that fixes fn's numbers, for the on-disk cache (default: the
         function's module, name and source text; None caches nothing: set it to a version
@@ -77,7 +79,7 @@ class FunctionPlant(Plant):
         self.axes = tuple(_axis(a) for a in axes)
         self.outputs = tuple(_output(o) for o in outputs)
         qual = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}"
-        self.name = name or getattr(fn, "__qualname__", None) or "function"
+        self.name = name or getattr(fn, "__name__", None) or "function"
         self.vectorized = bool(vectorized)
         if identity is True:
             try:

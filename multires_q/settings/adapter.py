@@ -188,8 +188,8 @@ def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[hi
     a, d = cfg.airfoil, cfg.discretization
     if cl_fn is None:
         cl_fn = goal_fn(cfg, plant_table(cfg))
-    extra = dict(cost=area_cost(cfg, getattr(cl_fn, "table", None)), cap=d.area_cap) \
-        if area else {}
+    extra = dict(cost=area_cost(cfg, getattr(cl_fn, "table", None)), cap=d.area_cap,
+                 final_area=d.area_final) if area else {}
     try:
         return hierarchy.build_hierarchy(
             tuple(a.lower), tuple(a.upper), h1, d.g_f, M, cfg.goal.value,

@@ -77,6 +77,9 @@ class DiscretizationConfig:
     area_cost: str = "constant"
     area_cap: int | None = None  # most states of a refined level; None: no cap
     area_reference: list[float] | None = None  # shape_distance's reference, one per state axis
+    # With a cap, the finest level's goals chosen the same way (as if for one more level): the
+    # hierarchy ends at the cost's minimum over the goal set, not anywhere on it.
+    area_final: bool = False
 
 
 @dataclass
@@ -442,7 +445,11 @@ def _validate_area(cfg: Config) -> None:
             f"one value per state axis ({n}), got {d.area_reference}"
         )
     h = [float(x) for x in d.h]
-    for _ in range(d.M - 1):  # every refinement's cap against one patch (h^j -> h^(j+1))
+    if not isinstance(d.area_final, bool):
+        raise ConfigError(f"discretization.area_final must be true or false, got "
+                          f"{d.area_final!r}")
+    for _ in range(d.M - (0 if d.area_final else 1)):  # each refinement's cap against one
+        # patch (h^j -> h^(j+1)); area_final: the finest level's goals too
         h_next = [x * d.g_f for x in h]
         check_cap(d.area_cap, h, h_next, name="discretization.area_cap")
         h = h_next
