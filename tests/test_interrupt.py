@@ -13,6 +13,16 @@ import pytest
 from multires_q.core import interrupt
 
 
+@pytest.fixture(autouse=True)
+def python_s_own_sigint_handler():
+    """Python's default SIGINT handler, as an interactive start gives it: a process started in
+    the background by a non-interactive shell begins with SIGINT ignored, and these tests are
+    about restoring what was there."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
 def test_without_the_handlers_nothing_is_ever_requested():
     assert interrupt.requested() is None
     interrupt.check()  # a no-op
