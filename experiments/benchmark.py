@@ -23,6 +23,7 @@ from bench import (
     operational,
     panel,
     plants,
+    precision,
     run,
     seeds,
     sweep,
@@ -30,7 +31,7 @@ from bench import (
 
 BENCHMARKS = {"panel": panel, "learning": learning, "run": run, "sweep": sweep, "seeds": seeds,
               "learners": learners, "dqn": dqn, "operational": operational, "ndim": ndim,
-              "plants": plants, "min_drag": min_drag}
+              "plants": plants, "min_drag": min_drag, "precision": precision}
 ALL = ("panel", "learning", "run", "sweep")  # the benchmarks behind the performance table
 
 

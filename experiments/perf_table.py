@@ -39,6 +39,9 @@ PLANTS_END = "<!-- plants-table:end -->"
 MIN_DRAG_BEGIN = ("<!-- min-drag-table:begin (experiments/perf_table.py renders this from "
                   "benchmarks/plants.json) -->")
 MIN_DRAG_END = "<!-- min-drag-table:end -->"
+PRECISION_BEGIN = ("<!-- precision-table:begin (experiments/perf_table.py renders this from "
+                   "benchmarks/precision.json) -->")
+PRECISION_END = "<!-- precision-table:end -->"
 
 
 def _met(ok: bool) -> str:
@@ -371,6 +374,29 @@ def render_min_drag(bench_dir: Path = BENCHMARKS) -> str:
     return "\n".join(lines)
 
 
+def render_precision(bench_dir: Path = BENCHMARKS) -> str:
+    """The precision experiment's row (with its markers) from bench_dir/precision.json."""
+    path = Path(bench_dir) / "precision.json"
+    lines = [PRECISION_BEGIN,
+             "| final band | panels | c_l vs converged reference (worst of the checked states) "
+             "| states / state-action pairs | composite success per seed | mean (Q* ceiling) | "
+             "cold run |", "|---:|---|---:|---:|---|---|---:|"]
+    if not path.exists():
+        lines.append("| not measured (no `precision.json`) |" + " |" * 6)
+    else:
+        v = json.loads(path.read_text())
+        check, comp, ceiling = v["table_vs_reference"], v["composite"], v["ceiling"]
+        q_star = "-" if ceiling is None else f"{ceiling['mean']:.3f}"
+        lines.append(
+            f"| ±{v['final_band']:.1e} | {' / '.join(map(str, v['n_panels']))} | "
+            f"{check['max_abs']:.1e} ({check['points']} states) | {v['states']:,} / "
+            f"{v['state_action_pairs']:,} | "
+            + " / ".join(f"{c:.3f}" for c in comp["per_seed"])
+            + f" | {comp['mean']:.3f} ({q_star}) | {v['wall_s_cold']:.0f} s |")
+    lines.append(PRECISION_END)
+    return "\n".join(lines)
+
+
 class Table(NamedTuple):
     """A rendered table: the file it lives in, its markers and its renderer."""
 
@@ -382,7 +408,8 @@ class Table(NamedTuple):
 
 TABLES = (Table(PERFORMANCE, BEGIN, END, render), Table(RESULTS, NDIM_BEGIN, NDIM_END, render_ndim),
           Table(PLANTS, PLANTS_BEGIN, PLANTS_END, render_plants),
-          Table(PLANTS, MIN_DRAG_BEGIN, MIN_DRAG_END, render_min_drag))
+          Table(PLANTS, MIN_DRAG_BEGIN, MIN_DRAG_END, render_min_drag),
+          Table(RESULTS, PRECISION_BEGIN, PRECISION_END, render_precision))
 
 
 def updated(text: str, table: str, begin: str = BEGIN, end: str = END) -> str:

@@ -153,3 +153,14 @@ def test_the_min_drag_experiment_at_a_tiny_size_ends_near_its_brute_force_minimu
         # The finest goals are the cheapest of the goal set; the lattice minimum is at 0.1
         # spacing, so an end may even be below it.
         assert row["min"] >= ref["minimum"] * 0.99 and row["mean_excess"] < 0.01
+
+
+def test_the_panel_plant_takes_a_richardson_pair_of_panel_counts():
+    from multires_q.plants.panel import panel_counts
+
+    assert panel_counts(None) == (64, 128) and panel_counts(200) == 200
+    assert panel_counts([200, 400]) == (200, 400)
+    for bad, needle in (([400, 200], r"needs N1 < N2, got \[400, 200\]"),
+                        ([200], r"a pair \[N1, N2\]"), ([200, 33], "even integer")):
+        with pytest.raises(ConfigError, match=needle):
+            panel_counts(bad, "panel.n_panels")

@@ -94,8 +94,9 @@ def solver_lift(cfg: schema.Config) -> Callable[[jax.Array], jax.Array]:
     a = cfg.airfoil
     fixed = {"thickness": a.thickness, "camber": a.camber,
              "camber_position": a.camber_position, "alpha_deg": a.alpha_deg}
-    n_panels = (tuple(solver.DEFAULT_PANELS) if cfg.panel.n_panels is None
-                else int(cfg.panel.n_panels))
+    from multires_q.plants.panel import panel_counts
+
+    n_panels = panel_counts(cfg.panel.n_panels, "panel.n_panels")
 
     def cl_fn(x: jax.Array) -> jax.Array:
         """c_l of the NACA section at state x (the axes not in the state stay fixed)."""

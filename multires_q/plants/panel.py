@@ -19,11 +19,33 @@ from multires_q.plants.base import Output, Plant
 log = logging.getLogger("multires_q")
 
 
+def panel_counts(value, name: str = "n_panels") -> int | tuple[int, int]:
+    """The panel counts of a table: None -> the Richardson step of 64 and 128 panels; an even
+    int -> a plain solve; a pair [N1, N2] (N1 < N2) -> the Richardson step of those counts."""
+    from multires_q.aero import solver
+    from multires_q.aero.airfoil import validate_panel_count
+    from multires_q.core.errors import ConfigError
+
+    if value is None:
+        return tuple(solver.DEFAULT_PANELS)
+    if isinstance(value, list | tuple) or hasattr(value, "__len__"):
+        pair = list(value)
+        if len(pair) != 2:
+            raise ConfigError(f"{name} must be null, an even int or a pair [N1, N2] for the "
+                              f"Richardson step, got {pair}")
+        n1, n2 = (validate_panel_count(v, name) for v in pair)
+        if not n1 < n2:
+            raise ConfigError(f"{name}: the Richardson pair needs N1 < N2, got {pair}")
+        return (n1, n2)
+    return validate_panel_count(value, name)
+
+
 class PanelPlant(Plant):
     """c_l and c_m of NACA 4-digit sections (t %, m %, p, alpha deg) by the panel method.
 
     Args:
-      n_panels: an even panel count, or None for the Richardson step of 64 and 128 panels.
+      n_panels: an even panel count, a pair (N1, N2) for the Richardson step of those counts,
+        or None for the Richardson step of 64 and 128 panels (`panel_counts`).
       cache_dir: the lift-table cache (None: solve every table).
       fit, fit_tol: the verified lattice fit of big tables (`aero.fit`).
       progress: a progress bar for long tables.
@@ -35,11 +57,10 @@ class PanelPlant(Plant):
     logs_tables = True  # its own log line per table (with the lattice fit's report)
     has_direct = True  # `direct=True`: every c_l solved, never the lattice fit
 
-    def __init__(self, n_panels: int | None = None, cache_dir: str | None = None,
+    def __init__(self, n_panels: int | Sequence[int] | None = None,
+                 cache_dir: str | None = None,
                  fit: bool = True, fit_tol: float = 1e-9, progress: bool = False):
-        from multires_q.aero import solver
-
-        self._n_panels = int(n_panels) if n_panels is not None else tuple(solver.DEFAULT_PANELS)
+        self._n_panels = panel_counts(n_panels)
         self._cache_dir = cache_dir
         self._fit = {"fit": bool(fit), "fit_tol": float(fit_tol)}
         self._progress = bool(progress)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from multires_q.core.errors import ConfigError
 
@@ -41,7 +41,7 @@ class AirfoilConfig:
 class PanelConfig:
     """Panel-method settings (None = the solver's accurate default) and the table cache."""
 
-    n_panels: int | None = None
+    n_panels: Any = None  # null: Richardson of 64, 128; an even int; or a pair [N1, N2]
     cache_dir: str = ".cache/panel"
     use_cache: bool = True
     # Big tables from a verified Chebyshev fit in (t, m) of a few direct solves
@@ -518,9 +518,9 @@ def _validate_run(cfg: Config) -> None:
         _positive_int("baseline.eps_decay_episodes", b.eps_decay_episodes)
     _positive_int("baseline.max_states", b.max_states)
     if cfg.panel.n_panels is not None:
-        from multires_q.aero.airfoil import validate_panel_count
+        from multires_q.plants.panel import panel_counts
 
-        validate_panel_count(cfg.panel.n_panels, name="panel.n_panels")
+        panel_counts(cfg.panel.n_panels, name="panel.n_panels")
     if not isinstance(cfg.panel.fit, bool):
         raise ConfigError(f"panel.fit must be true or false, got {cfg.panel.fit!r}")
     from multires_q.aero.fit import validate_fit
