@@ -165,7 +165,9 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
         `env.goal_reward` = 1, as the N-D experiments do).
       figures: also draw the run's figures into run_dir.
       run_dir: where summary.json, checkpoints and figures go (default: a new temporary
-        directory); a rerun in the same directory resumes from its checkpoints.
+        directory, kept); a rerun in the same directory resumes from its checkpoints. Plant
+        tables are cached in `panel.cache_dir` (default ``.cache/panel`` under the working
+        directory; ``**{"panel.use_cache": False}`` turns the cache off).
       **overrides: any other setting by its dotted name, e.g. ``**{"agent.gamma": 0.99}``.
 
     Every setting is checked before any table is computed; a bad one raises `ConfigError`
