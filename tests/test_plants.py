@@ -38,7 +38,10 @@ def test_a_toy_plant_s_pseudo_goals_are_its_closed_form_goal_set():
     # x + y = 1 on [0, 1]^2: on the 0.25 lattice exactly the five diagonal vertices lie within
     # 0.05 of the goal (the next ones are 0.25 away); on the 0.125 lattice the nine, within
     # 0.025. Level 2's box is the whole square (the pseudo-goals span it).
+    from multires_q.reporting import outputs
+
     levels = adapter.build_levels(_plane_config())
+    assert outputs.axis_labels(_plane_config()) == ("x", "y")  # figures label any plant's axes
     goals = [sorted(map(tuple, np.round(lv.coords()[lv.pseudo_goals], 12).tolist()))
              for lv in levels]
     assert goals[0] == [(0.0, 1.0), (0.25, 0.75), (0.5, 0.5), (0.75, 0.25), (1.0, 0.0)]

@@ -55,7 +55,7 @@ AXIS_LABELS = {"thickness": "thickness (% chord)", "camber": "camber (% chord)",
 
 def axis_labels(cfg: schema.Config) -> tuple[str, ...]:
     """Plot labels of the configured state variables."""
-    return tuple(AXIS_LABELS[name] for name in cfg.airfoil.axes)
+    return tuple(AXIS_LABELS.get(name, name) for name in cfg.airfoil.axes)
 
 
 def action_names(cfg: schema.Config) -> list[str]:
