@@ -14,6 +14,7 @@ import argparse
 
 import perf_table
 from bench import (
+    bound,
     common,
     dqn,
     learners,
@@ -31,7 +32,7 @@ from bench import (
 
 BENCHMARKS = {"panel": panel, "learning": learning, "run": run, "sweep": sweep, "seeds": seeds,
               "learners": learners, "dqn": dqn, "operational": operational, "ndim": ndim,
-              "plants": plants, "min_drag": min_drag, "precision": precision}
+              "plants": plants, "min_drag": min_drag, "precision": precision, "bound": bound}
 ALL = ("panel", "learning", "run", "sweep")  # the benchmarks behind the performance table
 
 
@@ -52,7 +53,7 @@ def parser() -> argparse.ArgumentParser:
                    help="panel: a checkout of older code, timed in the same run "
                         "(e.g. git archive <commit> | tar -x -C /tmp/before)")
     p.add_argument("--seeds", type=int, default=None,
-                   help="seeds per run (learning, sweep, ndim: 5; seeds, learners: 40)")
+                   help="seeds per run (learning, sweep, ndim, bound: 5; seeds, learners: 40)")
     p.add_argument("--summary", default=None,
                    help="dqn: the default run's summary.json (else a fresh default run)")
     return p

@@ -1,17 +1,18 @@
-"""The rendered tables of docs/: the performance table, the N-D results table, the plants table.
+"""The rendered tables of docs/: performance, N-D results, N-D bound, plants.
 
     python experiments/perf_table.py            # rewrite every table in docs/
     python experiments/perf_table.py --check    # exit 1 if a committed table is stale
 
-`benchmark.py` writes `benchmarks/{panel,learning,run,sweep,ndim}.json`. The performance table
-(docs/performance.md) has one or more rows per file: what was measured, the anchor measured in
-the same run (XFOIL and older code for the panel, the NumPy loop for learning, the run without
-loop kernels), and the target with whether it is met. The N-D results table (docs/results.md)
-is `ndim.json`'s learning results: states per level, success per level against Q*, the
-composite agent and its ceiling. The plants table (docs/plants.md) is `plants.json`'s
-NeuralFoil-vs-XFOIL differences. Each table sits in its file between its BEGIN and END
-markers; nothing else there is touched. `tests/test_docs.py` checks that the committed tables
-are this render of the committed files.
+`benchmark.py` writes `benchmarks/{panel,learning,run,sweep,ndim,bound}.json`. The
+performance table (docs/performance.md) has one or more rows per file: what was measured, the
+anchor measured in the same run (XFOIL and older code for the panel, the NumPy loop for
+learning, the run without loop kernels), and the target with whether it is met. The N-D results
+table (docs/results.md) is `ndim.json`'s learning results: states per level, success per level
+against Q*, the composite agent and its ceiling; the bound table there is `bound.json`'s
+composite agents against the best success any policy has under the test, with where they fail.
+The plants table (docs/plants.md) is `plants.json`'s NeuralFoil-vs-XFOIL differences. Each
+table sits in its file between its BEGIN and END markers; nothing else there is touched.
+`tests/test_docs.py` checks that the committed tables are this render of the committed files.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ END = "<!-- perf-table:end -->"
 NDIM_BEGIN = ("<!-- ndim-table:begin (experiments/perf_table.py renders this from "
               "benchmarks/ndim.json) -->")
 NDIM_END = "<!-- ndim-table:end -->"
+BOUND_BEGIN = ("<!-- bound-table:begin (experiments/perf_table.py renders this from "
+               "benchmarks/bound.json) -->")
+BOUND_END = "<!-- bound-table:end -->"
 PLANTS = ROOT / "docs" / "plants.md"
 PLANTS_BEGIN = ("<!-- plants-table:begin (experiments/perf_table.py renders this from "
                 "benchmarks/plants.json) -->")
@@ -299,6 +303,63 @@ def render_ndim(bench_dir: Path = BENCHMARKS) -> str:
     return "\n".join(lines)
 
 
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f} %"
+
+
+def _failure_cells(f: dict) -> list[str]:
+    """Failure split (faces at random / greedily / step cap) and the share from face starts."""
+    on_face = sum(v["share_of_failure"] for k, v in f["by_start_faces"].items() if k != "0")
+    return [f"{_pct(f['leave_random'])} / {_pct(f['leave_greedy'])} / {_pct(f['cap'])}",
+            f"{100 * on_face:.0f} %"]
+
+
+def bound_rows(d: dict) -> list[list[str]]:
+    """Per experiment: each learner (Monte Carlo and exact), Q*, best eps-soft, best policy."""
+    rows = []
+    for name, e in d["experiments"].items():
+        for learner, r in e["learners"].items():
+            mc, ex = r["composite_monte_carlo"], r["composite_exact"]
+            rows.append([f"`{name}`", f"{learner} (`{' '.join(r['overrides']) or 'default'}`)",
+                         f"{_pct(mc['mean'])} [{_pct(mc['lower'])}, {_pct(mc['upper'])}]",
+                         f"**{_pct(ex['mean'])}** ({_pct(min(ex['per_seed']))}–"
+                         f"{_pct(max(ex['per_seed']))})",
+                         " / ".join(_pct(x) for x in r["levels_exact_mean"]),
+                         *_failure_cells(r["failures"])])
+        q, soft, best = e["q_star"], e["epsilon_soft"], e["max_success"]
+        rows.append([f"`{name}`", "Q*, γ 0.9 (γ 0.99)", "–",
+                     f"{_pct(q['0.9']['composite'])} ({_pct(q['0.99']['composite'])})",
+                     " / ".join(_pct(x) for x in q["0.9"]["levels"]),
+                     *_failure_cells(q["0.9"]["failures"])])
+        st = soft["settings"]
+        rows.append([f"`{name}`", f"best ε-soft table, γ {st['gamma']}, boundary penalty "
+                     f"{st['boundary_penalty']:g}", "–", _pct(soft["composite"]),
+                     " / ".join(_pct(x) for x in soft["levels"]), "", ""])
+        rows.append([f"`{name}`", "best of any policy under the test (`bounds.max_success`)", "–",
+                     f"**{_pct(best['composite'])}**", " / ".join(_pct(x) for x in best["levels"]),
+                     *_failure_cells(best["failures"])])
+        if "faces_bound" in e and e["faces_bound"]["valid"]:
+            rows.append([f"`{name}`", "any policy, from the faces each start lies on alone "
+                         "(∏ⱼ (1 − j ε/2N), j = 1 … k faces)", "–",
+                         f"≤ {100 * e['faces_bound']['bound']:.3f} %", "", "", ""])
+    return rows
+
+
+def render_bound(bench_dir: Path = BENCHMARKS) -> str:
+    """The N-D bound table (with its markers) from bench_dir/bound.json."""
+    path = Path(bench_dir) / "bound.json"
+    header = ("| experiment | policy | composite, Monte Carlo (95 % interval) | composite, exact "
+              "(seed range) | each level alone, exact | failure: off a face at random / "
+              "greedily / step cap | failure from starts on a face |")
+    lines = [BOUND_BEGIN, header, "|---|---|---|---|---|---|---:|"]
+    if not path.exists():
+        lines.append(f"| not measured (no `{path.name}`) |" + " |" * 6)
+    else:
+        lines += ["| " + " | ".join(row) + " |" for row in bound_rows(json.loads(path.read_text()))]
+    lines.append(BOUND_END)
+    return "\n".join(lines)
+
+
 def _max_median(stats: dict, digits: str = ".4f") -> str:
     return f"{stats['max_abs']:{digits}} / {stats['median_abs']:{digits}}"
 
@@ -407,6 +468,7 @@ class Table(NamedTuple):
 
 
 TABLES = (Table(PERFORMANCE, BEGIN, END, render), Table(RESULTS, NDIM_BEGIN, NDIM_END, render_ndim),
+          Table(RESULTS, BOUND_BEGIN, BOUND_END, render_bound),
           Table(PLANTS, PLANTS_BEGIN, PLANTS_END, render_plants),
           Table(PLANTS, MIN_DRAG_BEGIN, MIN_DRAG_END, render_min_drag),
           Table(RESULTS, PRECISION_BEGIN, PRECISION_END, render_precision))

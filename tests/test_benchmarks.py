@@ -19,7 +19,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("panel", "learning", "run", "sweep", "seeds", "learners", "dqn", "operational", "ndim",
-         "plants", "min_drag", "precision")
+         "plants", "min_drag", "precision", "bound")
 
 
 def busy(seconds: float = 0.05) -> None:

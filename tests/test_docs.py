@@ -57,6 +57,16 @@ def test_the_ndim_table_says_when_ndim_json_is_missing(tmp_path):
     assert "not measured (no `ndim.json`)" in perf_table.render_ndim(tmp_path)
 
 
+def test_the_bound_table_follows_the_numbers_in_bound_json(tmp_path):
+    bound = json.loads((perf_table.BENCHMARKS / "bound.json").read_text())
+    bound["experiments"]["four_dof"]["max_success"]["composite"] = 0.9012345
+    (tmp_path / "bound.json").write_text(json.dumps(bound))
+    best = [row for row in perf_table.render_bound(tmp_path).splitlines()
+            if row.startswith("| `four_dof` | best of any policy")]
+    assert len(best) == 1 and "| **90.12 %** |" in best[0]
+    assert "not measured (no `bound.json`)" in perf_table.render_bound(tmp_path / "absent")
+
+
 # ---- links --------------------------------------------------------------------------------------
 
 OWN_DOCS = [ROOT / "README.md", ROOT / "CHANGELOG.md"] + sorted(
