@@ -94,10 +94,12 @@ def faces_touched(h: Chains, starts: np.ndarray) -> np.ndarray:
 def faces_bound(h: Chains) -> dict:
     """The most any policy can score given only how many faces each start vertex lies on.
 
-    A start on k faces must step off them one at a time to reach a pseudo-goal inside the
-    domain: for j = k, ..., 1 some step is taken on exactly j faces, and a random action leaves
-    through one of them w.p. j eps / A whatever the policy. So success <= prod_j (1 - j eps / A),
-    averaged over the starts (valid when no level-1 pseudo-goal lies on a face).
+    Level 1 spans the domain. A step changes one coordinate by one lattice step, so the number
+    m of faces a run lies on drops by at most 1 per step, and on m faces a random action leaves
+    through one of them w.p. m eps / A whatever the policy. To reach a pseudo-goal inside the
+    domain from m = k the run must come down to 0, so by induction on k its success is at most
+    prod_{j=1..k} (1 - j eps / A); averaged over the starts (valid when no level-1 pseudo-goal
+    lies on a face, which `valid` checks).
     """
     starts = np.flatnonzero(h.starts[0])
     k = faces_touched(h, starts)
