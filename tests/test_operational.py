@@ -258,3 +258,58 @@ def test_the_batched_flight_equals_one_flight_at_a_time(hier):
                                           np.asarray(getattr(batch, name))[b, r])
         # c_l: XLA may sum the interpolation's corner terms in another order under vmap.
         np.testing.assert_allclose(np.asarray(alone.cl), np.asarray(batch.cl)[b, r], rtol=1e-15)
+
+
+def _distinct_commands(cmd: np.ndarray) -> np.ndarray:
+    """The command history float[T, N] with consecutive repeats collapsed."""
+    keep = np.concatenate([[True], np.any(np.diff(cmd, axis=0) != 0, axis=-1)])
+    return cmd[keep]
+
+
+@pytest.fixture(scope="module")
+def small():
+    """One level of 5 x 11 vertices on `bilinear_cl` (band +-0.05 around g = 0.2), with Q*."""
+    levels = hierarchy.build_hierarchy((10.0, 0.0), (18.0, 5.0), (2.0, 0.5), 0.2, 1, 0.2,
+                                      cl_fn=bilinear_cl)
+    tables = [level_tables(lv) for lv in levels]
+    params = [EnvParams(0.2, 0.0, step_cap(lv.grid.shape, 3.0)) for lv in levels]
+    qs = [jnp.asarray(planning.optimal_q(t, p, 0.9), jnp.float32)
+          for t, p in zip(tables, params, strict=True)]
+    return types.SimpleNamespace(levels=levels, tables=tables, params=params, qs=qs,
+                                 ft=op.flight_tables(levels, crosslevel.level_maps(levels)))
+
+
+def test_a_tabu_on_the_command_just_left_stops_a_greedy_two_cycle(small):
+    """Q* with one entry raised so that the greedy step from w returns to v, the vertex the
+    agent came from: the plain rule chatters v <-> w until the horizon, tabu = 1 cannot (a
+    return to the command just left is what it excludes) and goes on to the goal."""
+    hier = small
+    q0 = np.array(hier.qs[0])
+    nbr = np.asarray(hier.ft.h.neighbors[0])
+    goal = np.asarray(hier.ft.h.goal[0])
+    n = hier.levels[0].n_states
+    for v in range(n):  # a vertex with one greedy action, to a non-goal w in the region
+        best = np.flatnonzero(q0[v] == q0[v].max())
+        if goal[v] or len(best) != 1 or nbr[v, best[0]] < 0 or goal[nbr[v, best[0]]]:
+            continue
+        w = int(nbr[v, best[0]])
+        back = int(np.flatnonzero(nbr[w, :] == v)[0])
+        if q0[w].argmax() != back:
+            break
+    q0[w, back] = q0[w].max() + 1.0  # w's greedy step is now back to v
+    q = op.stack_q([jnp.asarray(q0)[None]])
+    key = jax.random.split(jax.random.key(0), 1)[None]
+    state = jax.tree.map(lambda a: a[None, None], op.initial_state(hier.ft, "lag", 0, v))
+    n_start = int(np.asarray(hier.tables[0].start).sum())
+    out = {}
+    for tabu in (0, 1):
+        cfg, p = _settings(hier, n_start, horizon_s=20.0, tabu=tabu)
+        f = op.fly_from(hier.ft, q, key, state, p, cfg, 0.2, hier.levels[-1].goal_band)
+        out[tabu] = (_distinct_commands(np.asarray(f.history.cmd)[0, 0]), f)
+    cmds, f = out[0]
+    coords = hier.levels[0].coords(np.array([v, w]))
+    assert len(cmds) > 10 and not bool(f.final.success[0, 0]) and not f.settled[0, 0]
+    assert np.all(np.all(cmds[:, None] == coords[None], axis=-1).any(axis=-1))  # v, w only
+    cmds, f = out[1]
+    assert bool(f.final.success[0, 0]) and f.settled[0, 0]
+    assert not np.any(np.all(cmds[2:] == cmds[:-2], axis=-1))  # never A -> B -> A

@@ -13,6 +13,8 @@
 # decision: arrival            next decision on arrival within arrival_tol; or interval
 # arrival_tol: 0.05            in spacings of the commanded level, every variable
 # decision_interval_s: 1.0     decision=interval: seconds between decisions
+# tabu: 0                      the last k distinct commands may not be commanded again, so the
+#                              command never cycles in k + 1 or fewer moves (1: no A -> B -> A)
 # record_every: 5              RK4 steps per history sample (time resolution of the metrics)
 # cl_check_points: 200         trajectory samples where the panel solver checks the table c_l
 # cl_tolerance: 1.0e-4         largest accepted |table - panel| at those samples (5 % of +-0.002)

@@ -15,6 +15,9 @@ actuator model (`multires_q.learning.dynamics`) moves the continuous shape towar
   to the commanded vertex and the agent's discrete path is the Monte Carlo's exactly;
   decision "interval": every `decision_interval` seconds, from the vertex of the agent's
   level nearest the current shape (the commanded vertex if that one is not in the region);
+- with `tabu` = k > 0 the agent may not command again any of the last k distinct commands
+  (their coordinates): its greedy step is taken over the other actions (`decide_tabu`), so the
+  command cannot cycle in k + 1 moves or fewer; k = 1 rules out chattering A -> B -> A;
 - c_l along the trajectory is interpolated (multilinear) in the finest level's panel table
   whose box contains the shape; `cl_fn` (the panel solver) checks it at sampled points.
 Metrics per run (`cl_metrics`): settled (in the final band |c_l - g| <= delta^M at the end
@@ -35,6 +38,7 @@ from multires_q.core import rng, stats
 from multires_q.core.errors import ConfigError
 from multires_q.discretization.crosslevel import LevelMaps, locate
 from multires_q.learning import dynamics, evaluate
+from multires_q.learning.learner import select_action
 from multires_q.learning.level_env import level_tables
 from multires_q.xla import aot
 
@@ -67,6 +71,7 @@ class FlightConfig(NamedTuple):
     decision: str  # one of DECISIONS
     n_records: int  # samples in the history
     record_every: int  # RK4 steps between samples
+    tabu: int = 0  # distinct commands just left that may not be commanded again (0: off)
 
 
 class FlightParams(NamedTuple):
@@ -92,6 +97,13 @@ class FlightState(NamedTuple):
     success: jax.Array  # bool[] the agent reached a finest-level pseudo-goal
     since: jax.Array  # float64[] seconds since the last decision
     travel: jax.Array  # float64[N] sum |dx| so far (actuator effort)
+
+
+class FlightCarry(NamedTuple):
+    """Carry of `fly`: the flight and the commands it may not give again."""
+
+    state: FlightState
+    recent: jax.Array  # float64[tabu, N] the last distinct commands, newest first (none: NaN)
 
 
 class History(NamedTuple):
@@ -178,6 +190,30 @@ def _decide(ft: FlightTables, q, key, p: FlightParams, s: FlightState):
                              s.vertex, q[None], 0, ft.h, p.n_start, p.cap, jnp.float32(0.0))
 
 
+def decide_tabu(ft: FlightTables, q, key, p: FlightParams, s: FlightState,
+                recent: jax.Array):
+    """`_decide` over the actions whose command is none of `recent` float64[k, N].
+
+    Each action's outcome (`evaluate.apply_action`, hand-offs included) is a vertex; an action
+    that moves the command onto the coordinates of a recent command is excluded from the greedy
+    step, unless every action that stays in the domain is (then the step is the plain one).
+    So when the command changes from c to c' the next one is never among c and the k - 1
+    distinct commands before it: a return to any command takes at least k + 2 moves.
+    """
+    num_actions = ft.h.neighbors.shape[2]
+    d = rng.draws_from_bits(rng.run_step_words(key, s.decisions), num_actions, p.n_start)
+    outcome = jax.vmap(evaluate.apply_action, in_axes=(None, None, None, 0))
+    level, vertex, fail, success = outcome(ft.h, s.level, s.vertex, jnp.arange(num_actions))
+    target = ft.coords[level, vertex]  # [A, N]
+    close = jnp.abs(target[:, None, :] - recent[None]) <= 1e-6 * ft.spacing[-1]
+    banned = jnp.any(jnp.all(close, axis=-1), axis=-1) & ~fail  # [A]
+    banned = banned & ~jnp.all(banned | fail)
+    row = jnp.where(banned, -jnp.inf, q[s.level, s.vertex])
+    a = select_action(row, d.explore_u, d.random_action, d.tie_bits, 0.0)
+    t = s.decisions + 1
+    return level[a], vertex[a], t, fail[a] | success[a] | (t >= p.cap), success[a]
+
+
 def fly(ft: FlightTables, q: jax.Array, key: jax.Array, state: FlightState, p: FlightParams,
         config: FlightConfig) -> tuple[FlightState, History]:
     """Fly one run: `n_records * record_every` RK4 steps with decisions on the time grid.
@@ -190,7 +226,8 @@ def fly(ft: FlightTables, q: jax.Array, key: jax.Array, state: FlightState, p: F
     """
     actuator = dynamics.make_actuator(config.actuator)
 
-    def step(s: FlightState, _: None) -> tuple[FlightState, None]:
+    def step(c: FlightCarry, _: None) -> tuple[FlightCarry, None]:
+        s = c.state
         h_cmd = ft.spacing[s.level]
         arrived = jnp.all(jnp.abs(s.act.x - s.cmd) <= p.arrival_tol * h_cmd)
         if config.decision == "arrival":
@@ -201,10 +238,18 @@ def fly(ft: FlightTables, q: jax.Array, key: jax.Array, state: FlightState, p: F
             near, exists = nearest_vertex(ft, s.level, s.act.x)
             here = jnp.where(exists, near, s.vertex)
         decide = due & ~s.done
-        level, vertex, t, done, success = _decide(ft, q, key, p, s._replace(vertex=here))
+        if config.tabu:
+            level, vertex, t, done, success = decide_tabu(ft, q, key, p,
+                                                          s._replace(vertex=here), c.recent)
+        else:
+            level, vertex, t, done, success = _decide(ft, q, key, p, s._replace(vertex=here))
         level = jnp.where(decide, level, s.level)
         vertex = jnp.where(decide, vertex, s.vertex)
         cmd = jnp.where(decide, ft.coords[level, vertex], s.cmd)
+        recent = c.recent
+        if config.tabu:  # the command just left becomes the newest recent one
+            moved = jnp.any(cmd != s.cmd)
+            recent = jnp.where(moved, jnp.concatenate([s.cmd[None], recent[:-1]]), recent)
         act = dynamics.actuator_step(actuator, p.actuator, s.act, cmd, p.dt)
         s = FlightState(
             act=act, level=level, vertex=vertex, cmd=cmd,
@@ -212,13 +257,17 @@ def fly(ft: FlightTables, q: jax.Array, key: jax.Array, state: FlightState, p: F
             done=s.done | (decide & done), success=s.success | (decide & success),
             since=jnp.where(decide, 0.0, s.since) + p.dt,
             travel=s.travel + jnp.abs(act.x - s.act.x))
-        return s, None
+        return FlightCarry(s, recent), None
 
-    def block(s: FlightState, _: None) -> tuple[FlightState, History]:
-        s, _ = jax.lax.scan(step, s, None, length=config.record_every)
-        return s, History(s.act.x, s.cmd, interpolate_cl(ft, s.act.x), s.level)
+    def block(c: FlightCarry, _: None) -> tuple[FlightCarry, History]:
+        c, _ = jax.lax.scan(step, c, None, length=config.record_every)
+        s = c.state
+        return c, History(s.act.x, s.cmd, interpolate_cl(ft, s.act.x), s.level)
 
-    return jax.lax.scan(block, state, None, length=config.n_records)
+    recent = jnp.full((config.tabu, state.cmd.shape[-1]), jnp.nan, jnp.float64)
+    carry, history = jax.lax.scan(block, FlightCarry(state, recent), None,
+                                  length=config.n_records)
+    return carry.state, history
 
 
 def initial_state(ft: FlightTables, actuator: str, level: jax.typing.ArrayLike,

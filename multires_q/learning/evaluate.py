@@ -90,9 +90,24 @@ def run_step(
     Returns:
       (level, vertex, t, done, success) after the step, each [].
     """
-    num_levels, _, num_actions = h.neighbors.shape
+    num_actions = h.neighbors.shape[2]
     d = rng.draws_from_bits(bits, num_actions, n_start)
     a = select_action(q[b, level, vertex], d.explore_u, d.random_action, d.tie_bits, eps)
+    level, vertex, fail, success = apply_action(h, level, vertex, a)
+    t = t + 1
+    return level, vertex, t, fail | success | (t >= cap), success
+
+
+def apply_action(h: Hierarchy, level: jax.Array, vertex: jax.Array,
+                 a: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """Where action `a` takes the composite agent from (level, vertex), hand-offs included.
+
+    Returns:
+      (level, vertex, fail, success) after the move, each []: a step out of the region
+      descends to the coarser level (out of level 1's box it fails), a pseudo-goal of a
+      non-final level promotes, a finest-level pseudo-goal is success.
+    """
+    num_levels = h.neighbors.shape[0]
     target = h.neighbors[level, vertex, a]
     descend = (target == LEAVES_REGION) & (level > 0)
     fail = (target == LEAVES_DOMAIN) | ((target == LEAVES_REGION) & (level == 0))
@@ -103,8 +118,7 @@ def run_step(
         vertex = jnp.where(promote, h.up[level, vertex], vertex)
         level = jnp.where(promote, level + 1, level)
     success = ~fail & (level == num_levels - 1) & h.goal[level, vertex]
-    t = t + 1
-    return level, vertex, t, fail | success | (t >= cap), success
+    return level, vertex, fail, success
 
 
 def run_streams(keys: jax.Array, runs: int,

@@ -229,7 +229,8 @@ def flight_settings(cfg: schema.Config, level_params: Sequence[level_env.EnvPara
                                          per_axis(op.rate_max))
     duration = op.horizon_s if duration_s is None else duration_s
     n_records = max(1, int(round(duration / (op.dt_s * op.record_every))))
-    config = operational.FlightConfig(op.actuator, op.decision, n_records, op.record_every)
+    config = operational.FlightConfig(op.actuator, op.decision, n_records, op.record_every,
+                                      op.tabu)
     operational.check_flight(config.decision, config.actuator, config.n_records,
                              config.record_every)
     flight = operational.FlightParams(

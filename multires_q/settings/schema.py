@@ -234,6 +234,7 @@ class OperationalConfig:
     decision: str = "arrival"  # "arrival" (within arrival_tol of the command) or "interval"
     arrival_tol: float = 0.05  # spacings of the commanded level, per variable
     decision_interval_s: float = 1.0  # decision="interval": seconds between decisions
+    tabu: int = 0  # the last `tabu` distinct commands may not be commanded again (0: off)
     record_every: int = 5  # RK4 steps between history samples (metrics' time resolution)
     cl_check_points: int = 200  # trajectory samples checked against the panel solver
     cl_tolerance: float = 1.0e-4  # largest |table - panel| c_l accepted at those samples
@@ -609,6 +610,8 @@ def _validate_operational(op: OperationalConfig, n_axes: int) -> None:
     _positive_int("operational.starts", op.starts)
     _positive_int("operational.record_every", op.record_every)
     _positive_int("operational.plot_runs", op.plot_runs)
+    if not isinstance(op.tabu, int) or op.tabu < 0:
+        raise ConfigError(f"operational.tabu must be an integer >= 0, got {op.tabu!r}")
     if not isinstance(op.cl_check_points, int) or op.cl_check_points < 0:
         raise ConfigError(f"operational.cl_check_points must be an integer >= 0, got "
                           f"{op.cl_check_points!r}")
