@@ -313,3 +313,25 @@ def test_a_tabu_on_the_command_just_left_stops_a_greedy_two_cycle(small):
     cmds, f = out[1]
     assert bool(f.final.success[0, 0]) and f.settled[0, 0]
     assert not np.any(np.all(cmds[2:] == cmds[:-2], axis=-1))  # never A -> B -> A
+
+
+def test_cubic_interpolation_is_exact_for_a_tensor_cubic_landscape_on_either_lookup():
+    """A landscape cubic in each variable is reproduced by the 4^N stencil (not by the
+    multilinear cells), through the dense frame index and through searchsorted alike."""
+
+    def cubic_cl(p):
+        t, m = p[:, 0] - 14.0, p[:, 1]
+        return 0.1 * m + 1e-3 * t ** 3 - 2e-3 * m ** 3 * t + 0.02 * m ** 2
+
+    levels = hierarchy.build_hierarchy((10.0, 0.0), (18.0, 5.0), (1.0, 0.5), 0.2, 1, 0.2,
+                                      cl_fn=cubic_cl)
+    ft = op.flight_tables(levels, crosslevel.level_maps(levels))
+    assert ft.dense.shape[1] > 0
+    pts = jnp.asarray(np.random.default_rng(4).uniform((10.0, 0.0), (18.0, 5.0), (300, 2)))
+    want = cubic_cl(np.asarray(pts))
+    cubic = jax.jit(jax.vmap(op.interpolate_cl_cubic, in_axes=(None, 0)))
+    np.testing.assert_allclose(np.asarray(cubic(ft, pts)), want, rtol=0, atol=1e-12)
+    searched = ft._replace(dense=jnp.zeros((1, 0), jnp.int32))
+    np.testing.assert_allclose(np.asarray(cubic(searched, pts)), want, rtol=0, atol=1e-12)
+    linear = np.asarray(jax.jit(jax.vmap(op.interpolate_cl, in_axes=(None, 0)))(ft, pts))
+    assert np.abs(linear - want).max() > 1e-3

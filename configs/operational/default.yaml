@@ -18,6 +18,8 @@
 # record_every: 5              RK4 steps per history sample (time resolution of the metrics)
 # cl_check_points: 200         trajectory samples where the panel solver checks the table c_l
 # cl_tolerance: 1.0e-4         largest accepted |table - panel| at those samples (5 % of +-0.002)
+# cl_interpolation: linear     c_l in the table: linear (2^N corners) or cubic (4^N stencil,
+#                              O(h^4); the N-D default, where coarse cells are wide)
 # plot_runs: 4                 flights drawn in operational.png's small multiples
 # goals: null                  a sequence of lift requirements (experiment=goal_sequence)
 # dwell_s: null                seconds per goal of the sequence (null: horizon_s each)

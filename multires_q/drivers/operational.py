@@ -18,8 +18,9 @@ actuator model (`multires_q.learning.dynamics`) moves the continuous shape towar
 - with `tabu` = k > 0 the agent may not command again any of the last k distinct commands
   (their coordinates): its greedy step is taken over the other actions (`decide_tabu`), so the
   command cannot cycle in k + 1 moves or fewer; k = 1 rules out chattering A -> B -> A;
-- c_l along the trajectory is interpolated (multilinear) in the finest level's panel table
-  whose box contains the shape; `cl_fn` (the panel solver) checks it at sampled points.
+- c_l along the trajectory is interpolated (multilinear, or tensor-cubic where the 4^N
+  stencil exists) in the finest level's plant table whose box contains the shape; `cl_fn`
+  (the plant itself) checks it at sampled points.
 Metrics per run (`cl_metrics`): settled (in the final band |c_l - g| <= delta^M at the end
 and from the settling time on), settling time, overshoot past g, actuator travel.
 """
@@ -49,6 +50,8 @@ if TYPE_CHECKING:
     from multires_q.learning.level_env import LevelTables
 
 DECISIONS = ("arrival", "interval")
+CL_INTERPOLATIONS = ("linear", "cubic")
+DENSE_FRAME_MAX = 1 << 22  # lattice points of the largest frame indexed densely (16 MiB)
 
 
 class FlightTables(NamedTuple):
@@ -62,6 +65,9 @@ class FlightTables(NamedTuple):
     codes: jax.Array  # int64[M, S_max] each state's frame flat index, increasing (padding: max)
     coords: jax.Array  # float64[M, S_max, N] state coordinates (padding: 0)
     cl: jax.Array  # float64[M, S_max] panel c_l at every state (padding: 0)
+    # int32[M, F_max] state index at each frame flat index (-1: none), for lookups of many
+    # lattice points at once; [M, 0] when a frame is larger than DENSE_FRAME_MAX (searchsorted).
+    dense: jax.Array
 
 
 class FlightConfig(NamedTuple):
@@ -72,6 +78,7 @@ class FlightConfig(NamedTuple):
     n_records: int  # samples in the history
     record_every: int  # RK4 steps between samples
     tabu: int = 0  # distinct commands just left that may not be commanded again (0: off)
+    cl_interpolation: str = "linear"  # one of CL_INTERPOLATIONS (`interpolate_cl`)
 
 
 class FlightParams(NamedTuple):
@@ -125,6 +132,12 @@ def flight_tables(levels: Sequence[Level], maps: LevelMaps) -> FlightTables:
         a = np.asarray(a)
         return np.pad(a, [(0, size - a.shape[0])] + [(0, 0)] * (a.ndim - 1), constant_values=fill)
 
+    frames = [int(np.prod(lv.grid.shape)) for lv in levels]
+    dense = np.full((len(levels), max(frames) if max(frames) <= DENSE_FRAME_MAX else 0), -1,
+                    np.int32)
+    if dense.shape[1]:
+        for j, lv in enumerate(levels):
+            dense[j, np.asarray(lv.states.codes)] = np.arange(lv.n_states, dtype=np.int32)
     return FlightTables(
         h=h,
         lower=jnp.asarray([lv.grid.lower for lv in levels], jnp.float64),
@@ -135,6 +148,7 @@ def flight_tables(levels: Sequence[Level], maps: LevelMaps) -> FlightTables:
                                     for lv in levels]), jnp.int64),
         coords=jnp.asarray(np.stack([pad(lv.coords()) for lv in levels]), jnp.float64),
         cl=jnp.asarray(np.stack([pad(lv.cl) for lv in levels]), jnp.float64),
+        dense=jnp.asarray(dense),
     )
 
 
@@ -159,26 +173,77 @@ def nearest_vertex(ft: FlightTables, level: int | jax.Array,
     return state_at(ft, level, k)
 
 
+def _linear_cl(ft: FlightTables, j: int, x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Multilinear c_l of level j at x float[N], and whether x is in the box and its cell's
+    2^N corners are all states of the level."""
+    n = ft.lower.shape[1]
+    u = (x - ft.lower[j]) / ft.spacing[j]
+    inside = jnp.all((u >= -1e-9) & (u <= ft.steps[j] + 1e-9))
+    u = jnp.clip(u, 0.0, ft.steps[j])
+    i0 = jnp.minimum(jnp.floor(u), ft.steps[j] - 1).astype(jnp.int32)
+    w = u - i0
+    v = jnp.asarray(0.0, jnp.float64)
+    for corner in itertools.product((0, 1), repeat=n):
+        c = jnp.asarray(corner, jnp.int32)
+        weight = jnp.prod(jnp.where(c == 1, w, 1.0 - w))
+        idx, exists = state_at(ft, j, i0 + c)
+        inside = inside & exists
+        v = v + weight * ft.cl[j, idx]
+    return v, inside
+
+
 def interpolate_cl(ft: FlightTables, x: jax.Array) -> jax.Array:
     """c_l at one shape x float[N]: multilinear in the finest level whose box contains x and
     whose cell around x has all 2^N corners among its states (level 1 is a whole box)."""
-    num_levels, n = ft.lower.shape
     value = jnp.asarray(0.0, jnp.float64)
-    for j in range(num_levels):  # finer levels overwrite: the finest covering cell wins
-        u = (x - ft.lower[j]) / ft.spacing[j]
-        inside = jnp.all((u >= -1e-9) & (u <= ft.steps[j] + 1e-9))
-        u = jnp.clip(u, 0.0, ft.steps[j])
-        i0 = jnp.minimum(jnp.floor(u), ft.steps[j] - 1).astype(jnp.int32)
-        w = u - i0
-        v = jnp.asarray(0.0, jnp.float64)
-        for corner in itertools.product((0, 1), repeat=n):
-            c = jnp.asarray(corner, jnp.int32)
-            weight = jnp.prod(jnp.where(c == 1, w, 1.0 - w))
-            idx, exists = state_at(ft, j, i0 + c)
-            inside = inside & exists
-            v = v + weight * ft.cl[j, idx]
-        value = jnp.where(inside | (j == 0), v, value)
+    for j in range(ft.lower.shape[0]):  # finer levels overwrite: the finest covering cell wins
+        v, covered = _linear_cl(ft, j, x)
+        value = jnp.where(covered | (j == 0), v, value)
     return value
+
+
+def _cubic_cl(ft: FlightTables, j: int | jax.Array,
+              x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Tensor-product cubic (4-point Lagrange per axis) c_l of level j at x float[N], and
+    whether its stencil's 4^N lattice points are all states of the level (inside its box)."""
+    n = ft.lower.shape[1]
+    steps = ft.steps[j]
+    u = jnp.clip((x - ft.lower[j]) / ft.spacing[j], 0.0, steps)
+    i0 = jnp.clip(jnp.floor(u).astype(jnp.int32) - 1, 0, jnp.maximum(steps - 3, 0))
+    t = u - i0  # the point on the stencil's nodes 0, 1, 2, 3, per axis
+    w = jnp.stack([-(t - 1) * (t - 2) * (t - 3) / 6, t * (t - 2) * (t - 3) / 2,
+                   -t * (t - 1) * (t - 3) / 2, t * (t - 1) * (t - 2) / 6], axis=-1)  # [N, 4]
+    offsets = jnp.asarray(list(itertools.product(range(4), repeat=n)), jnp.int32)  # [4^N, N]
+    multi = i0 + offsets
+    weight = jnp.prod(jnp.take_along_axis(w, offsets.T, axis=1), axis=0)  # [4^N]
+    code = jnp.sum(multi.astype(jnp.int64) * ft.strides[j], axis=-1)
+    in_frame = jnp.all(multi <= steps, axis=-1)
+    if ft.dense.shape[1]:
+        pos = ft.dense[j, jnp.where(in_frame, code, 0)]
+        exists = pos >= 0
+    else:
+        codes = ft.codes[j]
+        pos = jnp.minimum(jnp.searchsorted(codes, code), codes.shape[0] - 1)
+        exists = codes[pos] == code
+    whole = jnp.all(exists & in_frame) & jnp.all(steps >= 3)
+    return jnp.sum(weight * ft.cl[j, jnp.maximum(pos, 0)]), whole
+
+
+def interpolate_cl_cubic(ft: FlightTables, x: jax.Array) -> jax.Array:
+    """c_l at one shape x float[N]: as `interpolate_cl` (the finest level covering x), in
+    that level the tensor-cubic value wherever its 4^N stencil around x is whole.
+
+    The error falls from O(h^2) to O(h^4) in the spacing: on the four-variable panel table the
+    coarse level's multilinear error (mostly along the max-camber position) drops about tenfold.
+    """
+    value = jnp.asarray(0.0, jnp.float64)
+    level = jnp.int32(0)
+    for j in range(ft.lower.shape[0]):  # finer levels overwrite: the finest covering cell wins
+        v, covered = _linear_cl(ft, j, x)
+        value = jnp.where(covered | (j == 0), v, value)
+        level = jnp.where(covered, j, level)
+    cubic, whole = _cubic_cl(ft, level, x)
+    return jnp.where(whole, cubic, value)
 
 
 def _decide(ft: FlightTables, q, key, p: FlightParams, s: FlightState):
@@ -225,6 +290,7 @@ def fly(ft: FlightTables, q: jax.Array, key: jax.Array, state: FlightState, p: F
       (final FlightState, History with T = n_records samples).
     """
     actuator = dynamics.make_actuator(config.actuator)
+    cl_at = interpolate_cl_cubic if config.cl_interpolation == "cubic" else interpolate_cl
 
     def step(c: FlightCarry, _: None) -> tuple[FlightCarry, None]:
         s = c.state
@@ -262,7 +328,7 @@ def fly(ft: FlightTables, q: jax.Array, key: jax.Array, state: FlightState, p: F
     def block(c: FlightCarry, _: None) -> tuple[FlightCarry, History]:
         c, _ = jax.lax.scan(step, c, None, length=config.record_every)
         s = c.state
-        return c, History(s.act.x, s.cmd, interpolate_cl(ft, s.act.x), s.level)
+        return c, History(s.act.x, s.cmd, cl_at(ft, s.act.x), s.level)
 
     recent = jnp.full((config.tabu, state.cmd.shape[-1]), jnp.nan, jnp.float64)
     carry, history = jax.lax.scan(block, FlightCarry(state, recent), None,
@@ -366,10 +432,14 @@ def cl_metrics(times: jax.Array, cl: jax.Array, goal: float | jax.Array,
     return settled, settle, overshoot
 
 
-def check_flight(decision: str, actuator: str, n_records: int, record_every: int) -> None:
+def check_flight(decision: str, actuator: str, n_records: int, record_every: int,
+                 cl_interpolation: str = "linear") -> None:
     """Eager checks of the static flight settings."""
     if decision not in DECISIONS:
         raise ConfigError(f"operational.decision must be one of {DECISIONS}, got {decision!r}")
+    if cl_interpolation not in CL_INTERPOLATIONS:
+        raise ConfigError(f"operational.cl_interpolation must be one of {CL_INTERPOLATIONS}, "
+                          f"got {cl_interpolation!r}")
     if actuator not in dynamics.ACTUATORS:
         raise ConfigError(
             f"operational.actuator must be one of {dynamics.ACTUATORS}, got {actuator!r}")

@@ -230,9 +230,9 @@ def flight_settings(cfg: schema.Config, level_params: Sequence[level_env.EnvPara
     duration = op.horizon_s if duration_s is None else duration_s
     n_records = max(1, int(round(duration / (op.dt_s * op.record_every))))
     config = operational.FlightConfig(op.actuator, op.decision, n_records, op.record_every,
-                                      op.tabu)
+                                      op.tabu, op.cl_interpolation)
     operational.check_flight(config.decision, config.actuator, config.n_records,
-                             config.record_every)
+                             config.record_every, config.cl_interpolation)
     flight = operational.FlightParams(
         dt=op.dt_s, arrival_tol=op.arrival_tol, decision_interval=op.decision_interval_s,
         actuator=act, cap=int(sum(int(p.max_steps) for p in level_params)), n_start=n_start)

@@ -238,6 +238,7 @@ class OperationalConfig:
     record_every: int = 5  # RK4 steps between history samples (metrics' time resolution)
     cl_check_points: int = 200  # trajectory samples checked against the panel solver
     cl_tolerance: float = 1.0e-4  # largest |table - panel| c_l accepted at those samples
+    cl_interpolation: str = "linear"  # c_l along the flights: "linear" or "cubic" (4^N stencil)
     plot_runs: int = 4  # flights drawn in the figure's small multiples
     goals: list[float] | None = None  # a goal sequence (experiment=goal_sequence); None: off
     dwell_s: list[float] | None = None  # seconds per goal; None: horizon_s each
@@ -592,7 +593,7 @@ def _validate_dqn(q: DQNConfig) -> None:
 
 def _validate_operational(op: OperationalConfig, n_axes: int) -> None:
     """The dynamics, the decision rule, the horizon and the goal sequence."""
-    from multires_q.drivers.operational import DECISIONS
+    from multires_q.drivers.operational import CL_INTERPOLATIONS, DECISIONS
     from multires_q.learning.dynamics import ACTUATORS
 
     if op.actuator not in ACTUATORS:
@@ -610,6 +611,9 @@ def _validate_operational(op: OperationalConfig, n_axes: int) -> None:
     _positive_int("operational.starts", op.starts)
     _positive_int("operational.record_every", op.record_every)
     _positive_int("operational.plot_runs", op.plot_runs)
+    if op.cl_interpolation not in CL_INTERPOLATIONS:
+        raise ConfigError(f"operational.cl_interpolation must be one of {CL_INTERPOLATIONS}, "
+                          f"got {op.cl_interpolation!r}")
     if not isinstance(op.tabu, int) or op.tabu < 0:
         raise ConfigError(f"operational.tabu must be an integer >= 0, got {op.tabu!r}")
     if not isinstance(op.cl_check_points, int) or op.cl_check_points < 0:
