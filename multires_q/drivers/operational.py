@@ -15,9 +15,10 @@ actuator model (`multires_q.learning.dynamics`) moves the continuous shape towar
   to the commanded vertex and the agent's discrete path is the Monte Carlo's exactly;
   decision "interval": every `decision_interval` seconds, from the vertex of the agent's
   level nearest the current shape (the commanded vertex if that one is not in the region);
-- with `tabu` = k > 0 the agent may not command again any of the last k distinct commands
-  (their coordinates): its greedy step is taken over the other actions (`decide_tabu`), so the
-  command cannot cycle in k + 1 moves or fewer; k = 1 rules out chattering A -> B -> A;
+- with `tabu` = k > 0 the agent may not return to any of the last k (level, vertex) states it
+  left: its greedy step is taken over the other actions (`decide_tabu`), so its state cannot
+  cycle in k + 1 moves or fewer; k = 1 rules out chattering A -> B -> A on a level, and
+  k >= 2M - 1 any chattering between two shapes (each is at most M states);
 - c_l along the trajectory is interpolated (multilinear, or tensor-cubic where the 4^N
   stencil exists) in the finest level's plant table whose box contains the shape; `cl_fn`
   (the plant itself) checks it at sampled points.
@@ -110,7 +111,7 @@ class FlightCarry(NamedTuple):
     """Carry of `fly`: the flight and the commands it may not give again."""
 
     state: FlightState
-    recent: jax.Array  # float64[tabu, N] the last distinct commands, newest first (none: NaN)
+    recent: jax.Array  # int32[tabu, 2] the last states left, (level, vertex), newest first
 
 
 class History(NamedTuple):
@@ -257,21 +258,20 @@ def _decide(ft: FlightTables, q, key, p: FlightParams, s: FlightState):
 
 def decide_tabu(ft: FlightTables, q, key, p: FlightParams, s: FlightState,
                 recent: jax.Array):
-    """`_decide` over the actions whose command is none of `recent` float64[k, N].
+    """`_decide` over the actions that lead to none of the `recent` int32[k, 2] states.
 
-    Each action's outcome (`evaluate.apply_action`, hand-offs included) is a vertex; an action
-    that moves the command onto the coordinates of a recent command is excluded from the greedy
-    step, unless every action that stays in the domain is (then the step is the plain one).
-    So when the command changes from c to c' the next one is never among c and the k - 1
-    distinct commands before it: a return to any command takes at least k + 2 moves.
+    Each action's outcome (`evaluate.apply_action`, hand-offs included) is a (level, vertex)
+    state; an action that leads to a recent state is excluded from the greedy step, unless
+    every action that stays in the domain does (then the step is the plain one). So from
+    state s_i the next state is never s_i's k predecessors: a return to any state takes at
+    least k + 2 moves.
     """
     num_actions = ft.h.neighbors.shape[2]
     d = rng.draws_from_bits(rng.run_step_words(key, s.decisions), num_actions, p.n_start)
     outcome = jax.vmap(evaluate.apply_action, in_axes=(None, None, None, 0))
     level, vertex, fail, success = outcome(ft.h, s.level, s.vertex, jnp.arange(num_actions))
-    target = ft.coords[level, vertex]  # [A, N]
-    close = jnp.abs(target[:, None, :] - recent[None]) <= 1e-6 * ft.spacing[-1]
-    banned = jnp.any(jnp.all(close, axis=-1), axis=-1) & ~fail  # [A]
+    target = jnp.stack([level, vertex], axis=-1)  # [A, 2]
+    banned = jnp.any(jnp.all(target[:, None] == recent[None], axis=-1), axis=-1) & ~fail
     banned = banned & ~jnp.all(banned | fail)
     row = jnp.where(banned, -jnp.inf, q[s.level, s.vertex])
     a = select_action(row, d.explore_u, d.random_action, d.tie_bits, 0.0)
@@ -313,9 +313,10 @@ def fly(ft: FlightTables, q: jax.Array, key: jax.Array, state: FlightState, p: F
         vertex = jnp.where(decide, vertex, s.vertex)
         cmd = jnp.where(decide, ft.coords[level, vertex], s.cmd)
         recent = c.recent
-        if config.tabu:  # the command just left becomes the newest recent one
-            moved = jnp.any(cmd != s.cmd)
-            recent = jnp.where(moved, jnp.concatenate([s.cmd[None], recent[:-1]]), recent)
+        if config.tabu:  # the state just left becomes the newest recent one
+            left = jnp.stack([s.level, here])
+            moved = decide & ((level != s.level) | (vertex != here))
+            recent = jnp.where(moved, jnp.concatenate([left[None], recent[:-1]]), recent)
         act = dynamics.actuator_step(actuator, p.actuator, s.act, cmd, p.dt)
         s = FlightState(
             act=act, level=level, vertex=vertex, cmd=cmd,
@@ -330,7 +331,7 @@ def fly(ft: FlightTables, q: jax.Array, key: jax.Array, state: FlightState, p: F
         s = c.state
         return c, History(s.act.x, s.cmd, cl_at(ft, s.act.x), s.level)
 
-    recent = jnp.full((config.tabu, state.cmd.shape[-1]), jnp.nan, jnp.float64)
+    recent = jnp.full((config.tabu, 2), -1, jnp.int32)
     carry, history = jax.lax.scan(block, FlightCarry(state, recent), None,
                                   length=config.n_records)
     return carry.state, history
