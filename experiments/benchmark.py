@@ -22,6 +22,7 @@ from bench import (
     min_drag,
     ndim,
     operational,
+    operational_nd,
     panel,
     plants,
     precision,
@@ -31,8 +32,9 @@ from bench import (
 )
 
 BENCHMARKS = {"panel": panel, "learning": learning, "run": run, "sweep": sweep, "seeds": seeds,
-              "learners": learners, "dqn": dqn, "operational": operational, "ndim": ndim,
-              "plants": plants, "min_drag": min_drag, "precision": precision, "bound": bound}
+              "learners": learners, "dqn": dqn, "operational": operational,
+              "operational_nd": operational_nd, "ndim": ndim, "plants": plants,
+              "min_drag": min_drag, "precision": precision, "bound": bound}
 ALL = ("panel", "learning", "run", "sweep")  # the benchmarks behind the performance table
 
 

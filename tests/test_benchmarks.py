@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = ("panel", "learning", "run", "sweep", "seeds", "learners", "dqn", "operational", "ndim",
-         "plants", "min_drag", "precision", "bound")
+NAMES = ("panel", "learning", "run", "sweep", "seeds", "learners", "dqn", "operational",
+         "operational_nd", "ndim", "plants", "min_drag", "precision", "bound")
 
 
 def busy(seconds: float = 0.05) -> None:

@@ -335,3 +335,47 @@ def test_cubic_interpolation_is_exact_for_a_tensor_cubic_landscape_on_either_loo
     np.testing.assert_allclose(np.asarray(cubic(searched, pts)), want, rtol=0, atol=1e-12)
     linear = np.asarray(jax.jit(jax.vmap(op.interpolate_cl, in_axes=(None, 0)))(ft, pts))
     assert np.abs(linear - want).max() > 1e-3
+
+
+def planar_cl_3d(p):
+    """A c_l landscape over (thickness, camber, max-camber position), linear in each."""
+    # (the offset keeps vertices off the band edges, where rounding would decide the goal)
+    return 0.115 * p[:, 1] + 0.002 * (p[:, 0] - 14.0) + 0.05 * (p[:, 2] - 0.4) + 1.4e-3
+
+
+@pytest.fixture(scope="module")
+def hier_3d():
+    """A two-level 3-D hierarchy (h1 = (2, 1, 0.1), g_f = 0.5, g = 0.2) with Q*."""
+    levels = hierarchy.build_hierarchy((10.0, 0.0, 0.2), (18.0, 5.0, 0.6), (2.0, 1.0, 0.1), 0.5,
+                                       2, 0.2, cl_fn=planar_cl_3d)
+    maps = crosslevel.level_maps(levels)
+    tables = [level_tables(lv) for lv in levels]
+    params = [EnvParams(0.2, 0.0, step_cap(lv.grid.shape, 3.0)) for lv in levels]
+    qs = [jnp.asarray(planning.optimal_q(t, p, 0.9), jnp.float32)
+          for t, p in zip(tables, params, strict=True)]
+    return types.SimpleNamespace(levels=levels, maps=maps, tables=tables, params=params, qs=qs,
+                                 ft=op.flight_tables(levels, maps))
+
+
+def test_a_three_dimensional_goal_sequence_follows_the_monte_carlo_run_for_run(hier_3d):
+    """A 3-D sequence (the goal twice, so one hierarchy and one compile): segment 1's agent
+    succeeds exactly where the Monte Carlo at epsilon = 0 does with the segment's keys, and
+    segment 2 starts each airfoil where segment 1 left it, so a flight at the goal stays a
+    success there."""
+    from multires_q.experiment import sequence
+
+    h = hier_3d
+    cfg = schema.Config()
+    cfg.airfoil.axes = ["thickness", "camber", "camber_position"]
+    cfg.operational.starts, cfg.operational.cl_interpolation = 16, "cubic"
+    results = [types.SimpleNamespace(q_final=jnp.stack([q] * 2)) for q in h.qs]
+    learned = {0.2: (h.levels, h.maps, h.tables, h.params, results, None)}
+    segs, report = sequence.fly_sequence(cfg, [0, 1], [0.2, 0.2], [10.0, 10.0], learned)
+    keys = purpose_keys([0, 1], Purpose.OPERATIONAL, 1)
+    rate = composite.composite_success(keys, h.tables, [r.q_final for r in results], h.maps.up,
+                                       h.maps.down, h.params, runs=16, random_action_prob=0.0)
+    first = np.asarray(segs[0].final.success)
+    np.testing.assert_array_equal(first.mean(axis=1), np.asarray(rate))
+    assert first.mean() > 0.9
+    assert np.all(np.asarray(segs[1].final.success)[first]) and np.all(segs[1].settled[first])
+    assert report.times[-1] == pytest.approx(20.0) and report.cl.shape[0] == 4

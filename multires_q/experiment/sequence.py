@@ -38,7 +38,7 @@ from multires_q.experiment.provenance import (
 from multires_q.learning.level_env import level_tables
 from multires_q.reporting import outputs
 from multires_q.settings import adapter, limits, schema
-from multires_q.settings.plant_table import goal_table
+from multires_q.settings.plant_table import goal_fn, goal_table
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -122,6 +122,8 @@ def run_goal_sequence(cfg: schema.Config, run_dir: Path) -> dict:
     outputs.write_flight_outputs(run_dir, cfg, hier[goals[0]], report, name="goal_sequence")
     settled = np.stack([s.settled for s in segs])  # [K, B, R]
     whole = settled.all(axis=0)
+    agent = np.stack([np.asarray(s.final.success) for s in segs]).all(axis=0)
+    direct = goal_fn(cfg, lift.table, direct=True)  # the plant itself checks the table c_l
     doc = {
         "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
         "goals": goals, "dwell_s": dwell, "reachable_cl": list(reach), "seeds": list(seeds),
@@ -130,8 +132,11 @@ def run_goal_sequence(cfg: schema.Config, run_dir: Path) -> dict:
             "runs_per_seed": int(whole.shape[1]),
             "success": operational.fraction_stats(whole.mean(axis=1)),
             "success_pooled": float(whole.mean()),
+            # the epsilon = 0 agent reached a finest pseudo-goal in every segment
+            "agent_success": operational.fraction_stats(agent.mean(axis=1)),
             "segments": [{"goal": g, "dwell_s": d, "final_band": learned[g][0][-1].goal_band,
-                          **operational.summarize_flights(s)}
+                          **operational.summarize_flights(s),
+                          "cl_table_vs_panel": flights.check_cl(s, cfg, direct)}
                          for g, d, s in zip(goals, dwell, segs, strict=True)],
         },
         "timings_s": {"panel": lift.table.seconds, "flights": fly_s},
