@@ -1,18 +1,21 @@
-"""The rendered tables of docs/: performance, N-D results, N-D bound, plants.
+"""The rendered tables of docs/: performance, N-D results and bound, plants, N-D flights.
 
     python experiments/perf_table.py            # rewrite every table in docs/
     python experiments/perf_table.py --check    # exit 1 if a committed table is stale
 
-`benchmark.py` writes `benchmarks/{panel,learning,run,sweep,ndim,bound}.json`. The
+`benchmark.py` writes `benchmarks/{panel,learning,run,sweep,ndim,bound}.json` and more. The
 performance table (docs/performance.md) has one or more rows per file: what was measured, the
 anchor measured in the same run (XFOIL and older code for the panel, the NumPy loop for
 learning, the run without loop kernels), and the target with whether it is met. The N-D results
 table (docs/results.md) is `ndim.json`'s learning results: states per level, success per level
 against Q*, the composite agent and its ceiling; the bound table there is `bound.json`'s
 composite agents against the best success any policy has under the test, with where they fail.
-The plants table (docs/plants.md) is `plants.json`'s NeuralFoil-vs-XFOIL differences. Each
-table sits in its file between its BEGIN and END markers; nothing else there is touched.
-`tests/test_docs.py` checks that the committed tables are this render of the committed files.
+The plants tables (docs/plants.md) are `plants.json`'s NeuralFoil-vs-XFOIL differences and
+minimum-drag runs; the precision table (docs/results.md) is `precision.json`. The N-D
+operational table (docs/operational.md) is `operational_nd.json`'s flights and goal sequences
+in 3-D and 4-D. Each table sits in its file between its BEGIN and END markers; nothing else
+there is touched. `tests/test_docs.py` checks that the committed tables are this render of the
+committed files.
 """
 
 from __future__ import annotations
@@ -46,6 +49,10 @@ MIN_DRAG_END = "<!-- min-drag-table:end -->"
 PRECISION_BEGIN = ("<!-- precision-table:begin (experiments/perf_table.py renders this from "
                    "benchmarks/precision.json) -->")
 PRECISION_END = "<!-- precision-table:end -->"
+OPERATIONAL = ROOT / "docs" / "operational.md"
+OPERATIONAL_BEGIN = ("<!-- operational-nd-table:begin (experiments/perf_table.py renders this "
+                     "from benchmarks/operational_nd.json) -->")
+OPERATIONAL_END = "<!-- operational-nd-table:end -->"
 
 
 def _met(ok: bool) -> str:
@@ -458,6 +465,57 @@ def render_precision(bench_dir: Path = BENCHMARKS) -> str:
     return "\n".join(lines)
 
 
+def _times(r: dict) -> str:
+    t = (r["settling_median_s"], r["settling_p90_s"], r["settling_max_s"])
+    return " / ".join("–" if x is None else f"{x:.1f}" for x in t)
+
+
+def _cl(x: float | None) -> str:
+    return "–" if x is None else f"{x:.1e}"
+
+
+def operational_nd_rows(d: dict) -> list[list[str]]:
+    """One row per four_dof flight batch, per sequence and per segment of it."""
+    rows = []
+    for name, r in d.items():
+        if not isinstance(r, dict) or "tabu" not in r:  # targets, machine, benchmark_s
+            continue
+        how = f"{r['tabu']} / {r['cl_interpolation']}"
+        if "segments" not in r:
+            rows.append([f"`{name}`", how, "", f"{r['settled']:.3f} ({r['agent_success']:.3f})",
+                         _times(r), _cl(r["cl_table_vs_panel_max_abs"])])
+            continue
+        seeds = " / ".join(f"{x:.3f}" for x in r["success_per_seed"])
+        target = ""
+        if name == "four_dof_sequence":
+            ok = r["success"] >= d["targets"]["four_dof_sequence_success"]
+            target = f"; ≥ {d['targets']['four_dof_sequence_success']:.2f}: {_met(ok)}"
+        rows.append([f"`{name}`", how, " → ".join(f"{g:g}" for g in r["goals"]),
+                     f"**{r['success']:.3f}** ({r['agent_success']:.3f}); seeds {seeds}{target}",
+                     "", ""])
+        for k, (g, dwell, s) in enumerate(zip(r["goals"], r["dwell_s"], r["segments"],
+                                              strict=True)):
+            rows.append(["", "", f"segment {k + 1}: {g:g}, {dwell:g} s",
+                         f"{s['settled']:.3f} ({s['agent_success']:.3f})", _times(s),
+                         _cl(s["cl_table_vs_panel_max_abs"])])
+    return rows
+
+
+def render_operational_nd(bench_dir: Path = BENCHMARKS) -> str:
+    """The N-D operational table (with its markers) from bench_dir/operational_nd.json."""
+    path = Path(bench_dir) / "operational_nd.json"
+    header = ("| run | tabu / c_l | goals (dwell) | settled (ε = 0 agent) | settling median / "
+              "p90 / max (s) | table-vs-plant c_l max |")
+    lines = [OPERATIONAL_BEGIN, header, "|---|---|---|---|---|---:|"]
+    if not path.exists():
+        lines.append(f"| not measured (no `{path.name}`) |" + " |" * 5)
+    else:
+        lines += ["| " + " | ".join(row) + " |"
+                  for row in operational_nd_rows(json.loads(path.read_text()))]
+    lines.append(OPERATIONAL_END)
+    return "\n".join(lines)
+
+
 class Table(NamedTuple):
     """A rendered table: the file it lives in, its markers and its renderer."""
 
@@ -471,7 +529,8 @@ TABLES = (Table(PERFORMANCE, BEGIN, END, render), Table(RESULTS, NDIM_BEGIN, NDI
           Table(RESULTS, BOUND_BEGIN, BOUND_END, render_bound),
           Table(PLANTS, PLANTS_BEGIN, PLANTS_END, render_plants),
           Table(PLANTS, MIN_DRAG_BEGIN, MIN_DRAG_END, render_min_drag),
-          Table(RESULTS, PRECISION_BEGIN, PRECISION_END, render_precision))
+          Table(RESULTS, PRECISION_BEGIN, PRECISION_END, render_precision),
+          Table(OPERATIONAL, OPERATIONAL_BEGIN, OPERATIONAL_END, render_operational_nd))
 
 
 def updated(text: str, table: str, begin: str = BEGIN, end: str = END) -> str:

@@ -25,3 +25,6 @@ agent:
   episodes_per_level: 50000      # the patches hold ~31,000 states each
   record_every: 2500
 num_envs: 16                     # parallel episodes per learner (docs/method.md "Parallel episodes")
+operational:
+  tabu: 8                        # no state cycle of 9 moves or fewer: no chattering (2M - 1 = 5)
+  cl_interpolation: cubic        # coarse N-D cells: multilinear c_l misses by up to ~5e-4

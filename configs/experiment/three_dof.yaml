@@ -22,3 +22,6 @@ agent:
   episodes_per_level: 20000
   record_every: 1000
 num_envs: 16
+operational:
+  tabu: 8                        # no state cycle of 9 moves or fewer: no chattering (2M - 1 = 5)
+  cl_interpolation: cubic        # coarse N-D cells: multilinear c_l misses by up to ~5e-4

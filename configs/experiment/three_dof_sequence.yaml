@@ -2,8 +2,8 @@
 # The goal sequence c_l = 0.2 -> 0.4 -> 0.1 (experiment=goal_sequence) on the three-variable
 # domain of experiment=three_dof: one hierarchy per goal, then 200 starts per seed fly the
 # three segments. Level 1 moves thickness by 1 % chord a step at 1 % chord/s, so segments take
-# longer than in 2-D: each dwell is the measured largest settling time of its segment
-# (docs/operational.md "Goal sequences in more dimensions") rounded up, with margin.
+# longer than in 2-D: each dwell covers the largest settling time measured for its segment
+# (docs/operational.md "Goal sequences in more dimensions"; measured 21.5 / 11.9 / 6.8 s).
 defaults:
   - three_dof
   - _self_
@@ -11,8 +11,6 @@ name: three_dof_sequence
 operational:
   goals: [0.2, 0.4, 0.1]
   dwell_s: [25.0, 15.0, 10.0]
-  tabu: 8                        # no command cycle of 9 moves or fewer (no chattering)
-  cl_interpolation: cubic        # the coarse 3-D cells: multilinear c_l error grows with the spacing
 baseline:
   enabled: false                 # the single-resolution baseline is not part of the sequence
 evaluation:
