@@ -148,8 +148,7 @@ def evaluate(cfg: schema.Config, table: PlantTable, levels: Sequence, tables: Se
 
     t0 = time.perf_counter()
     cost = cfg.discretization.area_cost
-    if cost in ("constant", "shape_distance", "moment"):
-        cost = {"moment": "c_m"}.get(cost, cost)
+    cost = {"moment": "c_m"}.get(cost, cost)  # moment ranks by |c_m|: report c_m itself
     if cost not in table.plant.output_names:
         return {"skipped": f"discretization.area_cost={cfg.discretization.area_cost!r} is not "
                            f"an output of plant {table.plant.name!r}"}

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 from multires_q.core.errors import ConfigError, SizeLimitError
 from multires_q.discretization import hierarchy
-from multires_q.discretization.area import make_cost
+from multires_q.discretization.area import COSTS, make_cost
 from multires_q.discretization.grid import GridLevel
 from multires_q.drivers import training
 from multires_q.learning import level_env, qlearning
@@ -158,7 +158,7 @@ def area_cost(cfg: schema.Config, table=None) -> Callable[[np.ndarray], np.ndarr
         """c_m at state points [K, N]."""
         return table(points, ("c_m",))[:, 0]
 
-    if d.area_cost not in area_costs():
+    if d.area_cost not in COSTS:
         name = d.area_cost
         table.plant.output_index(name, "discretization.area_cost")
 
@@ -169,13 +169,6 @@ def area_cost(cfg: schema.Config, table=None) -> Callable[[np.ndarray], np.ndarr
     scale = [hi - lo for lo, hi in zip(a.lower, a.upper, strict=True)]
     return make_cost(d.area_cost, moment_fn=moment, reference=d.area_reference,
                      scale=scale, setting="discretization.area_cost")
-
-
-def area_costs() -> tuple[str, ...]:
-    """The named costs besides the plant's outputs."""
-    from multires_q.discretization.area import COSTS
-
-    return COSTS
 
 
 def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[hierarchy.Level]:

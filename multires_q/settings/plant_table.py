@@ -15,6 +15,7 @@ from __future__ import annotations
 import logging
 
 from multires_q.core.errors import ConfigError
+from multires_q.discretization.area import COSTS
 from multires_q.plants import naca
 from multires_q.plants.base import OutputFn, Plant, PlantTable
 from multires_q.settings import schema
@@ -22,7 +23,6 @@ from multires_q.settings import schema
 log = logging.getLogger("multires_q")
 
 KINDS = schema.PLANT_KINDS
-AREA_COSTS = ("constant", "moment", "shape_distance")  # besides any output name of the plant
 
 
 def make_plant(cfg: schema.Config) -> Plant:
@@ -107,7 +107,7 @@ def check_plant_settings(cfg: schema.Config, plant: Plant) -> None:
     if d.area_cost == "moment" and "c_m" not in plant.output_names:
         raise ConfigError(f"discretization.area_cost=moment needs a c_m output; plant "
                           f"{plant.name!r} has {list(plant.output_names)}")
-    if d.area_cost not in AREA_COSTS:
+    if d.area_cost not in COSTS:  # else an output name of the plant
         plant.output_index(d.area_cost, "discretization.area_cost")
 
 
