@@ -24,6 +24,7 @@ defaults:
   - baseline: default
   - limits: default
   - dqn: default
+  - ppo: default
   - operational: default
   - launcher: basic
   - tracker: none

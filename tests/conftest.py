@@ -97,6 +97,22 @@ def chain_level(length: int):
     return E.make_tables(idx / (length - 1), idx == length - 1, np.ones(length, bool), neighbors)
 
 
+def continuous_chain():
+    """The continuous task on x in [0, 1] in steps of 0.1, c_l = x, goal c_l = 1 (the right
+    end), band 0.01, 30-step cap: 'always +' wins. (env, params)."""
+    import multires_q.envs as envs
+    from multires_q.discretization.grid import GridLevel
+    from multires_q.envs import gymnax_env
+
+    grid = GridLevel((0.0,), (1.0,), (0.1,))
+    lift = envs.lift_grid(grid, grid.vertices()[:, 0])
+    params = gymnax_env.ShapeParams(goal=1.0, goal_band=0.01, boundary_penalty=0.0,
+                                    max_steps_in_episode=30)
+    env = gymnax_env.ContinuousAirfoil((0.0,), (1.0,), (0.1,),
+                                       lambda x: envs.interpolate(lift, x), params)
+    return env, params
+
+
 def the_one_warning(caplog, path) -> str:
     """The one WARNING line of the "multires_q" logger in `caplog`, checked to name `path`."""
     lines = [r.getMessage() for r in caplog.records

@@ -128,7 +128,7 @@ GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/
                "env": "env/default.yaml", "agent": "agent/paper.yaml",
                "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml",
                "limits": "limits/default.yaml", "tracker": "tracker/none.yaml",
-               "dqn": "dqn/default.yaml",
+               "dqn": "dqn/default.yaml", "ppo": "ppo/default.yaml",
 
                "operational": "operational/default.yaml"}
 

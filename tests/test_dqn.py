@@ -12,13 +12,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import assert_near_exact, chain_level
+from conftest import assert_near_exact, chain_level, continuous_chain
 
-import multires_q.envs as envs
 from multires_q.agents import dqn
 from multires_q.core.errors import ConfigError
-from multires_q.discretization.grid import GridLevel
-from multires_q.envs import gymnax_env
 from multires_q.learning import bounds, evaluate
 from multires_q.settings import schema
 
@@ -27,14 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def chain():
-    """x in [0, 1] in steps of 0.1, c_l = x, goal c_l = 1 (the right end): 'always +' wins."""
-    grid = GridLevel((0.0,), (1.0,), (0.1,))
-    lift = envs.lift_grid(grid, grid.vertices()[:, 0])
-    params = gymnax_env.ShapeParams(goal=1.0, goal_band=0.01, boundary_penalty=0.0,
-                                    max_steps_in_episode=30)
-    env = gymnax_env.ContinuousAirfoil((0.0,), (1.0,), (0.1,),
-                                       lambda x: envs.interpolate(lift, x), params)
-    return env, params
+    return continuous_chain()
 
 
 def fixed_policy(action: int, num_actions: int = 2):

@@ -220,7 +220,7 @@ def test_a_dqn_baseline_over_its_states_limit_fails_before_any_work(tmp_path, ca
     # [10, 18] x [0, 5] at (0.5, 0.25), 17 x 21 = 357 states.
     line = _in_process_error(tmp_path, capsys, "dqn.enabled=true",
                              "limits.max_states_per_level=356")
-    assert line.startswith("multires_q: error: experiment=dqn_baseline: its c_l table ("
+    assert line.startswith("multires_q: error: DQN's c_l table ("
                            "dqn.cl_source=table, h = 0.5, 0.25 over [10, 18] x [0, 5]): "
                            "357 states, estimated memory")
     assert "over limits.max_states_per_level=356" in line and "dqn.cl_source=solver" in line

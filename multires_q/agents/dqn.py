@@ -33,9 +33,6 @@ from multires_q.core.errors import ConfigError
 if TYPE_CHECKING:
     from gymnax.environments import environment
 
-    # One test episode's loop carry: (obs float32[D], env state, done, success, steps taken).
-    _RunCarry = tuple[jax.Array, environment.EnvState, jax.Array, jax.Array, jax.Array]
-
 
 class TrainConfig(NamedTuple):
     """Static settings (shapes and loop bounds): one compile per distinct value."""
@@ -257,10 +254,31 @@ def transitions_at_snapshots(cfg: TrainConfig) -> list[int]:
 
 
 def make_success_rate(
-    env: environment.Environment, env_params: environment.EnvParams, network: QNetwork,
+    env: environment.Environment, env_params: environment.EnvParams, network: nn.Module,
     runs: int, random_action_prob: float,
 ) -> Callable[[jax.Array, dict], jax.Array]:
-    """`rate(key, net_params) -> float32[]`: the Monte Carlo test of one network (vmap it)."""
+    """`rate(key, net_params) -> float32[]`: the Monte Carlo test of one network (vmap it):
+    the success fraction of `make_test_outcomes`' runs."""
+    outcomes = make_test_outcomes(env, env_params, network, runs, random_action_prob)
+
+    def rate(key: jax.Array, net_params: dict) -> jax.Array:
+        """Success fraction of `runs` test episodes of one network."""
+        return jnp.mean(outcomes(key, net_params)[0], dtype=jnp.float32)
+
+    return rate
+
+
+def make_test_outcomes(
+    env: environment.Environment, env_params: environment.EnvParams, network: nn.Module,
+    runs: int, random_action_prob: float,
+) -> Callable[[jax.Array, dict], tuple[jax.Array, ...]]:
+    """`outcomes(key, net_params)`: the Monte Carlo test of one network (vmap it), run by run,
+    and how each run ended.
+
+    Returns (success bool[runs], left_domain bool[runs], face int32[runs] (2i: axis i's lower
+    face, 2i + 1 its upper; -1 where the run did not leave), step_cap bool[runs], steps
+    int32[runs]). `make_success_rate` is `success.mean()` of these runs.
+    """
     if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
         raise ConfigError(f"evaluation.runs must be a positive integer, got {runs!r}")
     if not 0.0 <= float(random_action_prob) <= 1.0:
@@ -269,32 +287,32 @@ def make_success_rate(
     num_actions = env.action_space(env_params).n
     cap = env_params.max_steps_in_episode
 
-    def one_run(key: jax.Array, net_params: dict) -> tuple[jax.Array, jax.Array]:
-        """One test episode: success (bool) and length."""
+    def one_run(key: jax.Array, net_params: dict) -> tuple[jax.Array, ...]:
+        """One test episode (a random non-goal start, then the greedy or random steps)."""
         start_key, step_key = jax.random.split(key)
         obs, state = env.reset_env(start_key, env_params)
 
-        def cond(c: _RunCarry) -> jax.Array:
+        def cond(c: tuple) -> jax.Array:
             return ~c[2]
 
-        def body(c: _RunCarry) -> _RunCarry:
-            obs, state, _, _, t = c
+        def body(c: tuple) -> tuple:
+            obs, state, _, _, _, _, t = c
             u_key, a_key = jax.random.split(jax.random.fold_in(step_key, t))
             greedy = jnp.argmax(network.apply(net_params, obs))
             action = jnp.where(jax.random.uniform(u_key) < random_action_prob,
                                jax.random.randint(a_key, (), 0, num_actions), greedy)
             obs, state, _, terminated, info = env.step_env(step_key, state, action, env_params)
             t = t + 1
-            return obs, state, terminated | (t >= cap), info["success"], t
+            face = jnp.where(info["left_domain"], 2 * (action // 2) + (action % 2 == 0), -1)
+            return (obs, state, terminated | (t >= cap), info["success"], info["left_domain"],
+                    face.astype(jnp.int32), t)
 
-        init = (obs, state, jnp.bool_(False), jnp.bool_(False), jnp.int32(0))
-        _, _, _, success, t = jax.lax.while_loop(cond, body, init)
-        return success, t
+        init = (obs, state, jnp.bool_(False), jnp.bool_(False), jnp.bool_(False),
+                jnp.int32(-1), jnp.int32(0))
+        _, _, _, success, left, face, t = jax.lax.while_loop(cond, body, init)
+        return success, left, face, ~success & ~left, t
 
-    def rate(key: jax.Array, net_params: dict) -> jax.Array:
-        """Success fraction of `runs` test episodes of one network."""
-        success, _ = jax.vmap(one_run, in_axes=(0, None))(jax.random.split(key, runs),
-                                                           net_params)
-        return jnp.mean(success, dtype=jnp.float32)
+    def outcomes(key: jax.Array, net_params: dict) -> tuple[jax.Array, ...]:
+        return jax.vmap(one_run, in_axes=(0, None))(jax.random.split(key, runs), net_params)
 
-    return rate
+    return outcomes

@@ -25,7 +25,6 @@ the value); traced ones cannot be, as in every gymnax environment.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from functools import partial
 from typing import TYPE_CHECKING, Any
 
 import jax
@@ -41,7 +40,7 @@ from multires_q.discretization.hierarchy import BAND_ATOL
 from multires_q.envs.interpolation import (
     LiftGrid,
     finest_spacing,
-    interpolate,
+    interpolation,
     solver_lift,
     table_lift,
 )
@@ -88,6 +87,7 @@ class ShapeParams(environment.EnvParams):
     goal_band: float = 0.002  # success: |c_l - g| <= goal_band (the final level's band)
     boundary_penalty: float = 0.0
     max_steps_in_episode: int = 1
+    goal_reward: float = 0.0  # added on the step into the band (`env.goal_reward`, as a grid's)
 
 
 def _is_concrete(x) -> bool:
@@ -287,7 +287,8 @@ class ContinuousAirfoil(_Checked):
     def step_env(self, key: jax.Array, state: ShapeState, action: int | jax.Array,
                  params: ShapeParams
                  ) -> tuple[jax.Array, ShapeState, jax.Array, jax.Array, dict[str, jax.Array]]:
-        """One +-h_i step, the Eq. 13 reward |g - c_l(x)| - |g - c_l(x')|, no reset.
+        """One +-h_i step, the Eq. 13 reward |g - c_l(x)| - |g - c_l(x')| (plus `goal_reward` on
+        the step into the band), no reset.
 
         Returns:
           (obs float32[N + 1], state, reward float32[], terminated bool[],
@@ -305,8 +306,9 @@ class ContinuousAirfoil(_Checked):
         g = params.goal
         eq13 = jnp.abs(g - state.cl) - jnp.abs(g - cl)  # Eq. 13
         # float32 like the grid's rewards (and gymnax's wrappers' return accumulators).
-        reward = jnp.where(outside, params.boundary_penalty, eq13).astype(jnp.float32)
         success = ~outside & self._in_band(cl, params)
+        reward = jnp.where(outside, params.boundary_penalty,
+                           eq13 + jnp.where(success, params.goal_reward, 0.0)).astype(jnp.float32)
         new = ShapeState(time=state.time + 1, x=x, cl=cl)
         info = {"success": success, "left_domain": outside}
         return self.get_obs(new, params), new, reward, outside | success, info
@@ -377,7 +379,8 @@ def continuous_airfoil(config: schema.Config | None = None,
                        cl_source: str = "table",
                        cl_fn: Callable[[np.ndarray], np.ndarray] | None = None,
                        table_spacing: Sequence[float] | None = None,
-                       start: str = "lattice") -> ContinuousAirfoil:
+                       start: str = "lattice",
+                       cl_interpolation: str = "linear") -> ContinuousAirfoil:
     """The continuous-shape task on the configured box and goal (final band, step cap rule).
 
     Args:
@@ -387,7 +390,10 @@ def continuous_airfoil(config: schema.Config | None = None,
       cl_source: "table" (the panel table at `table_spacing`, default h^M, interpolated) or
         "solver" (the panel method on every step).
       cl_fn: for "table", `points[K, N] -> c_l[K]` replacing the cached panel table.
+      table_spacing: for "table", the table's lattice spacing per axis (default: `spacing`'s
+        h^M); a coarser lattice with `cl_interpolation="cubic"` serves where h^M's is too big.
       start: "lattice" or "uniform" (see the module docstring).
+      cl_interpolation: for "table", "linear" (multilinear) or "cubic" (tensor-cubic).
     """
     from multires_q.settings.plant_table import airfoil_points, plant_table
 
@@ -407,7 +413,8 @@ def continuous_airfoil(config: schema.Config | None = None,
     cap = level_env.step_cap(GridLevel(tuple(a.lower), tuple(a.upper), spacing).shape,
                              cfg.env.step_cap_factor)
     params = ShapeParams(goal=cfg.goal.value, goal_band=band,
-                         boundary_penalty=cfg.env.boundary_penalty, max_steps_in_episode=cap)
+                         boundary_penalty=cfg.env.boundary_penalty, max_steps_in_episode=cap,
+                         goal_reward=cfg.env.goal_reward)
     lift, cl_range = None, None
     if cl_source == "table":
         lift = table_lift(cfg, table_spacing, cl_fn if cl_fn is not None
@@ -417,7 +424,7 @@ def continuous_airfoil(config: schema.Config | None = None,
         if not np.any(np.abs(values - cfg.goal.value) <= band + BAND_ATOL):
             raise ConfigError(f"goal.value={cfg.goal.value}: no table vertex within the final "
                               f"band {band:g}")
-        fn = partial(interpolate, lift)
+        fn = interpolation(cl_interpolation, lift)
     else:
         fn = solver_lift(cfg)
     return ContinuousAirfoil(a.lower, a.upper, spacing, fn, params, start=start,

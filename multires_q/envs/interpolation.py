@@ -3,7 +3,9 @@
 The continuous-shape environment needs c_l at points that need not be grid vertices, inside
 jit. Two sources, both `cl_fn(x[N]) -> c_l[]`:
 - `LiftGrid` + `interpolate`: the (cached) panel table on a regular lattice, multilinear between
-  vertices and exact at them (the default, a few gathers per step);
+  vertices and exact at them (the default, 2^N gathers per step), or `interpolate_cubic`:
+  tensor-product cubic Lagrange on the 4^N lattice points around x (exact at vertices, error
+  O(h^4) instead of O(h^2), so a lattice several times coarser than the step spacing serves);
 - `solver_lift(config)`: the panel method itself (Richardson 64/128 by default) on every step,
   exact but about a millisecond per call on a CPU -- for checking, not for training.
 """
@@ -11,6 +13,7 @@ jit. Two sources, both `cl_fn(x[N]) -> c_l[]`:
 from __future__ import annotations
 
 import itertools
+from functools import partial
 from typing import TYPE_CHECKING, NamedTuple
 
 import jax
@@ -61,6 +64,39 @@ def interpolate(table: LiftGrid, x: jax.Array) -> jax.Array:
         weight = jnp.prod(jnp.where(c == 1, frac, 1.0 - frac))
         total = total + weight * table.values[tuple(cell + c)]
     return total
+
+
+def interpolate_cubic(table: LiftGrid, x: jax.Array) -> jax.Array:
+    """Tensor-cubic c_l at one point x[N] (clamped to the lattice box); exact at vertices.
+
+    Per axis the 4-point Lagrange stencil is the one centred on x's cell, shifted inwards at the
+    lattice's faces (a one-sided stencil there), so every gathered point is a vertex. Needs
+    >= 4 vertices per axis.
+    """
+    shape = jnp.array(table.values.shape)
+    n = len(table.values.shape)
+    u = jnp.clip((jnp.asarray(x, default_float()) - table.lower) / table.h, 0.0, shape - 1)
+    i0 = jnp.clip(jnp.floor(u).astype(jnp.int32) - 1, 0, shape - 4)
+    t = u - i0  # x on the stencil's nodes 0, 1, 2, 3, per axis
+    w = jnp.stack([-(t - 1) * (t - 2) * (t - 3) / 6, t * (t - 2) * (t - 3) / 2,
+                   -t * (t - 1) * (t - 3) / 2, t * (t - 1) * (t - 2) / 6], axis=-1)  # [N, 4]
+    offsets = jnp.asarray(list(itertools.product(range(4), repeat=n)), jnp.int32)  # [4^N, N]
+    weight = jnp.prod(jnp.take_along_axis(w, offsets.T, axis=1), axis=0)  # [4^N]
+    multi = i0 + offsets
+    return jnp.sum(weight * table.values[tuple(multi.T)])
+
+
+INTERPOLATIONS = {"linear": interpolate, "cubic": interpolate_cubic}
+
+
+def interpolation(name: str, table: LiftGrid) -> Callable[[jax.Array], jax.Array]:
+    """`cl_fn(x[N]) -> c_l[]` of `table` by the named scheme ("linear" or "cubic")."""
+    if name not in INTERPOLATIONS:
+        raise ConfigError(f"cl_interpolation must be one of {list(INTERPOLATIONS)}, got {name!r}")
+    if name == "cubic" and min(table.values.shape) < 4:
+        raise ConfigError(f"cl_interpolation='cubic' needs >= 4 table vertices per axis, got "
+                          f"shape {table.values.shape}")
+    return partial(INTERPOLATIONS[name], table)
 
 
 def table_lift(cfg: schema.Config, spacing: Sequence[float] | None = None,

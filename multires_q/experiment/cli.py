@@ -74,6 +74,10 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict | None:
         from multires_q.experiment.dqn_baseline import run_dqn_experiment
 
         return run_dqn_experiment(typed, run_dir)
+    if typed.ppo.enabled:  # experiment=four_dof_ppo: PPO on the continuous task
+        from multires_q.experiment.dqn_baseline import run_ppo_experiment
+
+        return run_ppo_experiment(typed, run_dir)
     if typed.operational.goals is not None:  # a goal sequence (experiment=goal_sequence)
         from multires_q.experiment.sequence import run_goal_sequence
 

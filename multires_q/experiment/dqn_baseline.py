@@ -1,10 +1,13 @@
-"""The DQN baseline as an experiment: build the env, train every seed, test every snapshot.
+"""The function-approximation baselines as experiments: build the env, train every seed, test
+every snapshot.
 
-`run_dqn_experiment(cfg, run_dir)` is what `experiment=dqn_baseline` runs (through
-`multires_q.experiment.cli`); `sweep(cfg)` is the tuning sweep of `experiments/benchmark.py dqn`.
-Both use the multiresolution agent's goal (g, final band delta^M), its Monte Carlo test
-(`evaluation.runs`, `evaluation.random_action_prob`) and its seeds (`seed`, `num_seeds`);
-the sweep tunes on `dqn.sweep_seeds`, disjoint from the reported ones.
+`run_dqn_experiment(cfg, run_dir)` is what `experiment=dqn_baseline` (and any config with
+`dqn.enabled`) runs through `multires_q.experiment.cli`, and `run_ppo_experiment` what
+`ppo.enabled` runs (`experiment=four_dof_ppo`); `sweep(cfg)` and `ppo_sweep(cfg)` are the
+tuning sweeps of `experiments/benchmark.py dqn` and `... function_approximation`. All use the
+multiresolution agent's goal (g, final band delta^M), its Monte Carlo test
+(`evaluation.runs`, `evaluation.random_action_prob`) and its seeds (`seed`, `num_seeds`); the
+sweeps tune on `dqn.sweep_seeds` / `ppo.sweep_seeds`, disjoint from the reported ones.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from multires_q.agents import dqn
+from multires_q.agents import dqn, ppo
 from multires_q.core.io import write_json
 from multires_q.core.rng import Purpose, purpose_keys
 from multires_q.envs.gymnax_env import continuous_airfoil
@@ -41,12 +44,15 @@ if TYPE_CHECKING:
 log = logging.getLogger("multires_q")
 
 
-def build_env(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] | None = None
+def build_env(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+              task: schema.ContinuousTaskConfig | None = None
               ) -> tuple[ContinuousAirfoil, ShapeParams]:
-    """The continuous-shape env of `cfg.dqn` (spacing, c_l source, starts) and its params."""
-    q = cfg.dqn
+    """The continuous-shape env of `task` (default `cfg.dqn`: spacing, c_l source and table,
+    starts) and its params."""
+    q = cfg.dqn if task is None else task
     env = continuous_airfoil(cfg, spacing=q.spacing, cl_source=q.cl_source, cl_fn=cl_fn,
-                             start=q.start)
+                             table_spacing=q.table_spacing, start=q.start,
+                             cl_interpolation=q.cl_interpolation)
     return env, env.default_params
 
 
@@ -67,15 +73,37 @@ def settings(q: schema.DQNConfig, **replace: int | float | Sequence[int]
     return tc, p
 
 
-def train_and_test(env: ContinuousAirfoil, env_params: ShapeParams, tc: dqn.TrainConfig,
-                   p: dqn.DQNParams, seeds: Sequence[int], runs: int,
-                   random_action_prob: float, snapshots: Sequence[int] | None = None) -> dict:
+def ppo_settings(q: schema.PPOConfig, **replace: int | float | Sequence[int]
+                 ) -> tuple[ppo.TrainConfig, ppo.PPOParams]:
+    """Static `ppo.TrainConfig` and traced `ppo.PPOParams` from the config (fields overridable)."""
+    values = {**dataclasses.asdict(q), **replace}
+    tc = ppo.TrainConfig(num_envs=values["num_envs"], num_steps=values["num_steps"],
+                         total_steps=values["total_steps"], chunks=values["chunks"],
+                         update_epochs=values["update_epochs"],
+                         num_minibatches=values["num_minibatches"],
+                         hidden=tuple(values["hidden"]))
+    p = ppo.PPOParams(learning_rate=values["learning_rate"],
+                      anneal_lr=float(values["anneal_lr"]), gamma=values["gamma"],
+                      gae_lambda=values["gae_lambda"], clip_eps=values["clip_eps"],
+                      ent_coef=values["ent_coef"], vf_coef=values["vf_coef"],
+                      max_grad_norm=values["max_grad_norm"],
+                      reward_scale=values["reward_scale"])
+    return tc, p
+
+
+def train_and_test(env: ContinuousAirfoil, env_params: ShapeParams,
+                   tc: dqn.TrainConfig | ppo.TrainConfig, p: dqn.DQNParams | ppo.PPOParams,
+                   seeds: Sequence[int], runs: int, random_action_prob: float,
+                   snapshots: Sequence[int] | None = None) -> dict:
     """Train every seed (and every setting, when `p`'s leaves have a leading [H] axis) in one
-    jitted call, then test the chosen snapshots (default all) in another.
+    jitted call, then test the chosen snapshots (default all) in another; the agent (DQN or
+    PPO) is the one whose settings `tc` are. PPO's snapshots are tested greedy on the policy's
+    logits, the DQN's on Q.
 
     Returns: success float[H?, seeds, snapshots], transitions per snapshot, and timings.
     """
-    network, train = dqn.make_train(env, env_params, tc)
+    agent = ppo if isinstance(tc, ppo.TrainConfig) else dqn
+    network, train = agent.make_train(env, env_params, tc)
     rate = dqn.make_success_rate(env, env_params, network, runs, random_action_prob)
     train_keys = purpose_keys(seeds, Purpose.DQN_TRAIN, 0)
     eval_keys = purpose_keys(seeds, Purpose.DQN_EVAL, 0)
@@ -100,8 +128,10 @@ def train_and_test(env: ContinuousAirfoil, env_params: ShapeParams, tc: dqn.Trai
     t0 = time.perf_counter()
     success = np.asarray(jax.jit(g)(snap_keys, nets))
     eval_s = time.perf_counter() - t0
-    transitions = dqn.transitions_at_snapshots(tc)
+    transitions = agent.transitions_at_snapshots(tc)
+    last = jax.tree.map(lambda x: jnp.take(x, tc.chunks - 1, axis=snap_axis), out.snapshots)
     return {"success": success, "transitions": [transitions[i] for i in picks],
+            "network": network, "final_snapshots": last, "chunks": tc.chunks,
             "episodes": np.asarray(out.episodes), "loss": np.asarray(out.loss),
             "compile_s": compile_s, "train_s": run_s, "eval_s": eval_s}
 
@@ -123,30 +153,75 @@ def result_fields(res: dict, tc: dqn.TrainConfig, seeds: Sequence[int]) -> dict:
 def run_dqn_experiment(cfg: schema.Config, run_dir: Path,
                        cl_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> dict:
     """Train and test the configured DQN on the run's seeds; write summary.json."""
+    return run_function_approximation(cfg, run_dir, "dqn", cl_fn)
+
+
+def run_ppo_experiment(cfg: schema.Config, run_dir: Path,
+                       cl_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> dict:
+    """Train and test the configured PPO on the run's seeds; write summary.json."""
+    return run_function_approximation(cfg, run_dir, "ppo", cl_fn)
+
+
+def run_function_approximation(cfg: schema.Config, run_dir: Path, agent: str,
+                               cl_fn: Callable[[np.ndarray], np.ndarray] | None = None) -> dict:
+    """Train and test `agent` ("dqn" or "ppo", settings `cfg.<agent>`) on the run's seeds;
+    write summary.json with its learning curve, final success and where its test runs end."""
     t_start = time.perf_counter()
     schema.validate(cfg)
-    limits.check_dqn(cfg)  # the c_l table's size and memory, before any work
+    q = getattr(cfg, agent)
+    limits.check_dqn(cfg, task=q, group=agent)  # the c_l table's size and memory, before any work
     run_dir = prepare_run_dir(cfg, run_dir)
-    env, env_params = build_env(cfg, cl_fn)
-    tc, p = settings(cfg.dqn)
+    t_env = time.perf_counter()
+    env, env_params = build_env(cfg, cl_fn, task=q)
+    table_s = time.perf_counter() - t_env
+    tc, p = settings(q) if agent == "dqn" else ppo_settings(q)
     seeds = adapter.seeds(cfg)
-    log.info("dqn: %s transitions per seed, %d seeds, spacing %s, step cap %d",
+    log.info("%s: %s transitions per seed, %d seeds, spacing %s, step cap %d", agent,
              tc.total_steps, len(seeds), [float(h) for h in env.h],
              int(env_params.max_steps_in_episode))
     res = train_and_test(env, env_params, tc, p, seeds, cfg.evaluation.runs,
                          cfg.evaluation.random_action_prob)
+    fields = result_fields(res, tc, seeds)
+    fields["timings_s"]["table"] = table_s
+    fields["plant_evaluations"] = 0 if env.lift is None else int(np.size(env.lift.values))
+    fields["table_shape"] = None if env.lift is None else list(np.shape(env.lift.values))
+    fields["failures"] = test_outcomes(env, env_params, res, cfg, seeds)
     doc = {"complete": False, "config_fingerprint": config_fingerprint(cfg), "name": cfg.name,
            "goal": cfg.goal.value, "final_goal_band": float(env_params.goal_band),
            "step_cap": int(env_params.max_steps_in_episode), "spacing": list(map(float, env.h)),
-           "dqn": result_fields(res, tc, seeds), "config": result_config(cfg),
-           "provenance": provenance()}
+           agent: fields, "config": result_config(cfg), "provenance": provenance()}
     doc["timings_s"] = {"total": time.perf_counter() - t_start}
     doc["complete"] = True
     write_json(run_dir / "summary.json", doc)
-    final = doc["dqn"]["final_success"]
-    log.info("dqn: final success %.3f [%.3f, %.3f]; %s", final["mean"], final["lower"],
+    final = doc[agent]["final_success"]
+    log.info("%s: final success %.3f [%.3f, %.3f]; %s", agent, final["mean"], final["lower"],
              final["upper"], run_dir)
     return doc
+
+
+def test_outcomes(env: ContinuousAirfoil, env_params: ShapeParams, res: dict,
+                  cfg: schema.Config, seeds: Sequence[int]) -> dict:
+    """Where the final snapshots' test runs end, summed over seeds: success, a step out of the
+    box (through which face), or the step cap; the same runs as the reported success."""
+    network, final = res["network"], res["final_snapshots"]
+    eval_keys = purpose_keys(seeds, Purpose.DQN_EVAL, 0)
+    chunks = res["chunks"]
+    keys = jax.vmap(lambda k: jax.random.split(k, chunks)[chunks - 1])(eval_keys)
+    outcome = dqn.make_test_outcomes(env, env_params, network, cfg.evaluation.runs,
+                                     cfg.evaluation.random_action_prob)
+    success, left, face, capped, steps = (np.asarray(a) for a in
+                                          jax.jit(jax.vmap(outcome))(keys, final))
+    names = list(cfg.airfoil.axes)
+    faces = {}
+    for i, name in enumerate(names):
+        for j, side in enumerate(("lower", "upper")):
+            n = int(np.sum(left & (face == 2 * i + j)))
+            if n:
+                faces[f"{name} {side}"] = n
+    return {"runs": int(success.size), "success": int(success.sum()),
+            "left_domain": int(left.sum()), "left_domain_faces": faces,
+            "step_cap": int(capped.sum()),
+            "mean_steps_of_successes": float(steps[success].mean()) if success.any() else None}
 
 
 def snapshot_picks(chunks: int, every: int) -> list[int]:
@@ -188,5 +263,38 @@ def sweep(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] | None =
         log.info("dqn sweep: hidden %s train_every %d: compile %.1f s, train %.1f s, "
                  "eval %.1f s", hidden, train_every, res["compile_s"], res["train_s"],
                  res["eval_s"])
+    rows.sort(key=lambda r: (-r["mean_success_over_snapshots"], -r["final_success"]))
+    return rows
+
+
+def ppo_sweep(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] | None = None,
+              snapshots_every: int = 4) -> list[dict]:
+    """Every combination of the `ppo.sweep_*` lists on `ppo.sweep_seeds`, ranked as `sweep`
+    ranks the DQN's (mean success over every `snapshots_every`-th snapshot).
+
+    Hidden widths are one compile each; learning rate, entropy coefficient and gamma are
+    vmapped inside it.
+    """
+    q = cfg.ppo
+    env, env_params = build_env(cfg, cl_fn, task=q)
+    picks = snapshot_picks(q.chunks, snapshots_every)
+    traced = list(itertools.product(q.sweep_learning_rate, q.sweep_ent_coef, q.sweep_gamma))
+    rows = []
+    for hidden in q.sweep_hidden:
+        tc, p = ppo_settings(q, hidden=hidden)
+        p = p._replace(learning_rate=jnp.array([t[0] for t in traced]),
+                       ent_coef=jnp.array([t[1] for t in traced]),
+                       gamma=jnp.array([t[2] for t in traced]))
+        p = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (len(traced),)), p)
+        res = train_and_test(env, env_params, tc, p, q.sweep_seeds, q.sweep_runs,
+                             cfg.evaluation.random_action_prob, snapshots=picks)
+        for i, (lr, ent, gamma) in enumerate(traced):
+            s = res["success"][i]  # [seeds, snapshots]
+            rows.append({"hidden": list(hidden), "learning_rate": lr, "ent_coef": ent,
+                         "gamma": gamma, "mean_success_over_snapshots": float(s.mean()),
+                         "final_success": float(s[:, -1].mean()),
+                         "curve": s.mean(0).tolist(), "transitions": res["transitions"]})
+        log.info("ppo sweep: hidden %s: compile %.1f s, train %.1f s, eval %.1f s", hidden,
+                 res["compile_s"], res["train_s"], res["eval_s"])
     rows.sort(key=lambda r: (-r["mean_success_over_snapshots"], -r["final_success"]))
     return rows

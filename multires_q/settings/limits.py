@@ -278,28 +278,33 @@ def check_start(cfg: schema.Config, available_gib: float | None = None) -> SizeG
     return guard
 
 
-def check_dqn(cfg: schema.Config, available_gib: float | None = None) -> None:
-    """`experiment=dqn_baseline` before any work: float64 resolution, and the c_l table the DQN
-    reads (``dqn.cl_source=table``: the whole domain at the finest spacing h^M) against
+def check_dqn(cfg: schema.Config, available_gib: float | None = None,
+              task: schema.ContinuousTaskConfig | None = None, group: str = "dqn") -> None:
+    """A function-approximation experiment (`dqn`, `ppo`) before any work: float64 resolution,
+    and the c_l table its continuous task reads (``<group>.cl_source=table``: the whole domain
+    at ``<group>.table_spacing``, else the step spacing, else h^M) against
     `limits.max_states_per_level` and the memory limit (its lift and neighbour tables)."""
     check_resolution(cfg)
-    if cfg.dqn.cl_source != "table":
+    q = cfg.dqn if task is None else task
+    if q.cl_source != "table":
         return
-    a, h = cfg.airfoil, _finest_spacing(cfg)
+    a = cfg.airfoil
+    h = tuple(q.table_spacing or q.spacing or _finest_spacing(cfg))
     n = states_bound(a.lower, a.upper, h)
     est = {k: v / 2**30 for k, v in _grid_bytes(n, len(a.axes)).items()}
     est["total"] = sum(est.values())
-    head = (f"experiment=dqn_baseline: its c_l table (dqn.cl_source=table, h = "
+    head = (f"{group.upper()}'s c_l table ({group}.cl_source=table, h = "
             f"{fmt_numbers(h)} over {fmt_box(a.lower, a.upper)}): {_fmt_states(n)} states, "
             f"estimated memory {_fmt_memory(est)}")
     limit = cfg.limits.max_states_per_level
     if n > limit:
         raise SizeLimitError(
             f"{head}: over limits.max_states_per_level={limit:,}; raise it with "
-            f"limits.max_states_per_level=N, or use dqn.cl_source=solver (no table)")
+            f"limits.max_states_per_level=N, use a coarser {group}.table_spacing with "
+            f"{group}.cl_interpolation=cubic, or {group}.cl_source=solver (no table)")
     memory = memory_limit(cfg, available_gib)
     if est["total"] > memory.gib:
         raise SizeLimitError(
             f"{head}: over the memory limit {memory.gib:.4g} GiB ({memory.source}); raise it "
-            f"with limits.max_memory_gib=GIB, or use dqn.cl_source=solver (no table)")
+            f"with limits.max_memory_gib=GIB, or use {group}.cl_source=solver (no table)")
 

@@ -175,7 +175,24 @@ class LimitsConfig:
 
 
 @dataclass
-class DQNConfig:
+class ContinuousTaskConfig:
+    """The continuous-shape task a function approximator learns (`continuous_airfoil`).
+
+    The same goal, final band delta^M, step-cap rule and Monte Carlo test as the hierarchy's;
+    these settings choose the step, the c_l source and the starts.
+    """
+
+    spacing: list[float] | None = None  # step per axis; null = the finest level's h^M
+    cl_source: str = "table"  # "table" (the plant's table, interpolated) or "solver"
+    # The table's lattice per axis; null = the step spacing. A coarser lattice read with
+    # cl_interpolation=cubic serves where h^M's lattice is too big (4-D: 7.7e8 vertices).
+    table_spacing: list[float] | None = None
+    cl_interpolation: str = "linear"  # "linear" (multilinear) or "cubic" (4^N stencil)
+    start: str = "lattice"  # starts: non-goal lattice points, or "uniform" over the box
+
+
+@dataclass
+class DQNConfig(ContinuousTaskConfig):
     """DQN on the continuous-shape environment (`multires_q.agents.dqn`; `experiment=dqn_baseline`).
 
     The budget is the multiresolution agent's: about 163,000 transitions per learner in the
@@ -199,9 +216,6 @@ class DQNConfig:
     eps_decay_fraction: float = 0.5  # epsilon anneals over this fraction of total_steps
     tau: float = 1.0  # 1 = hard target copy
     reward_scale: float = 100.0  # Eq. 13 rewards are ~1e-3 per step
-    spacing: list[float] | None = None  # step per axis; null = the finest level's h^M
-    cl_source: str = "table"  # "table" (panel table, interpolated) or "solver"
-    start: str = "lattice"  # starts: non-goal lattice points, or "uniform" over the box
     # The tuning sweep (`experiments/benchmark.py dqn`): every combination below is trained on
     # the tuning seeds (not the reported ones) and ranked by its mean success over snapshots.
     sweep_seeds: list[int] = field(default_factory=lambda: [100, 101, 102])
@@ -211,6 +225,40 @@ class DQNConfig:
     sweep_gamma: list[float] = field(default_factory=lambda: [0.9, 0.99])
     sweep_hidden: list[list[int]] = field(default_factory=lambda: [[64, 64], [128, 128]])
     sweep_train_every: list[int] = field(default_factory=lambda: [1, 2])
+
+
+@dataclass
+class PPOConfig(ContinuousTaskConfig):
+    """PPO on the continuous-shape environment (`multires_q.agents.ppo`; `experiment=four_dof_ppo`).
+
+    Defaults are PureJaxRL's PPO settings; the N-D experiments set the tuned ones.
+    """
+
+    enabled: bool = False  # true: this job trains PPO instead of the tabular agents
+    total_steps: int = 1_024_000  # environment transitions per seed
+    chunks: int = 20  # snapshots tested by Monte Carlo (the learning curve)
+    num_envs: int = 16
+    num_steps: int = 128  # rollout length per environment between updates
+    update_epochs: int = 4
+    num_minibatches: int = 4
+    hidden: list[int] = field(default_factory=lambda: [64, 64])
+    learning_rate: float = 2.5e-4
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    reward_scale: float = 100.0  # Eq. 13 rewards are ~1e-3 per step
+    # The tuning sweep (`experiments/benchmark.py function_approximation`): every combination
+    # below on the tuning seeds (not the reported ones), ranked by mean success over snapshots.
+    sweep_seeds: list[int] = field(default_factory=lambda: [100, 101, 102])
+    sweep_runs: int = 200
+    sweep_learning_rate: list[float] = field(default_factory=lambda: [2.5e-4, 1e-3])
+    sweep_ent_coef: list[float] = field(default_factory=lambda: [0.0, 0.01])
+    sweep_gamma: list[float] = field(default_factory=lambda: [0.99])
+    sweep_hidden: list[list[int]] = field(default_factory=lambda: [[64, 64]])
 
 
 @dataclass
@@ -273,6 +321,7 @@ class Config:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     dqn: DQNConfig = field(default_factory=DQNConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
     operational: OperationalConfig = field(default_factory=OperationalConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     name: str = "paper"
@@ -339,6 +388,9 @@ def validate(cfg: Config) -> None:
         _validate_airfoil_box(cfg.airfoil)
     _validate_limits(cfg.limits)
     _validate_dqn(cfg.dqn)
+    _validate_ppo(cfg.ppo)
+    if cfg.dqn.enabled and cfg.ppo.enabled:
+        raise ConfigError("dqn.enabled and ppo.enabled are both true: a job trains one of them")
     _validate_operational(cfg.operational, len(cfg.airfoil.axes))
     _validate_tracker(cfg.tracker)
 
@@ -582,13 +634,40 @@ def _validate_dqn(q: DQNConfig) -> None:
     _in_range("dqn.tau", q.tau, 0, 1, lo_open=True)
     if not (math.isfinite(q.reward_scale) and q.reward_scale > 0):
         raise ConfigError(f"dqn.reward_scale must be > 0, got {q.reward_scale}")
+    _validate_task("dqn", q)
+
+
+def _validate_task(group: str, q: ContinuousTaskConfig) -> None:
+    """The continuous task's settings and the tuning sweep's seeds of `group` (dqn, ppo)."""
     if q.cl_source not in ("table", "solver"):
-        raise ConfigError(f"dqn.cl_source must be 'table' or 'solver', got {q.cl_source!r}")
+        raise ConfigError(f"{group}.cl_source must be 'table' or 'solver', got {q.cl_source!r}")
     if q.start not in ("lattice", "uniform"):
-        raise ConfigError(f"dqn.start must be 'lattice' or 'uniform', got {q.start!r}")
-    _positive_int("dqn.sweep_runs", q.sweep_runs)
+        raise ConfigError(f"{group}.start must be 'lattice' or 'uniform', got {q.start!r}")
+    if q.cl_interpolation not in ("linear", "cubic"):
+        raise ConfigError(f"{group}.cl_interpolation must be 'linear' or 'cubic', got "
+                          f"{q.cl_interpolation!r}")
+    for name in ("spacing", "table_spacing"):
+        v = getattr(q, name)
+        if v is not None and not all(isinstance(h, int | float) and not isinstance(h, bool)
+                                     and math.isfinite(h) and h > 0 for h in v):
+            raise ConfigError(f"{group}.{name} must be null or positive numbers, got {v!r}")
+    _positive_int(f"{group}.sweep_runs", q.sweep_runs)
     if not q.sweep_seeds:
-        raise ConfigError("dqn.sweep_seeds must list at least one seed, got []")
+        raise ConfigError(f"{group}.sweep_seeds must list at least one seed, got []")
+
+
+def _validate_ppo(q: PPOConfig) -> None:
+    """PPO's settings that need no environment (the rest: `multires_q.agents.ppo`)."""
+    _in_range("ppo.learning_rate", q.learning_rate, 0, 1, lo_open=True)
+    _in_range("ppo.gamma", q.gamma, 0, 1, hi_open=True)
+    _in_range("ppo.gae_lambda", q.gae_lambda, 0, 1)
+    _in_range("ppo.clip_eps", q.clip_eps, 0, 10, lo_open=True)
+    _in_range("ppo.ent_coef", q.ent_coef, 0, 10)
+    _in_range("ppo.vf_coef", q.vf_coef, 0, 100, lo_open=True)
+    _in_range("ppo.max_grad_norm", q.max_grad_norm, 0, 1e6, lo_open=True)
+    if not (math.isfinite(q.reward_scale) and q.reward_scale > 0):
+        raise ConfigError(f"ppo.reward_scale must be > 0, got {q.reward_scale}")
+    _validate_task("ppo", q)
 
 
 def _validate_operational(op: OperationalConfig, n_axes: int) -> None:
