@@ -17,6 +17,7 @@ from bench import (
     bound,
     common,
     dqn,
+    function_approximation,
     learners,
     learning,
     min_drag,
@@ -34,7 +35,8 @@ from bench import (
 BENCHMARKS = {"panel": panel, "learning": learning, "run": run, "sweep": sweep, "seeds": seeds,
               "learners": learners, "dqn": dqn, "operational": operational,
               "operational_nd": operational_nd, "ndim": ndim, "plants": plants,
-              "min_drag": min_drag, "precision": precision, "bound": bound}
+              "min_drag": min_drag, "precision": precision, "bound": bound,
+              "function_approximation": function_approximation}
 ALL = ("panel", "learning", "run", "sweep")  # the benchmarks behind the performance table
 
 

@@ -11,7 +11,8 @@ table (docs/results.md) is `ndim.json`'s learning results: states per level, suc
 against Q*, the composite agent and its ceiling; the bound table there is `bound.json`'s
 composite agents against the best success any policy has under the test, with where they fail.
 The plants tables (docs/plants.md) are `plants.json`'s NeuralFoil-vs-XFOIL differences and
-minimum-drag runs; the precision table (docs/results.md) is `precision.json`. The N-D
+minimum-drag runs; the precision table (docs/results.md) is `precision.json`, and the 4-D
+function-approximation table there `function_approximation.json`. The N-D
 operational table (docs/operational.md) is `operational_nd.json`'s flights and goal sequences
 in 3-D and 4-D. Each table sits in its file between its BEGIN and END markers; nothing else
 there is touched. `tests/test_docs.py` checks that the committed tables are this render of the
@@ -49,6 +50,9 @@ MIN_DRAG_END = "<!-- min-drag-table:end -->"
 PRECISION_BEGIN = ("<!-- precision-table:begin (experiments/perf_table.py renders this from "
                    "benchmarks/precision.json) -->")
 PRECISION_END = "<!-- precision-table:end -->"
+FA_BEGIN = ("<!-- function-approximation-table:begin (experiments/perf_table.py renders this "
+            "from benchmarks/function_approximation.json) -->")
+FA_END = "<!-- function-approximation-table:end -->"
 OPERATIONAL = ROOT / "docs" / "operational.md"
 OPERATIONAL_BEGIN = ("<!-- operational-nd-table:begin (experiments/perf_table.py renders this "
                      "from benchmarks/operational_nd.json) -->")
@@ -465,6 +469,47 @@ def render_precision(bench_dir: Path = BENCHMARKS) -> str:
     return "\n".join(lines)
 
 
+def _failures(f: dict | str) -> str:
+    """Where a test's failed runs ended: the step cap and the faces left through, most first."""
+    if isinstance(f, str):
+        return f
+    if f.get("exact"):  # the hierarchy's: probabilities of the exact absorbing chain
+        cap = max(range(len(f["step_cap_by_level"])), key=lambda j: f["step_cap_by_level"][j])
+        out = max(range(len(f["left_domain_by_level"])),
+                  key=lambda j: f["left_domain_by_level"][j])
+        return (f"exactly {f['failure']:.2%}: step cap {f['step_cap']:.2%} (mostly level "
+                f"{cap + 1}), out of the box {f['left_domain']:.2%} (random steps "
+                f"{f['left_domain_random']:.2%}, mostly level {out + 1})")
+    faces = sorted(f["left_domain_faces"].items(), key=lambda kv: -kv[1])
+    parts = [f"{n} {face}" for face, n in faces[:3]]
+    if len(faces) > 3:
+        parts.append(f"{sum(n for _, n in faces[3:])} other faces")
+    return (f"{f['runs'] - f['success']} of {f['runs']:,}: step cap {f['step_cap']}, out of "
+            f"the box {f['left_domain']} ({', '.join(parts) or 'none'})")
+
+
+def render_function_approximation(bench_dir: Path = BENCHMARKS) -> str:
+    """The 4-D hierarchy, DQN and PPO rows (with markers) from function_approximation.json."""
+    path = Path(bench_dir) / "function_approximation.json"
+    lines = [FA_BEGIN,
+             "| agent | success per seed | mean [95 % CI] | transitions per seed | plant "
+             "evaluations | learning / whole run | where the test's runs fail (seeds 0-4) |",
+             "|---|---|---|---:|---:|---:|---|"]
+    if not path.exists():
+        lines.append("| not measured (no `function_approximation.json`) |" + " |" * 6)
+    else:
+        for r in json.loads(path.read_text())["rows"]:
+            s = r["success"]
+            ceiling = "" if not r.get("ceiling") else f" (Q* {r['ceiling']['mean']:.3f})"
+            lines.append(
+                f"| {r['agent']} | " + " / ".join(f"{c:.3f}" for c in s["per_seed"])
+                + f" | {s['mean']:.3f} [{s['lower']:.3f}, {min(s['upper'], 1.0):.3f}]{ceiling} | "
+                f"{r['transitions_per_seed']:,.0f} | {r['plant_evaluations']:,} | "
+                f"{r['learning_s']:.0f} s / {r['wall_s']:.0f} s | {_failures(r['failures'])} |")
+    lines.append(FA_END)
+    return "\n".join(lines)
+
+
 def _times(r: dict) -> str:
     t = (r["settling_median_s"], r["settling_p90_s"], r["settling_max_s"])
     return " / ".join("–" if x is None else f"{x:.1f}" for x in t)
@@ -530,6 +575,7 @@ TABLES = (Table(PERFORMANCE, BEGIN, END, render), Table(RESULTS, NDIM_BEGIN, NDI
           Table(PLANTS, PLANTS_BEGIN, PLANTS_END, render_plants),
           Table(PLANTS, MIN_DRAG_BEGIN, MIN_DRAG_END, render_min_drag),
           Table(RESULTS, PRECISION_BEGIN, PRECISION_END, render_precision),
+          Table(RESULTS, FA_BEGIN, FA_END, render_function_approximation),
           Table(OPERATIONAL, OPERATIONAL_BEGIN, OPERATIONAL_END, render_operational_nd))
 
 

@@ -19,7 +19,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = ("panel", "learning", "run", "sweep", "seeds", "learners", "dqn", "operational",
-         "operational_nd", "ndim", "plants", "min_drag", "precision", "bound")
+         "operational_nd", "ndim", "plants", "min_drag", "precision", "bound",
+         "function_approximation")
 
 
 def busy(seconds: float = 0.05) -> None:
