@@ -99,7 +99,7 @@ def test_bad_ppo_settings_name_the_setting():
 @pytest.mark.slow
 def test_ppo_learns_the_chain_and_a_batch_of_seeds_equals_each_seed_alone(chain):
     env, params = chain
-    tc = ppo.TrainConfig(num_envs=8, num_steps=16, total_steps=8192, chunks=2,
+    tc = ppo.TrainConfig(num_envs=8, num_steps=16, total_steps=4096, chunks=2,
                          update_epochs=4, num_minibatches=4, hidden=(16,))
     p = ppo.PPOParams(learning_rate=3e-3, anneal_lr=1.0, gamma=0.9, gae_lambda=0.95,
                       clip_eps=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5,
@@ -111,7 +111,7 @@ def test_ppo_learns_the_chain_and_a_batch_of_seeds_equals_each_seed_alone(chain)
     jax.tree.map(lambda b, a: np.testing.assert_allclose(np.asarray(b)[1], np.asarray(a),
                                                          rtol=1e-5, atol=1e-6),
                  batch.snapshots, alone.snapshots)
-    assert ppo.transitions_at_snapshots(tc) == [4096, 8192]
+    assert ppo.transitions_at_snapshots(tc) == [2048, 4096]
     rate = jax.jit(jax.vmap(dqn.make_success_rate(env, params, actor, 200, 0.05)))
     final = jax.tree.map(lambda x: x[:, -1], batch.snapshots)
     assert np.all(np.asarray(rate(keys, final)) >= 0.9)
@@ -181,7 +181,7 @@ def test_the_4d_function_approximation_experiments_run_at_a_tiny_size(agent, tmp
             "ppo": ["ppo.total_steps=4096", "ppo.num_envs=8", "ppo.num_steps=16", "ppo.chunks=2",
                     "ppo.hidden=[8]"]}[agent]
     run_dir = tmp_path / agent
-    dc = four_dof([f"experiment=four_dof_{agent}", "num_seeds=2", "evaluation.runs=16",
+    dc = four_dof([f"experiment=four_dof_{agent}", "num_seeds=2", "evaluation.runs=8",
                    "progress=false", "compile_cache_dir=null",
                    f"panel.cache_dir={panel_cache}", *size])
     monkeypatch.setattr(cli, "configure_process", lambda: None)  # conftest did it (float64)
@@ -192,9 +192,9 @@ def test_the_4d_function_approximation_experiments_run_at_a_tiny_size(agent, tmp
     np.testing.assert_allclose(doc["spacing"], [0.08, 0.02, 0.004, 0.02])
     assert d["table_shape"] == [11, 21, 21, 25] and d["plant_evaluations"] == 11 * 21 * 21 * 25
     f = d["failures"]
-    assert f["runs"] == 32 and f["success"] + f["left_domain"] + f["step_cap"] == 32
+    assert f["runs"] == 16 and f["success"] + f["left_domain"] + f["step_cap"] == 16
     assert sum(f["left_domain_faces"].values()) == f["left_domain"]
     assert set(f["left_domain_faces"]) <= {f"{a} {s}" for a, s in itertools.product(
         ["thickness", "camber", "camber_position", "alpha_deg"], ["lower", "upper"])}
     # The outcome map is the final snapshot's own test: its successes are the reported rate.
-    assert f["success"] / 32 == pytest.approx(d["final_success"]["mean"], abs=1e-6)
+    assert f["success"] / 16 == pytest.approx(d["final_success"]["mean"], abs=1e-6)

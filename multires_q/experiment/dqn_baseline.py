@@ -100,11 +100,13 @@ def train_and_test(env: ContinuousAirfoil, env_params: ShapeParams,
     PPO) is the one whose settings `tc` are. PPO's snapshots are tested greedy on the policy's
     logits, the DQN's on Q.
 
-    Returns: success float[H?, seeds, snapshots], transitions per snapshot, and timings.
+    Returns: success float[H?, seeds, snapshots], transitions per snapshot, timings, and the
+    last tested snapshot's runs one by one (`outcomes`: `dqn.make_test_outcomes`' arrays, each
+    [H?, seeds, runs]); the success rates are those runs' means.
     """
     agent = ppo if isinstance(tc, ppo.TrainConfig) else dqn
     network, train = agent.make_train(env, env_params, tc)
-    rate = dqn.make_success_rate(env, env_params, network, runs, random_action_prob)
+    outcomes = dqn.make_test_outcomes(env, env_params, network, runs, random_action_prob)
     train_keys = purpose_keys(seeds, Purpose.DQN_TRAIN, 0)
     eval_keys = purpose_keys(seeds, Purpose.DQN_EVAL, 0)
     batched = np.ndim(p.learning_rate) > 0
@@ -122,16 +124,17 @@ def train_and_test(env: ContinuousAirfoil, env_params: ShapeParams,
     nets = jax.tree.map(lambda x: jnp.take(x, picks, axis=snap_axis), out.snapshots)
     # One key per (seed, snapshot), the same for every setting of a sweep.
     snap_keys = jax.vmap(lambda k: jax.random.split(k, tc.chunks)[picks])(eval_keys)
-    g = jax.vmap(jax.vmap(rate))  # [seeds, snapshots]
+    g = jax.vmap(jax.vmap(outcomes))  # [seeds, snapshots, runs]
     if batched:
         g = jax.vmap(g, in_axes=(None, 0))
     t0 = time.perf_counter()
-    success = np.asarray(jax.jit(g)(snap_keys, nets))
+    runs_out = [np.asarray(a) for a in jax.jit(g)(snap_keys, nets)]
     eval_s = time.perf_counter() - t0
+    # As dqn.make_success_rate: the float32 mean of the runs' successes (counts of 0/1: exact).
+    success = runs_out[0].mean(-1, dtype=np.float32)
     transitions = agent.transitions_at_snapshots(tc)
-    last = jax.tree.map(lambda x: jnp.take(x, tc.chunks - 1, axis=snap_axis), out.snapshots)
     return {"success": success, "transitions": [transitions[i] for i in picks],
-            "network": network, "final_snapshots": last, "chunks": tc.chunks,
+            "outcomes": [a[..., -1, :] for a in runs_out],
             "episodes": np.asarray(out.episodes), "loss": np.asarray(out.loss),
             "compile_s": compile_s, "train_s": run_s, "eval_s": eval_s}
 
@@ -185,7 +188,7 @@ def run_function_approximation(cfg: schema.Config, run_dir: Path, agent: str,
     fields["timings_s"]["table"] = table_s
     fields["plant_evaluations"] = 0 if env.lift is None else int(np.size(env.lift.values))
     fields["table_shape"] = None if env.lift is None else list(np.shape(env.lift.values))
-    fields["failures"] = test_outcomes(env, env_params, res, cfg, seeds)
+    fields["failures"] = test_outcomes(res, cfg.airfoil.axes)
     doc = {"complete": False, "config_fingerprint": config_fingerprint(cfg), "name": cfg.name,
            "goal": cfg.goal.value, "final_goal_band": float(env_params.goal_band),
            "step_cap": int(env_params.max_steps_in_episode), "spacing": list(map(float, env.h)),
@@ -199,21 +202,12 @@ def run_function_approximation(cfg: schema.Config, run_dir: Path, agent: str,
     return doc
 
 
-def test_outcomes(env: ContinuousAirfoil, env_params: ShapeParams, res: dict,
-                  cfg: schema.Config, seeds: Sequence[int]) -> dict:
-    """Where the final snapshots' test runs end, summed over seeds: success, a step out of the
-    box (through which face), or the step cap; the same runs as the reported success."""
-    network, final = res["network"], res["final_snapshots"]
-    eval_keys = purpose_keys(seeds, Purpose.DQN_EVAL, 0)
-    chunks = res["chunks"]
-    keys = jax.vmap(lambda k: jax.random.split(k, chunks)[chunks - 1])(eval_keys)
-    outcome = dqn.make_test_outcomes(env, env_params, network, cfg.evaluation.runs,
-                                     cfg.evaluation.random_action_prob)
-    success, left, face, capped, steps = (np.asarray(a) for a in
-                                          jax.jit(jax.vmap(outcome))(keys, final))
-    names = list(cfg.airfoil.axes)
+def test_outcomes(res: dict, axes: Sequence[str]) -> dict:
+    """Where the last snapshot's test runs end, summed over seeds: success, a step out of the
+    box (through which face), or the step cap; the very runs of the reported success."""
+    success, left, face, capped, steps = res["outcomes"]
     faces = {}
-    for i, name in enumerate(names):
+    for i, name in enumerate(axes):
         for j, side in enumerate(("lower", "upper")):
             n = int(np.sum(left & (face == 2 * i + j)))
             if n:
