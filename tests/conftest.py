@@ -113,6 +113,20 @@ def continuous_chain():
     return env, params
 
 
+def trained_two_seeds_alone_and_batched(train, p):
+    """(keys, batch): `train` (a PureJaxRL-style `train(key, params)`) on 2 seeds vmapped,
+    checked to give seed 1's snapshots as seed 1 trained alone."""
+    import jax
+
+    keys = jax.random.split(jax.random.key(0), 2)
+    batch = jax.jit(jax.vmap(train, in_axes=(0, None)))(keys, p)
+    alone = jax.jit(train)(keys[1], p)
+    jax.tree.map(lambda b, a: np.testing.assert_allclose(np.asarray(b)[1], np.asarray(a),
+                                                         rtol=1e-5, atol=1e-6),
+                 batch.snapshots, alone.snapshots)
+    return keys, batch
+
+
 def the_one_warning(caplog, path) -> str:
     """The one WARNING line of the "multires_q" logger in `caplog`, checked to name `path`."""
     lines = [r.getMessage() for r in caplog.records

@@ -12,7 +12,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import assert_near_exact, chain_level, continuous_chain
+from conftest import (
+    assert_near_exact,
+    chain_level,
+    continuous_chain,
+    trained_two_seeds_alone_and_batched,
+)
 
 from multires_q.agents import dqn
 from multires_q.core.errors import ConfigError
@@ -97,12 +102,7 @@ def test_dqn_learns_the_chain_and_a_batch_of_seeds_equals_each_seed_alone(chain)
     p = dqn.DQNParams(learning_rate=3e-3, gamma=0.9, eps_start=1.0, eps_end=0.05,
                       eps_decay_steps=2000.0, tau=1.0, reward_scale=10.0)
     net, train = dqn.make_train(env, params, tc)
-    keys = jax.random.split(jax.random.key(0), 2)
-    batch = jax.jit(jax.vmap(train, in_axes=(0, None)))(keys, p)
-    alone = jax.jit(train)(keys[1], p)
-    jax.tree.map(lambda b, a: np.testing.assert_allclose(np.asarray(b)[1], np.asarray(a),
-                                                         rtol=1e-5, atol=1e-6),
-                 batch.snapshots, alone.snapshots)
+    keys, batch = trained_two_seeds_alone_and_batched(train, p)
     rate = jax.jit(jax.vmap(dqn.make_success_rate(env, params, net, 200, 0.05)))
     final = jax.tree.map(lambda x: x[:, -1], batch.snapshots)
     assert np.all(np.asarray(rate(keys, final)) >= 0.9)

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import continuous_chain
+from conftest import continuous_chain, trained_two_seeds_alone_and_batched
 
 import multires_q.envs as envs
 from multires_q.agents import dqn, ppo
@@ -105,12 +105,7 @@ def test_ppo_learns_the_chain_and_a_batch_of_seeds_equals_each_seed_alone(chain)
                       clip_eps=0.2, ent_coef=0.0, vf_coef=0.5, max_grad_norm=0.5,
                       reward_scale=10.0)
     actor, train = ppo.make_train(env, params, tc)
-    keys = jax.random.split(jax.random.key(0), 2)
-    batch = jax.jit(jax.vmap(train, in_axes=(0, None)))(keys, p)
-    alone = jax.jit(train)(keys[1], p)
-    jax.tree.map(lambda b, a: np.testing.assert_allclose(np.asarray(b)[1], np.asarray(a),
-                                                         rtol=1e-5, atol=1e-6),
-                 batch.snapshots, alone.snapshots)
+    keys, batch = trained_two_seeds_alone_and_batched(train, p)
     assert ppo.transitions_at_snapshots(tc) == [2048, 4096]
     rate = jax.jit(jax.vmap(dqn.make_success_rate(env, params, actor, 200, 0.05)))
     final = jax.tree.map(lambda x: x[:, -1], batch.snapshots)
