@@ -19,7 +19,7 @@
 # reward_scale: 100.0          Eq. 13 rewards are ~1e-3 per step
 # spacing: null                step per axis; null = the finest level's h^M
 # cl_source: table             table (the plant's table) or solver (panel method every step)
-# table_spacing: null          the table's lattice per axis; null = the step spacing
+# table_spacing: null          the table's lattice per axis; null = h^M
 # cl_interpolation: linear     linear (multilinear) or cubic (4^N stencil: a coarser table serves)
 # start: lattice               non-goal lattice points or uniform
 # sweep_seeds: [100, 101, 102]  tuning seeds, disjoint from the reported seeds 0-4

@@ -390,7 +390,7 @@ def continuous_airfoil(config: schema.Config | None = None,
       cl_source: "table" (the panel table at `table_spacing`, default h^M, interpolated) or
         "solver" (the panel method on every step).
       cl_fn: for "table", `points[K, N] -> c_l[K]` replacing the cached panel table.
-      table_spacing: for "table", the table's lattice spacing per axis (default: `spacing`'s
+      table_spacing: for "table", the table's lattice spacing per axis (default: the finest
         h^M); a coarser lattice with `cl_interpolation="cubic"` serves where h^M's is too big.
       start: "lattice" or "uniform" (see the module docstring).
       cl_interpolation: for "table", "linear" (multilinear) or "cubic" (tensor-cubic).

@@ -282,14 +282,14 @@ def check_dqn(cfg: schema.Config, available_gib: float | None = None,
               task: schema.ContinuousTaskConfig | None = None, group: str = "dqn") -> None:
     """A function-approximation experiment (`dqn`, `ppo`) before any work: float64 resolution,
     and the c_l table its continuous task reads (``<group>.cl_source=table``: the whole domain
-    at ``<group>.table_spacing``, else the step spacing, else h^M) against
+    at ``<group>.table_spacing``, else the finest spacing h^M) against
     `limits.max_states_per_level` and the memory limit (its lift and neighbour tables)."""
     check_resolution(cfg)
     q = cfg.dqn if task is None else task
     if q.cl_source != "table":
         return
     a = cfg.airfoil
-    h = tuple(q.table_spacing or q.spacing or _finest_spacing(cfg))
+    h = tuple(q.table_spacing or _finest_spacing(cfg))
     n = states_bound(a.lower, a.upper, h)
     est = {k: v / 2**30 for k, v in _grid_bytes(n, len(a.axes)).items()}
     est["total"] = sum(est.values())

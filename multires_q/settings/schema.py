@@ -184,7 +184,7 @@ class ContinuousTaskConfig:
 
     spacing: list[float] | None = None  # step per axis; null = the finest level's h^M
     cl_source: str = "table"  # "table" (the plant's table, interpolated) or "solver"
-    # The table's lattice per axis; null = the step spacing. A coarser lattice read with
+    # The table's lattice per axis; null = the finest level's h^M. A coarser lattice read with
     # cl_interpolation=cubic serves where h^M's lattice is too big (4-D: 7.7e8 vertices).
     table_spacing: list[float] | None = None
     cl_interpolation: str = "linear"  # "linear" (multilinear) or "cubic" (4^N stencil)
