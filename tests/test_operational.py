@@ -22,11 +22,8 @@ def bilinear_cl(p):
     return 0.115 * p[:, 1] + 0.002 * (p[:, 0] - 14.0) + 0.001 * (p[:, 0] - 14.0) * p[:, 1]
 
 
-@pytest.fixture(scope="module")
-def hier():
-    """The paper's hierarchy (h1 = 0.5, g_f = 0.2, M = 3, g = 0.2) on `bilinear_cl`, with Q*."""
-    levels = hierarchy.build_hierarchy((10.0, 0.0), (18.0, 5.0), 0.5, 0.2, 3, 0.2,
-                                      cl_fn=bilinear_cl)
+def _with_q_star(levels):
+    """The hierarchy's maps, tables, params (g = 0.2), Q* (gamma 0.9) and flight tables."""
     maps = crosslevel.level_maps(levels)
     tables = [level_tables(lv) for lv in levels]
     params = [EnvParams(0.2, 0.0, step_cap(lv.grid.shape, 3.0)) for lv in levels]
@@ -34,6 +31,14 @@ def hier():
           for t, p in zip(tables, params, strict=True)]
     return types.SimpleNamespace(levels=levels, maps=maps, tables=tables, params=params, qs=qs,
                                  ft=op.flight_tables(levels, maps))
+
+
+@pytest.fixture(scope="module")
+def hier():
+    """The paper's hierarchy (h1 = 0.5, g_f = 0.2, M = 3, g = 0.2) on `bilinear_cl`, with Q*."""
+    levels = hierarchy.build_hierarchy((10.0, 0.0), (18.0, 5.0), 0.5, 0.2, 3, 0.2,
+                                      cl_fn=bilinear_cl)
+    return _with_q_star(levels)
 
 
 def _settings(hier, n_start, **changes):
@@ -348,13 +353,7 @@ def hier_3d():
     """A two-level 3-D hierarchy (h1 = (2, 1, 0.1), g_f = 0.5, g = 0.2) with Q*."""
     levels = hierarchy.build_hierarchy((10.0, 0.0, 0.2), (18.0, 5.0, 0.6), (2.0, 1.0, 0.1), 0.5,
                                        2, 0.2, cl_fn=planar_cl_3d)
-    maps = crosslevel.level_maps(levels)
-    tables = [level_tables(lv) for lv in levels]
-    params = [EnvParams(0.2, 0.0, step_cap(lv.grid.shape, 3.0)) for lv in levels]
-    qs = [jnp.asarray(planning.optimal_q(t, p, 0.9), jnp.float32)
-          for t, p in zip(tables, params, strict=True)]
-    return types.SimpleNamespace(levels=levels, maps=maps, tables=tables, params=params, qs=qs,
-                                 ft=op.flight_tables(levels, maps))
+    return _with_q_star(levels)
 
 
 def test_a_three_dimensional_goal_sequence_follows_the_monte_carlo_run_for_run(hier_3d):
