@@ -75,9 +75,7 @@ def main(argv=None) -> int:
     for name in ALL if args.what == "all" else (args.what,):
         BENCHMARKS[name].main(args)
     if args.what == "all":
-        table = perf_table.render()
-        print(table)
-        perf_table.write(table)
+        print(perf_table.write(perf_table.TABLES["perf"]))
     return 0
 
 

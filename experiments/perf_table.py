@@ -3,20 +3,22 @@
     python experiments/perf_table.py            # rewrite every table in docs/
     python experiments/perf_table.py --check    # exit 1 if a committed table is stale
 
-`benchmark.py` writes `benchmarks/{panel,learning,run,sweep,ndim,bound}.json` and more. The
+`benchmark.py` writes `benchmarks/*.json`; each table of `TABLES` names the doc it sits in,
+the JSON files it reads (`Part`: one file, or one entry of it, and the function of the loaded
+dict that gives its rows), its columns and their alignment. `render` loads the files, writes
+the header and the rows, and for a file (or entry) that is absent one "not measured" row. The
 performance table (docs/performance.md) has one or more rows per file: what was measured, the
 anchor measured in the same run (XFOIL and older code for the panel, the NumPy loop for
 learning, the run without loop kernels), and the target with whether it is met. The N-D results
-table (docs/results.md) is `ndim.json`'s learning results: states per level, success per level
-against Q*, the composite agent and its ceiling; the bound table there is `bound.json`'s
-composite agents against the best success any policy has under the test, with where they fail.
-The plants tables (docs/plants.md) are `plants.json`'s NeuralFoil-vs-XFOIL differences and
+table (docs/results.md) is `ndim.json`'s learning results; the bound table there is
+`bound.json`'s composite agents against the best success any policy has under the test. The
+plants tables (docs/plants.md) are `plants.json`'s NeuralFoil-vs-XFOIL differences and
 minimum-drag runs; the precision table (docs/results.md) is `precision.json`, and the 4-D
-function-approximation table there `function_approximation.json`. The N-D
-operational table (docs/operational.md) is `operational_nd.json`'s flights and goal sequences
-in 3-D and 4-D. Each table sits in its file between its BEGIN and END markers; nothing else
-there is touched. `tests/test_docs.py` checks that the committed tables are this render of the
-committed files.
+function-approximation table there `function_approximation.json`. The N-D operational table
+(docs/operational.md) is `operational_nd.json`'s flights and goal sequences in 3-D and 4-D.
+Each table sits in its file between the markers its name gives (`Table.begin`, `Table.end`);
+nothing else there is touched. `tests/test_docs.py` checks that the committed tables are this
+render of the committed files.
 """
 
 from __future__ import annotations
@@ -25,38 +27,19 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parents[1]
 BENCHMARKS = ROOT / "benchmarks"
-PERFORMANCE = ROOT / "docs" / "performance.md"
-RESULTS = ROOT / "docs" / "results.md"
-BEGIN = "<!-- perf-table:begin (experiments/perf_table.py renders this from benchmarks/) -->"
-END = "<!-- perf-table:end -->"
-NDIM_BEGIN = ("<!-- ndim-table:begin (experiments/perf_table.py renders this from "
-              "benchmarks/ndim.json) -->")
-NDIM_END = "<!-- ndim-table:end -->"
-BOUND_BEGIN = ("<!-- bound-table:begin (experiments/perf_table.py renders this from "
-               "benchmarks/bound.json) -->")
-BOUND_END = "<!-- bound-table:end -->"
-PLANTS = ROOT / "docs" / "plants.md"
-PLANTS_BEGIN = ("<!-- plants-table:begin (experiments/perf_table.py renders this from "
-                "benchmarks/plants.json) -->")
-PLANTS_END = "<!-- plants-table:end -->"
-MIN_DRAG_BEGIN = ("<!-- min-drag-table:begin (experiments/perf_table.py renders this from "
-                  "benchmarks/plants.json) -->")
-MIN_DRAG_END = "<!-- min-drag-table:end -->"
-PRECISION_BEGIN = ("<!-- precision-table:begin (experiments/perf_table.py renders this from "
-                   "benchmarks/precision.json) -->")
-PRECISION_END = "<!-- precision-table:end -->"
-FA_BEGIN = ("<!-- function-approximation-table:begin (experiments/perf_table.py renders this "
-            "from benchmarks/function_approximation.json) -->")
-FA_END = "<!-- function-approximation-table:end -->"
-OPERATIONAL = ROOT / "docs" / "operational.md"
-OPERATIONAL_BEGIN = ("<!-- operational-nd-table:begin (experiments/perf_table.py renders this "
-                     "from benchmarks/operational_nd.json) -->")
-OPERATIONAL_END = "<!-- operational-nd-table:end -->"
+DOCS = ROOT / "docs"
+
+Rows = list[list[str]]
+
+
+class NotMeasured(Exception):
+    """A part's JSON is there but holds no measurement; the message says why."""
 
 
 def _met(ok: bool) -> str:
@@ -252,9 +235,6 @@ def ndim_rows(d: dict) -> list[list[str]]:
     return rows
 
 
-RENDERERS = (("panel", panel_rows), ("learning", learning_rows), ("run", run_rows),
-             ("sweep", sweep_rows), ("ndim", ndim_rows))
-
 
 def _fraction(x: float) -> str:
     return f"{x:.2g}" if x >= 1e-3 else f"{x:.1e}"
@@ -283,35 +263,6 @@ def ndim_results_rows(d: dict) -> list[list[str]]:
             ", ".join(c for c, _ in checks) + ": " + _met(all(ok for _, ok in checks))])
     return rows
 
-
-def render(bench_dir: Path = BENCHMARKS) -> str:
-    """The performance table (with its markers) from the JSON files present in bench_dir."""
-    lines = [BEGIN, "| benchmark | measured | anchor, same run | target |", "|---|---|---|---|"]
-    for name, rows_of in RENDERERS:
-        path = Path(bench_dir) / f"{name}.json"
-        if not path.exists():
-            lines.append(f"| {name} | not measured (no `{path.name}`) | | |")
-            continue
-        for row in rows_of(json.loads(path.read_text())):
-            lines.append("| " + " | ".join(row) + " |")
-    lines.append(END)
-    return "\n".join(lines)
-
-
-def render_ndim(bench_dir: Path = BENCHMARKS) -> str:
-    """The N-D results table (with its markers) from bench_dir/ndim.json."""
-    path = Path(bench_dir) / "ndim.json"
-    header = ("| experiment | states per level (distinct total) | single resolution, Eq. 10 | "
-              "state-action pairs kept | episodes to 98 % per level | final success per level "
-              "(Q*) | composite, 95 % interval | composite with Q* | targets |")
-    lines = [NDIM_BEGIN, header, "|---|---|---:|---:|---|---|---|---:|---|"]
-    if not path.exists():
-        lines.append(f"| not measured (no `{path.name}`) |" + " |" * 8)
-    else:
-        lines += ["| " + " | ".join(row) + " |"
-                  for row in ndim_results_rows(json.loads(path.read_text()))]
-    lines.append(NDIM_END)
-    return "\n".join(lines)
 
 
 def _pct(x: float) -> str:
@@ -356,20 +307,6 @@ def bound_rows(d: dict) -> list[list[str]]:
     return rows
 
 
-def render_bound(bench_dir: Path = BENCHMARKS) -> str:
-    """The N-D bound table (with its markers) from bench_dir/bound.json."""
-    path = Path(bench_dir) / "bound.json"
-    header = ("| experiment | policy | composite, Monte Carlo (95 % interval) | composite, exact "
-              "(seed range) | each level alone, exact | failure: off a face at random / "
-              "greedily / step cap | failure from starts on a face |")
-    lines = [BOUND_BEGIN, header, "|---|---|---|---|---|---|---:|"]
-    if not path.exists():
-        lines.append(f"| not measured (no `{path.name}`) |" + " |" * 6)
-    else:
-        lines += ["| " + " | ".join(row) + " |" for row in bound_rows(json.loads(path.read_text()))]
-    lines.append(BOUND_END)
-    return "\n".join(lines)
-
 
 def _max_median(stats: dict, digits: str = ".4f") -> str:
     return f"{stats['max_abs']:{digits}} / {stats['median_abs']:{digits}}"
@@ -394,79 +331,53 @@ def plants_rows(v: dict) -> list[list[str]]:
     return rows
 
 
-def render_plants(bench_dir: Path = BENCHMARKS) -> str:
-    """The NeuralFoil-vs-XFOIL table (with its markers) from bench_dir/plants.json."""
-    path = Path(bench_dir) / "plants.json"
-    header = ("| box | points (XFOIL not converged) | c_l max / median \\|Δ\\| | "
-              "c_d max / median \\|Δ\\| | c_d relative max / median | "
-              "c_m max / median \\|Δ\\| | mean \\|Δ\\| c_l / ln c_d / c_m |")
-    lines = [PLANTS_BEGIN, header, "|---|---:|---:|---:|---:|---:|---:|"]
-    v = json.loads(path.read_text()).get("viscous_vs_xfoil") if path.exists() else None
-    if v is None or "all" not in v:
-        why = (v or {}).get("xfoil", {}).get("skipped") or f"no `viscous_vs_xfoil` in `{path.name}`"
-        lines.append(f"| not measured ({why}) |" + " |" * 6)
-    else:
-        lines += ["| " + " | ".join(row) + " |" for row in plants_rows(v)]
-        nf, xf = v["neuralfoil"], v["xfoil"]
-        lines += ["", f"Re {v['reynolds']:.0e}, Mach {v['mach']:g}, NeuralFoil `{v['model_size']}`"
-                  f" against XFOIL (`ITER {v['xfoil_iter']}`, {v['xfoil_panels']}). Throughput: "
-                  f"NeuralFoil {nf['points_per_s']:,.0f} points/s (warm; its first call, imports "
-                  f"included, {nf['first_call_s']:.1f} s), XFOIL {xf['points_per_s']:,.1f} "
-                  f"points/s ({xf['parallel']} processes at a time, {xf['processes']} in all, "
-                  f"start-up included; {xf['timed_out_jobs']} timed out): "
-                  f"{v['speed_ratio']:,.0f}×."]
-    lines.append(PLANTS_END)
-    return "\n".join(lines)
+
+def plants_note(v: dict) -> str:
+    """The plants table's conditions and both tools' throughput, below it."""
+    nf, xf = v["neuralfoil"], v["xfoil"]
+    return (f"Re {v['reynolds']:.0e}, Mach {v['mach']:g}, NeuralFoil `{v['model_size']}` against "
+            f"XFOIL (`ITER {v['xfoil_iter']}`, {v['xfoil_panels']}). Throughput: NeuralFoil "
+            f"{nf['points_per_s']:,.0f} points/s (warm; its first call, imports included, "
+            f"{nf['first_call_s']:.1f} s), XFOIL {xf['points_per_s']:,.1f} points/s "
+            f"({xf['parallel']} processes at a time, {xf['processes']} in all, start-up "
+            f"included; {xf['timed_out_jobs']} timed out): {v['speed_ratio']:,.0f}×.")
 
 
-def render_min_drag(bench_dir: Path = BENCHMARKS) -> str:
-    """The minimum-drag table (with its markers) from bench_dir/plants.json's `min_drag`."""
-    path = Path(bench_dir) / "plants.json"
-    header = ("| experiment | state | c_d min over the goal set (where) | c_d where the agent "
-              "ends, per seed | excess, worst seed | composite success per seed | mean "
-              "(Q* ceiling) | states | cold run |")
-    lines = [MIN_DRAG_BEGIN, header, "|---|---|---|---|---:|---|---|---:|---:|"]
-    v = json.loads(path.read_text()).get("min_drag") if path.exists() else None
-    if not v:
-        lines.append(f"| not measured (no `min_drag` in `{path.name}`) |" + " |" * 8)
-    for name, r in (v or {}).items():
+def viscous_rows(v: dict) -> Rows:
+    """`plants_rows`, or not measured where XFOIL was skipped (its reason)."""
+    if "all" not in v:
+        raise NotMeasured(v.get("xfoil", {}).get("skipped") or "")
+    return plants_rows(v)
+
+
+def min_drag_rows(v: dict) -> Rows:
+    """One row per minimum-drag experiment: the minimum, where the agent ends, its success."""
+    rows = []
+    for name, r in v.items():
         if not isinstance(r, dict) or "reference" not in r:  # machine, benchmark_s
             continue
         ref = r["reference"]
         where = ", ".join(f"{k} {x:.3g}" for k, x in ref["at"].items())
         face = "; on the face " + ", ".join(ref["on_faces"]) if ref["on_faces"] else "; inside"
-        ends = " / ".join(f"{s['mean']:.5f}" for s in r["seeds"])
-        comp = " / ".join(f"{c:.3f}" for c in r["composite"]["per_seed"])
         ceiling = "" if r["ceiling"] is None else f" ({r['ceiling']['mean']:.3f})"
-        lines.append(f"| `{name}` | {', '.join(r['axes'])} | {ref['minimum']:.5f} ({where}{face}) "
-                     f"| {ends} | {r['worst_mean_excess'] * 100:.2f} % | {comp} | "
-                     f"{r['composite']['mean']:.3f}{ceiling} | {r['states']:,} | "
-                     f"{r['wall_s_cold']:.0f} s |")
-    lines.append(MIN_DRAG_END)
-    return "\n".join(lines)
+        rows.append([f"`{name}`", ", ".join(r["axes"]), f"{ref['minimum']:.5f} ({where}{face})",
+                     " / ".join(f"{s['mean']:.5f}" for s in r["seeds"]),
+                     f"{r['worst_mean_excess'] * 100:.2f} %",
+                     " / ".join(f"{c:.3f}" for c in r["composite"]["per_seed"]),
+                     f"{r['composite']['mean']:.3f}{ceiling}", f"{r['states']:,}",
+                     f"{r['wall_s_cold']:.0f} s"])
+    return rows
 
 
-def render_precision(bench_dir: Path = BENCHMARKS) -> str:
-    """The precision experiment's row (with its markers) from bench_dir/precision.json."""
-    path = Path(bench_dir) / "precision.json"
-    lines = [PRECISION_BEGIN,
-             "| final band | panels | c_l vs converged reference (worst of the checked states) "
-             "| states / state-action pairs | composite success per seed | mean (Q* ceiling) | "
-             "cold run |", "|---:|---|---:|---:|---|---|---:|"]
-    if not path.exists():
-        lines.append("| not measured (no `precision.json`) |" + " |" * 6)
-    else:
-        v = json.loads(path.read_text())
-        check, comp, ceiling = v["table_vs_reference"], v["composite"], v["ceiling"]
-        q_star = "-" if ceiling is None else f"{ceiling['mean']:.3f}"
-        lines.append(
-            f"| ±{v['final_band']:.1e} | {' / '.join(map(str, v['n_panels']))} | "
-            f"{check['max_abs']:.1e} ({check['points']} states) | {v['states']:,} / "
-            f"{v['state_action_pairs']:,} | "
-            + " / ".join(f"{c:.3f}" for c in comp["per_seed"])
-            + f" | {comp['mean']:.3f} ({q_star}) | {v['wall_s_cold']:.0f} s |")
-    lines.append(PRECISION_END)
-    return "\n".join(lines)
+def precision_rows(v: dict) -> Rows:
+    """The precision experiment's one row: band, panels, table error, size, success."""
+    check, comp, ceiling = v["table_vs_reference"], v["composite"], v["ceiling"]
+    q_star = "-" if ceiling is None else f"{ceiling['mean']:.3f}"
+    return [[f"±{v['final_band']:.1e}", " / ".join(map(str, v["n_panels"])),
+             f"{check['max_abs']:.1e} ({check['points']} states)",
+             f"{v['states']:,} / {v['state_action_pairs']:,}",
+             " / ".join(f"{c:.3f}" for c in comp["per_seed"]),
+             f"{comp['mean']:.3f} ({q_star})", f"{v['wall_s_cold']:.0f} s"]]
 
 
 def _failures(f: dict | str) -> str:
@@ -488,26 +399,18 @@ def _failures(f: dict | str) -> str:
             f"the box {f['left_domain']} ({', '.join(parts) or 'none'})")
 
 
-def render_function_approximation(bench_dir: Path = BENCHMARKS) -> str:
-    """The 4-D hierarchy, DQN and PPO rows (with markers) from function_approximation.json."""
-    path = Path(bench_dir) / "function_approximation.json"
-    lines = [FA_BEGIN,
-             "| agent | success per seed | mean [95 % CI] | transitions per seed | plant "
-             "evaluations | learning / whole run | where the test's runs fail (seeds 0-4) |",
-             "|---|---|---|---:|---:|---:|---|"]
-    if not path.exists():
-        lines.append("| not measured (no `function_approximation.json`) |" + " |" * 6)
-    else:
-        for r in json.loads(path.read_text())["rows"]:
-            s = r["success"]
-            ceiling = "" if not r.get("ceiling") else f" (Q* {r['ceiling']['mean']:.3f})"
-            lines.append(
-                f"| {r['agent']} | " + " / ".join(f"{c:.3f}" for c in s["per_seed"])
-                + f" | {s['mean']:.3f} [{s['lower']:.3f}, {min(s['upper'], 1.0):.3f}]{ceiling} | "
-                f"{r['transitions_per_seed']:,.0f} | {r['plant_evaluations']:,} | "
-                f"{r['learning_s']:.0f} s / {r['wall_s']:.0f} s | {_failures(r['failures'])} |")
-    lines.append(FA_END)
-    return "\n".join(lines)
+
+def function_approximation_rows(d: dict) -> Rows:
+    """The 4-D hierarchy, DQN and PPO: success, transitions, plant evaluations, failures."""
+    rows = []
+    for r in d["rows"]:
+        s = r["success"]
+        ceiling = "" if not r.get("ceiling") else f" (Q* {r['ceiling']['mean']:.3f})"
+        rows.append([r["agent"], " / ".join(f"{c:.3f}" for c in s["per_seed"]),
+                     f"{s['mean']:.3f} [{s['lower']:.3f}, {min(s['upper'], 1.0):.3f}]{ceiling}",
+                     f"{r['transitions_per_seed']:,.0f}", f"{r['plant_evaluations']:,}",
+                     f"{r['learning_s']:.0f} s / {r['wall_s']:.0f} s", _failures(r["failures"])])
+    return rows
 
 
 def _times(r: dict) -> str:
@@ -546,51 +449,145 @@ def operational_nd_rows(d: dict) -> list[list[str]]:
     return rows
 
 
-def render_operational_nd(bench_dir: Path = BENCHMARKS) -> str:
-    """The N-D operational table (with its markers) from bench_dir/operational_nd.json."""
-    path = Path(bench_dir) / "operational_nd.json"
-    header = ("| run | tabu / c_l | goals (dwell) | settled (ε = 0 agent) | settling median / "
-              "p90 / max (s) | table-vs-plant c_l max |")
-    lines = [OPERATIONAL_BEGIN, header, "|---|---|---|---|---|---:|"]
-    if not path.exists():
-        lines.append(f"| not measured (no `{path.name}`) |" + " |" * 5)
-    else:
-        lines += ["| " + " | ".join(row) + " |"
-                  for row in operational_nd_rows(json.loads(path.read_text()))]
-    lines.append(OPERATIONAL_END)
-    return "\n".join(lines)
+
+class Part(NamedTuple):
+    """One JSON file of a table (`key`: one entry of it) and its rows (`note`: text below)."""
+
+    source: str
+    rows: Callable[[dict], Rows]
+    key: str | None = None
+    note: Callable[[dict], str] | None = None
 
 
-class Table(NamedTuple):
-    """A rendered table: the file it lives in, its markers and its renderer."""
+@dataclass(frozen=True)
+class Table:
+    """A rendered table: its name (which gives its markers), doc, columns and parts.
 
-    path: Path
-    begin: str
-    end: str
-    render: Callable[[Path], str]
+    `align` has one letter per column: "l" (left, `---`) or "r" (right, `---:`).
+    """
+
+    name: str
+    doc: Path
+    columns: tuple[str, ...]
+    align: str
+    parts: tuple[Part, ...]
+
+    def __post_init__(self):
+        if len(self.align) != len(self.columns) or set(self.align) - {"l", "r"}:
+            raise ValueError(f"table {self.name}: align {self.align!r} is not one l or r per "
+                             f"column of {len(self.columns)}")
+
+    @property
+    def begin(self) -> str:
+        sources = {part.source for part in self.parts}
+        source = sources.pop() if len(sources) == 1 else ""
+        return (f"<!-- {self.name}-table:begin (experiments/perf_table.py renders this from "
+                f"benchmarks/{source}) -->")
+
+    @property
+    def end(self) -> str:
+        return f"<!-- {self.name}-table:end -->"
 
 
-TABLES = (Table(PERFORMANCE, BEGIN, END, render), Table(RESULTS, NDIM_BEGIN, NDIM_END, render_ndim),
-          Table(RESULTS, BOUND_BEGIN, BOUND_END, render_bound),
-          Table(PLANTS, PLANTS_BEGIN, PLANTS_END, render_plants),
-          Table(PLANTS, MIN_DRAG_BEGIN, MIN_DRAG_END, render_min_drag),
-          Table(RESULTS, PRECISION_BEGIN, PRECISION_END, render_precision),
-          Table(RESULTS, FA_BEGIN, FA_END, render_function_approximation),
-          Table(OPERATIONAL, OPERATIONAL_BEGIN, OPERATIONAL_END, render_operational_nd))
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
 
 
-def updated(text: str, table: str, begin: str = BEGIN, end: str = END) -> str:
-    """text with its table between the markers replaced by table."""
-    start, stop = text.find(begin), text.find(end)
+def _part_lines(table: Table, part: Part, bench_dir: Path) -> list[str]:
+    """A part's rows (and note), or one "not measured" row naming what is missing."""
+    path = bench_dir / part.source
+    data = json.loads(path.read_text()) if path.exists() else None
+    if data is not None and part.key is not None:
+        data = data.get(part.key) or None
+    why = f"no `{part.key}` in `{part.source}`" if part.key else f"no `{part.source}`"
+    try:
+        if data is None:
+            raise NotMeasured(why)
+        lines = [_row(row) for row in part.rows(data)]
+    except NotMeasured as missing:
+        lead = [f"not measured ({missing or why})"]
+        if len(table.parts) > 1:  # say which of the table's files
+            lead.insert(0, Path(part.source).stem)
+        return [_row(lead) + " |" * (len(table.columns) - len(lead))]
+    return lines + (["", part.note(data)] if part.note else [])
+
+
+def render(table: Table, bench_dir: Path = BENCHMARKS) -> str:
+    """table with its markers, from the JSON files in bench_dir."""
+    align = "|" + "|".join("---:" if a == "r" else "---" for a in table.align) + "|"
+    lines = [table.begin, _row(list(table.columns)), align]
+    for part in table.parts:
+        lines += _part_lines(table, part, Path(bench_dir))
+    return "\n".join([*lines, table.end])
+
+
+ABS_DELTA = "\\|Δ\\|"  # |Δ| in a Markdown table cell
+TABLES = {table.name: table for table in (
+    Table("perf", DOCS / "performance.md",
+          ("benchmark", "measured", "anchor, same run", "target"), "llll",
+          (Part("panel.json", panel_rows), Part("learning.json", learning_rows),
+           Part("run.json", run_rows), Part("sweep.json", sweep_rows),
+           Part("ndim.json", ndim_rows))),
+    Table("ndim", DOCS / "results.md",
+          ("experiment", "states per level (distinct total)", "single resolution, Eq. 10",
+           "state-action pairs kept", "episodes to 98 % per level",
+           "final success per level (Q*)", "composite, 95 % interval", "composite with Q*",
+           "targets"), "llrrlllrl", (Part("ndim.json", ndim_results_rows),)),
+    Table("bound", DOCS / "results.md",
+          ("experiment", "policy", "composite, Monte Carlo (95 % interval)",
+           "composite, exact (seed range)", "each level alone, exact",
+           "failure: off a face at random / greedily / step cap",
+           "failure from starts on a face"), "llllllr", (Part("bound.json", bound_rows),)),
+    Table("plants", DOCS / "plants.md",
+          ("box", "points (XFOIL not converged)", f"c_l max / median {ABS_DELTA}",
+           f"c_d max / median {ABS_DELTA}", "c_d relative max / median",
+           f"c_m max / median {ABS_DELTA}",
+           f"mean {ABS_DELTA} c_l / ln c_d / c_m"), "lrrrrrr",
+          (Part("plants.json", viscous_rows, "viscous_vs_xfoil", plants_note),)),
+    Table("min-drag", DOCS / "plants.md",
+          ("experiment", "state", "c_d min over the goal set (where)",
+           "c_d where the agent ends, per seed", "excess, worst seed",
+           "composite success per seed", "mean (Q* ceiling)", "states", "cold run"),
+          "llllrllrr", (Part("plants.json", min_drag_rows, "min_drag"),)),
+    Table("precision", DOCS / "results.md",
+          ("final band", "panels", "c_l vs converged reference (worst of the checked states)",
+           "states / state-action pairs", "composite success per seed", "mean (Q* ceiling)",
+           "cold run"), "rlrrllr", (Part("precision.json", precision_rows),)),
+    Table("function-approximation", DOCS / "results.md",
+          ("agent", "success per seed", "mean [95 % CI]", "transitions per seed",
+           "plant evaluations", "learning / whole run",
+           "where the test's runs fail (seeds 0-4)"), "lllrrrl",
+          (Part("function_approximation.json", function_approximation_rows),)),
+    Table("operational-nd", DOCS / "operational.md",
+          ("run", "tabu / c_l", "goals (dwell)", "settled (ε = 0 agent)",
+           "settling median / p90 / max (s)", "table-vs-plant c_l max"), "lllllr",
+          (Part("operational_nd.json", operational_nd_rows),)),
+)}
+
+
+def updated(text: str, table: Table, rendered: str) -> str:
+    """text with its table between table's markers replaced by rendered."""
+    start, stop = text.find(table.begin), text.find(table.end)
     if start < 0 or stop < start:
-        raise ValueError(f"no table markers ({begin!r} ... {end!r})")
-    return text[:start] + table + text[stop + len(end):]
+        raise ValueError(f"no table markers ({table.begin!r} ... {table.end!r})")
+    return text[:start] + rendered + text[stop + len(table.end):]
 
 
-def stale(bench_dir: Path = BENCHMARKS) -> list[Path]:
-    """The files whose committed table differs from the render of bench_dir."""
-    return [t.path for t in TABLES
-            if updated(text := t.path.read_text(), t.render(bench_dir), t.begin, t.end) != text]
+def stale(bench_dir: Path = BENCHMARKS) -> list[Table]:
+    """The tables whose committed text differs from their render of bench_dir."""
+    return [t for t in TABLES.values()
+            if updated(text := t.doc.read_text(), t, render(t, bench_dir)) != text]
+
+
+def write(table: Table, bench_dir: Path = BENCHMARKS) -> str:
+    """Put table's render into its doc, if it differs from the one there; the render."""
+    rendered = render(table, bench_dir)
+    text = table.doc.read_text()
+    new = updated(text, table, rendered)
+    if new != text:
+        table.doc.write_text(new)
+        print(f"rewrote the {table.name} table in {table.doc}")
+    return rendered
 
 
 def main(argv=None) -> int:
@@ -600,27 +597,14 @@ def main(argv=None) -> int:
     parser.add_argument("--check", action="store_true", help="exit 1 if a table is stale")
     args = parser.parse_args(argv)
     if args.check:
-        paths = stale()
-        for path in paths:
-            print(f"{path}'s table is stale: run python experiments/perf_table.py")
-        return 1 if paths else 0
-    write(render())
-    for target in TABLES[1:]:
-        _write(target, target.render(BENCHMARKS))
+        tables = stale()
+        for table in tables:
+            print(f"{table.doc}'s {table.name} table is stale: "
+                  "run python experiments/perf_table.py")
+        return 1 if tables else 0
+    for table in TABLES.values():
+        write(table)
     return 0
-
-
-def write(table: str) -> None:
-    """Put `table` (a `render`) into docs/performance.md, if it differs from the one there."""
-    _write(TABLES[0], table)
-
-
-def _write(target: Table, table: str) -> None:
-    text = target.path.read_text()
-    new = updated(text, table, target.begin, target.end)
-    if new != text:
-        target.path.write_text(new)
-        print(f"rewrote the table in {target.path}")
 
 
 if __name__ == "__main__":

@@ -14,28 +14,70 @@ DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT / "experiments"))
 import perf_table  # noqa: E402
 
+TABLES = perf_table.TABLES
+PIPE = re.compile(r"(?<!\\)\|")  # a cell border, not an escaped | inside a cell
 
-@pytest.mark.parametrize("table", perf_table.TABLES, ids=lambda t: t.path.name)
+
+@pytest.mark.parametrize("table", TABLES.values(), ids=lambda t: t.name)
 def test_a_rendered_table_is_the_render_of_the_committed_benchmark_files(table):
-    text = table.path.read_text()
+    text = table.doc.read_text()
     assert text.count(table.begin) == 1 and text.count(table.end) == 1
-    assert perf_table.updated(text, table.render(perf_table.BENCHMARKS), table.begin,
-                              table.end) == text, (
-        f"{table.path.name}'s table is stale: run python experiments/perf_table.py")
+    assert perf_table.updated(text, table, perf_table.render(table)) == text, (
+        f"{table.doc.name}'s {table.name} table is stale: run python experiments/perf_table.py")
+
+
+def _bench_dir_with(tmp_path: Path, name: str, doc: dict) -> Path:
+    """A benchmarks/ whose files are the committed ones but name, which holds doc."""
+    for path in perf_table.BENCHMARKS.glob("*.json"):
+        (tmp_path / path.name).symlink_to(path)
+    (tmp_path / name).unlink()
+    (tmp_path / name).write_text(json.dumps(doc))
+    return tmp_path
+
+
+def test_only_the_table_of_a_changed_benchmark_file_is_stale(tmp_path):
+    assert perf_table.stale() == []
+    bound = json.loads((perf_table.BENCHMARKS / "bound.json").read_text())
+    bound["experiments"]["three_dof"]["max_success"]["composite"] = 0.5
+    assert perf_table.stale(_bench_dir_with(tmp_path, "bound.json", bound)) == [TABLES["bound"]]
 
 
 def test_the_performance_table_says_not_met_where_a_target_is_missed(tmp_path):
     run = json.loads((perf_table.BENCHMARKS / "run.json").read_text())
     run["warm"]["wall_s"] = run["targets"]["warm_wall_s"] + 0.1
     (tmp_path / "run.json").write_text(json.dumps(run))
-    table = perf_table.render(tmp_path)
+    table = perf_table.render(TABLES["perf"], tmp_path)
     warm = next(line for line in table.splitlines() if line.startswith("| default run, warm"))
     assert warm.endswith("**not met** |")
-    assert "| panel | not measured (no `panel.json`) | | |" in table
+    assert "| panel | not measured (no `panel.json`) | | |" in table.splitlines()
+
+
+@pytest.mark.parametrize("table", TABLES.values(), ids=lambda t: t.name)
+def test_without_its_files_a_table_is_one_not_measured_row_per_file(table, tmp_path):
+    lines = perf_table.render(table, tmp_path).splitlines()
+    assert lines[0] == table.begin and lines[-1] == table.end
+    header, align, *rows = lines[1:-1]
+    assert len(rows) == len(table.parts)
+    for part, row in zip(table.parts, rows, strict=True):
+        why = f"`{part.key}` in `{part.source}`" if part.key else f"`{part.source}`"
+        assert f"not measured (no {why}) |" in row
+        assert len(PIPE.findall(row)) == len(PIPE.findall(header)) == len(PIPE.findall(align))
+
+
+def test_the_plants_table_says_why_xfoil_was_not_measured(tmp_path):
+    (tmp_path / "plants.json").write_text(json.dumps(
+        {"viscous_vs_xfoil": {"xfoil": {"skipped": "no `xfoil` on PATH"}}}))
+    rows = perf_table.render(TABLES["plants"], tmp_path).splitlines()[3:-1]
+    assert rows == ["| not measured (no `xfoil` on PATH) |" + " |" * 6]
+
+
+def test_a_table_refuses_an_alignment_that_does_not_fit_its_columns():
+    with pytest.raises(ValueError, match="align 'lr'"):
+        perf_table.Table("x", DOCS / "x.md", ("a", "b", "c"), "lr", ())
 
 
 def _ndim_rows(bench_dir: Path) -> dict[str, str]:
-    rows = perf_table.render_ndim(bench_dir).splitlines()[3:-1]
+    rows = perf_table.render(TABLES["ndim"], bench_dir).splitlines()[3:-1]
     return {row.split(" | ")[0].strip("| `"): row for row in rows}
 
 
@@ -54,17 +96,18 @@ def test_the_ndim_table_follows_the_numbers_in_ndim_json(tmp_path):
 
 
 def test_the_ndim_table_says_when_ndim_json_is_missing(tmp_path):
-    assert "not measured (no `ndim.json`)" in perf_table.render_ndim(tmp_path)
+    assert "not measured (no `ndim.json`)" in perf_table.render(TABLES["ndim"], tmp_path)
 
 
 def test_the_bound_table_follows_the_numbers_in_bound_json(tmp_path):
     bound = json.loads((perf_table.BENCHMARKS / "bound.json").read_text())
     bound["experiments"]["four_dof"]["max_success"]["composite"] = 0.9012345
     (tmp_path / "bound.json").write_text(json.dumps(bound))
-    best = [row for row in perf_table.render_bound(tmp_path).splitlines()
+    best = [row for row in perf_table.render(TABLES["bound"], tmp_path).splitlines()
             if row.startswith("| `four_dof` | best of any policy")]
     assert len(best) == 1 and "| **90.12 %** |" in best[0]
-    assert "not measured (no `bound.json`)" in perf_table.render_bound(tmp_path / "absent")
+    assert "not measured (no `bound.json`)" in perf_table.render(TABLES["bound"],
+                                                                 tmp_path / "absent")
 
 
 # ---- links --------------------------------------------------------------------------------------
