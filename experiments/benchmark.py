@@ -2,10 +2,12 @@
 
     python experiments/benchmark.py NAME [overrides ...] [options]
 
-Each benchmark is one module of `experiments/bench/` (its docstring says what it measures);
-it prints a table and writes `benchmarks/<name>.json` (machine-readable). `all` runs panel,
-learning, run and sweep, then renders the docs' performance table from benchmarks/*.json
-(`perf_table.py`); `table` only renders it.
+Each benchmark is one module of `experiments/bench/speed/` (speed and memory against targets)
+or `experiments/bench/results/` (the docs' results reproduced); its docstring says what it
+measures. It prints a table and writes `benchmarks/<name>.json` (machine-readable).
+`experiments/bench/helpers/` holds what they share and the child processes they start. `all`
+runs panel, learning, run and sweep, then renders the docs' performance table from
+benchmarks/*.json (`perf_table.py`); `table` only renders it.
 """
 
 from __future__ import annotations
@@ -13,40 +15,45 @@ from __future__ import annotations
 import argparse
 
 import perf_table
-from bench import (
+from bench.helpers import common
+from bench.results import (
     bound,
-    common,
     dqn,
     function_approximation,
     learners,
-    learning,
     min_drag,
     ndim,
-    operational,
     operational_nd,
-    panel,
     plants,
     precision,
-    run,
     seeds,
-    sweep,
 )
+from bench.speed import learning, operational, panel, run, sweep
 
-BENCHMARKS = {"panel": panel, "learning": learning, "run": run, "sweep": sweep, "seeds": seeds,
-              "learners": learners, "dqn": dqn, "operational": operational,
+BENCHMARKS = {"panel": panel, "learning": learning, "run": run, "sweep": sweep,
+              "operational": operational, "seeds": seeds, "learners": learners, "dqn": dqn,
               "operational_nd": operational_nd, "ndim": ndim, "plants": plants,
               "min_drag": min_drag, "precision": precision, "bound": bound,
               "function_approximation": function_approximation}
 ALL = ("panel", "learning", "run", "sweep")  # the benchmarks behind the performance table
 
 
+def listing() -> str:
+    """--help's list of benchmarks, under the folder of bench/ each lives in."""
+    lines = []
+    for group in ("speed", "results"):
+        lines.append(f"{group} (experiments/bench/{group}/):")
+        lines += [f"  {name:12s} {module.__doc__.splitlines()[0]}"
+                  for name, module in BENCHMARKS.items()
+                  if module.__name__ == f"bench.{group}.{name}"]
+    return "\n".join([*lines, "tables:", f"  {'all':12s} {', '.join(ALL)}; then the performance "
+                      "table", f"  {'table':12s} only the performance table, from "
+                      "benchmarks/*.json"])
+
+
 def parser() -> argparse.ArgumentParser:
     """The command line: a benchmark's name, Hydra overrides, and the options some take."""
-    listing = "\n".join(f"  {name:12s} {module.__doc__.splitlines()[0]}"
-                        for name, module in BENCHMARKS.items())
-    listing += (f"\n  {'all':12s} {', '.join(ALL)}; then the performance table"
-                f"\n  {'table':12s} only the performance table, from benchmarks/*.json")
-    p = argparse.ArgumentParser(description=__doc__, epilog="benchmarks:\n" + listing,
+    p = argparse.ArgumentParser(description=__doc__, epilog=listing(),
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("what", choices=[*BENCHMARKS, "table", "all"])
     p.add_argument("overrides", nargs="*",

@@ -7,6 +7,7 @@ import importlib
 import inspect
 import json
 import os
+import pkgutil
 import pstats
 import re
 import subprocess
@@ -18,9 +19,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = ("panel", "learning", "run", "sweep", "seeds", "learners", "dqn", "operational",
-         "operational_nd", "ndim", "plants", "min_drag", "precision", "bound",
-         "function_approximation")
+SPEED = ("panel", "learning", "run", "sweep", "operational")
+RESULTS = ("seeds", "learners", "dqn", "operational_nd", "ndim", "plants", "min_drag",
+           "precision", "bound", "function_approximation")
+NAMES = SPEED + RESULTS
 
 
 def busy(seconds: float = 0.05) -> None:
@@ -55,31 +57,92 @@ def test_options_may_come_before_or_after_the_overrides():
     assert after == before and after.overrides == ["a=1", "b=2"] and after.seeds == 10
 
 
-def test_the_dispatcher_runs_exactly_the_benchmark_modules():
+def _modules(package: str) -> set[str]:
+    """The modules of a bench/ package, by dotted name."""
+    path = importlib.import_module(package).__path__
+    return {f"{package}.{m.name}" for m in pkgutil.iter_modules(path)}
+
+
+def test_the_dispatcher_runs_exactly_the_speed_and_results_modules():
     import benchmark
 
     assert tuple(benchmark.BENCHMARKS) == NAMES
-    for name, module in benchmark.BENCHMARKS.items():
-        assert module is importlib.import_module(f"bench.{name}")
+    assert _modules("bench") == {"bench.helpers", "bench.results", "bench.speed"}
+    assert {module.__name__ for module in benchmark.BENCHMARKS.values()} == (
+        _modules("bench.speed") | _modules("bench.results"))
+    for group, names in (("speed", SPEED), ("results", RESULTS)):
+        for name in names:
+            assert benchmark.BENCHMARKS[name] is importlib.import_module(f"bench.{group}.{name}")
+
+
+def test_help_lists_each_benchmark_under_its_folder():
+    import benchmark
+
+    lines = benchmark.listing().splitlines()
+    heads = [i for i, line in enumerate(lines) if not line.startswith(" ")]
+    groups = {lines[i]: [line.split()[0] for line in lines[i + 1:j]]
+              for i, j in zip(heads, [*heads[1:], len(lines)], strict=True)}
+    assert groups == {"speed (experiments/bench/speed/):": list(SPEED),
+                      "results (experiments/bench/results/):": list(RESULTS),
+                      "tables:": ["all", "table"]}
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_every_benchmark_module_imports_and_exposes_main(name):
-    module = importlib.import_module(f"bench.{name}")
+    import benchmark
+
+    module = benchmark.BENCHMARKS[name]
     assert callable(module.main)
     assert module.__doc__.splitlines()[0].strip()  # the --help line
 
 
+def _child_module(monkeypatch, stdout: str, call) -> str:
+    """The module a benchmark starts as `python -m MODULE` (its run faked, its output stdout)."""
+    from bench.helpers import common
+
+    cmds = []
+
+    def run_checked(cmd, **kwargs):
+        cmds.append(cmd)
+        return stdout, 1.0
+
+    monkeypatch.setattr(common, "run_checked", run_checked)
+    call()
+    assert cmds and cmds[0][1] == "-m"
+    return cmds[0][2]
+
+
+def test_the_child_processes_are_the_helpers_modules(monkeypatch, tmp_path):
+    import numpy as np
+    from bench.speed import panel, run
+
+    np.save(tmp_path / "pts.npy", np.zeros((2, 4)))
+    child = json.dumps({"import_s": 1, "table_s": 1, "cpu_s": 1, "peak_rss_gib_self": 1,
+                        "peak_rss_gib_largest_worker": 1})
+    table = _child_module(monkeypatch, child, lambda: panel.cold_table(
+        ROOT, tmp_path / "pts.npy", tmp_path / "out.npy", None))
+    profile = _child_module(monkeypatch, "{}", lambda: run.profile(tmp_path, tmp_path, tmp_path))
+    assert (table, profile) == ("bench.helpers.panel_table", "bench.helpers.run_profile")
+    assert {table, profile} <= _modules("bench.helpers")
+
+
 def test_machine_description_names_where_the_numbers_come_from():
-    from bench import common
+    from bench.helpers import common
 
     machine = common.machine()
     assert set(machine) == {"host", "cpus", "platform", "python"}
     assert machine["cpus"] == os.cpu_count()
 
 
+def test_the_shared_paths_are_this_checkouts():
+    from bench.helpers import common
+
+    assert (common.ROOT, common.OUT) == (ROOT, ROOT / "benchmarks")
+    assert common.RUN_SCRIPT == ROOT / "experiments" / "run.py" and common.RUN_SCRIPT.is_file()
+
+
 def test_write_result_adds_the_machine_and_the_benchmark_seconds(tmp_path):
-    from bench import common
+    from bench.helpers import common
 
     path = common.write_result("tiny", {"rows": [1, 2]}, time.perf_counter() - 1.0, out=tmp_path)
     assert path == tmp_path / "tiny.json"
@@ -89,7 +152,7 @@ def test_write_result_adds_the_machine_and_the_benchmark_seconds(tmp_path):
 
 
 def test_seeds_file_names_match_the_committed_ones():
-    from bench import seeds
+    from bench.results import seeds
 
     assert seeds.result_name([]) == "seeds"
     name = seeds.result_name(["agent.q_init=0", "env.boundary_penalty=-0.01"])
@@ -97,7 +160,7 @@ def test_seeds_file_names_match_the_committed_ones():
 
 
 def test_check_checkout_refuses_a_multires_q_from_elsewhere(monkeypatch, tmp_path):
-    from bench import common
+    from bench.helpers import common
 
     monkeypatch.setattr(common, "ROOT", tmp_path)
     with pytest.raises(SystemExit, match="PYTHONPATH"):
@@ -105,14 +168,14 @@ def test_check_checkout_refuses_a_multires_q_from_elsewhere(monkeypatch, tmp_pat
 
 
 def test_child_env_puts_the_checkout_first_on_the_path():
-    from bench import common
+    from bench.helpers import common
 
     env = common.child_env(extra={"TINY": "1"})
     assert env["PYTHONPATH"].split(os.pathsep)[0] == str(common.ROOT) and env["TINY"] == "1"
 
 
 def test_measured_run_sees_the_memory_a_child_holds():
-    from bench import common
+    from bench.helpers import common
 
     hold = "import time; b = b'x' * (96 << 20); time.sleep(0.5)"  # every page written
     wall, peak_tree, peak_one = common.measured_run([sys.executable, "-c", hold], every_s=0.05)
@@ -120,14 +183,14 @@ def test_measured_run_sees_the_memory_a_child_holds():
 
 
 def test_measured_run_raises_with_the_childs_error():
-    from bench import common
+    from bench.helpers import common
 
     with pytest.raises(RuntimeError, match="boom"):
         common.measured_run([sys.executable, "-c", "raise SystemExit('boom')"])
 
 
 def test_function_times_reads_calls_and_cumulative_seconds_from_pstats():
-    from bench import run_profile
+    from bench.helpers import run_profile
 
     profile = cProfile.Profile()
     profile.enable()
@@ -145,7 +208,7 @@ def test_function_times_reads_calls_and_cumulative_seconds_from_pstats():
 
 
 def test_thread_profiles_time_each_thread_on_its_own():
-    from bench import run_profile
+    from bench.helpers import run_profile
 
     with run_profile.thread_profiles() as profiles:
         worker = threading.Thread(target=busy, args=(0.1,), name="worker")
@@ -161,7 +224,7 @@ def test_thread_profiles_time_each_thread_on_its_own():
 
 
 def test_every_profiled_stage_names_a_library_function():
-    from bench import run_profile
+    from bench.helpers import run_profile
 
     stages = run_profile.resolve_stages(run_profile.STAGES)
     assert len(stages) == len(run_profile.STAGES)
@@ -171,7 +234,7 @@ def test_every_profiled_stage_names_a_library_function():
 
 
 def test_compile_events_sum_per_event_and_count_programs():
-    from bench import run_profile
+    from bench.helpers import run_profile
 
     events = run_profile.CompileEvents()
     events.on_duration("/jax/core/compile/backend_compile_duration", 0.5, fun_name="jit(f)")

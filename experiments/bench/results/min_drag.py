@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 EXPERIMENTS = ("min_drag", "min_drag_3d")
 

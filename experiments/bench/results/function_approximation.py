@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 TUNE_FRACTION = 4  # the sweeps train 1/4 of the reported budget
 TUNE_SEEDS = [100, 101]

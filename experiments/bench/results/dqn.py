@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 
 def default_run_summary(cache_dir: str) -> tuple[dict, str]:

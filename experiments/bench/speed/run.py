@@ -4,7 +4,7 @@ Cold: no caches; warm: caches present; cold compile: panel cache present, empty 
 critical path without the panel tables); the warm run with loop kernels off, the same-run
 anchor; the warm run with the fast baseline of earlier versions (64 parallel episodes,
 epsilon over 15,000 episodes) for the docs' comparison; and a profile of a warm run
-(`bench.run_profile`: stages per thread from cProfile, compile events, cache hits).
+(`bench.helpers.run_profile`: stages per thread from cProfile, compile events, cache hits).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 FAST_BASELINE = ("baseline.num_envs=64", "baseline.eps_decay_episodes=15000")
 # The same-run anchor of the warm run: loop kernels off (XLA's default threshold, 1 KB, set
@@ -29,9 +29,9 @@ SAME_NUMBERS = ("composite_success", "episodes_to_98", "single_episodes_to_98",
 
 
 def profile(run_dir: Path, cache: Path, jax_cache: Path, *overrides: str) -> dict:
-    """`bench.run_profile` in a fresh process; its fields, the process's wall and load."""
-    cmd = [sys.executable, "-m", "bench.run_profile", str(run_dir), str(cache), str(jax_cache),
-           *overrides]
+    """`bench.helpers.run_profile` in a fresh process; its fields, the process's wall and load."""
+    cmd = [sys.executable, "-m", "bench.helpers.run_profile", str(run_dir), str(cache),
+           str(jax_cache), *overrides]
     load = common.load_average()
     stdout, wall = common.run_checked(cmd, cwd=common.EXPERIMENTS, env=common.child_env())
     out = json.loads(stdout.strip().splitlines()[-1])

@@ -1,8 +1,9 @@
-"""One cold c_l table in a fresh process: `python -m bench.panel_table POINTS OUT fit|direct`.
+"""One cold c_l table in a fresh process: `python -m bench.helpers.panel_table POINTS OUT KIND`.
 
-Started by `bench.panel` with cwd experiments/ and PYTHONPATH at the code being timed, so it
-imports only the standard library, NumPy and that code's multires_q. It times itself from its
-own first line (the parent's clock against the child's start is unreliable; the parent times
+KIND is fit or direct. Started by `bench.speed.panel` with cwd experiments/ and PYTHONPATH at
+the code being timed, so it imports only the standard library, NumPy and that code's
+multires_q (the `bench` packages it sits in import nothing). It times itself from its own first
+line (the parent's clock against the child's start is unreliable; the parent times
 the whole process, interpreter start-up included) and prints one JSON line.
 """
 

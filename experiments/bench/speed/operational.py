@@ -11,7 +11,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 TARGETS = {"added_s": 10.0, "sequence_s": 180.0}
 

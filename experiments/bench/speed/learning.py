@@ -4,7 +4,7 @@ Throughput: num_envs in `ENVS` x `num_seeds` seeds on a level-3-sized grid (8,42
 and on the 100,651-state grid, with a cheap linear c_l landscape in place of the panel
 table, and the plain NumPy loop (`multires_q.testing.reference`) as the same-run anchor; at
 >= 4,096 environments the ms of one batched step and of each of its pieces
-(`learner_timing.step_pieces_ms`). Sample efficiency: `bench.sample_efficiency`.
+(`learner_timing.step_pieces_ms`). Sample efficiency: `bench.helpers.sample_efficiency`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from __future__ import annotations
 import os
 import time
 
-from bench import common, sample_efficiency
-from bench.learner_timing import step_pieces_ms, timed_training
+from bench.helpers import common, sample_efficiency
+from bench.helpers.learner_timing import step_pieces_ms, timed_training
 
 ENVS = (1, 64, 4096, 16384)
 # Episodes per throughput row. The level's last wave drains (long episodes finish with few

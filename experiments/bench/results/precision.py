@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import common
+from bench.helpers import common
 
 CHECKS = 12  # final-level states solved at the reference panel counts (about 1 s each)
 

@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 TARGETS = {"four_dof_sequence_success": 0.97}
 AS_LEARNED = ("operational.tabu=0", "operational.cl_interpolation=linear")

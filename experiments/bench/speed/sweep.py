@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 TARGETS = {"wall_s": 600.0, "peak_rss_gib": 8.0}
 RESULTS = ("results.md", "results.csv", "results.png")

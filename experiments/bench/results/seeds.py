@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 WITHIN = 2500  # episodes to 98 %: the target a group of seeds is held to
 

@@ -1,6 +1,6 @@
 """Panel solver: cold tables (8,421 / 100,651 vertices), older code, XFOIL, accuracy.
 
-Every timing is a fresh Python process (`bench.panel_table`) that imports multires_q and
+Every timing is a fresh Python process (`bench.helpers.panel_table`) that imports multires_q and
 solves one table (`panel.lift_table`), so start-up, compilation and worker processes are all
 inside it:
   - "cold": an empty persistent XLA compilation cache, which this run fills (what a first-ever
@@ -17,7 +17,7 @@ the largest |fit - direct| over each whole table is measured in the same run.
 The tables: the default run's level-3 box (t 10-18 %, m 1.3-1.7 %, step 0.02: 8,421 vertices)
 and its finest grid (t 10-18, m 0-5, step 0.02: 100,651 vertices; not with --quick).
 `--before PATH` times the same cold processes on another checkout (the code before a change)
-and checks that its tables and the direct ones give the same bits. XFOIL (`bench.xfoil`) is
+and checks that its tables and the direct ones give the same bits. XFOIL (`bench.helpers.xfoil`) is
 the same-run anchor on a sample of the level-3 box.
 """
 
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import common, xfoil
+from bench.helpers import common, xfoil
 
 LEVEL3 = {"t": (10.0, 18.0), "m": (1.3, 1.7), "step": 0.02}  # the default run's level 3 box
 XFOIL_AIRFOILS = 1000  # sample of the level-3 box solved by XFOIL
@@ -75,7 +75,7 @@ def cold_table(code_root: Path, pts_path: Path, out_path: Path, compile_cache: P
     if compile_cache is not None:
         env["JAX_COMPILATION_CACHE_DIR"] = str(compile_cache)
         env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"  # as cli.py sets it
-    cmd = [sys.executable, "-m", "bench.panel_table", str(pts_path), str(out_path),
+    cmd = [sys.executable, "-m", "bench.helpers.panel_table", str(pts_path), str(out_path),
            "fit" if fit else "direct"]
     stdout, wall = common.run_checked(cmd, cwd=common.EXPERIMENTS, env=env)
     child = json.loads(stdout.strip().splitlines()[-1])

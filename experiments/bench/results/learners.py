@@ -13,7 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 # The learners (name -> Hydra overrides), measured on the default hierarchy.
 LEARNERS = {

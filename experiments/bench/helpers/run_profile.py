@@ -1,6 +1,6 @@
 """Where a warm default run's time goes, read from cProfile on every thread and JAX's events.
 
-Started by `bench.run` as `python -m bench.run_profile RUN_DIR PANEL_CACHE JAX_CACHE
+Started by `bench.speed.run` as `python -m bench.helpers.run_profile RUN_DIR PANEL_CACHE JAX_CACHE
 [OVERRIDES...]` (cwd experiments/, PYTHONPATH at this checkout). It runs the default run in
 this process as `experiments/run.py` does (loop kernels, compilation cache, then
 `pipeline.run_experiment`) under one `cProfile.Profile` per thread (this one, and each
@@ -18,7 +18,7 @@ thread the run starts: `threading.setprofile` enables one there), and prints one
 
 Stages were timed before by wrapping the library's functions; cProfile now times every
 Python call of the run, so `run_s`, `wall_s` and the Python-heavy stages (figures, outputs)
-include its overhead: `bench.run` records `run_s` against the unprofiled warm run's total.
+include its overhead: `bench.speed.run` records `run_s` against the unprofiled warm run's total.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import threading
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 # Function -> the caller whose calls count (None: all): what the default run's wall time is
 # made of, on the thread that runs each (the baseline's beside the levels). An `aot.jit`

@@ -11,8 +11,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from bench import common
-from bench.learner_timing import timed_training
+from bench.helpers import common
+from bench.helpers.learner_timing import timed_training
 
 # Budgets per num_envs (level-3-sized grid): a few waves of the largest batches.
 EPISODES = {1: 5000, 64: 5000, 4096: 24000, 16384: 48000}

@@ -1,6 +1,6 @@
 """Viscous plant: NeuralFoil against XFOIL's viscous mode on the paper's boxes (plants.json).
 
-XFOIL (Debian's `xfoil`, with the FPE-trap shim of `bench.xfoil`) solves every point of two
+XFOIL (Debian's `xfoil`, with the FPE-trap shim of `bench.helpers.xfoil`) solves every point of two
 lattices at the plant's Reynolds number: the paper's 2-D case (t 10-18 %, m 0-5 %, p 0.4,
 alpha 0) and a (camber, alpha) box at t 12 % (alpha -2..4 deg). Each section is loaded from
 the very coordinates the plant fits (`plants.kulfan.naca_coordinates`) and repanelled by PANE;
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import common, xfoil
+from bench.helpers import common, xfoil
 
 REYNOLDS, MACH, MODEL_SIZE = 1e6, 0.0, "large"
 ITER = 200  # XFOIL's viscous Newton iterations per point

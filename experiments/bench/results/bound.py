@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import common
+from bench.helpers import common
 
 EXPERIMENTS = ("three_dof", "four_dof")
 # The on-policy learner prices in the test's random actions (a step off a face costs the

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import common
+from bench.helpers import common
 
 TARGETS = {"three_dof": {"composite_min": 0.97, "wall_max_s": 300.0},
            "four_dof": {"composite_min": 0.95, "wall_max_s": 900.0, "states_max": 200_000,

@@ -1,0 +1,1 @@
+"""Result benchmarks: the docs' success rates, bounds, comparisons and accuracies reproduced."""

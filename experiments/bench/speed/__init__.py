@@ -1,0 +1,1 @@
+"""Speed and memory benchmarks: wall time, throughput, peak memory against their targets."""
