@@ -66,7 +66,6 @@ def execute(path: Path, *, small: bool = False, kernel_name: str = "python3",
     rewrites the same file.
     """
     import nbformat
-    from nbclient import NotebookClient
 
     path = Path(path)
     nb = nbformat.read(path, as_version=4)
@@ -76,10 +75,11 @@ def execute(path: Path, *, small: bool = False, kernel_name: str = "python3",
             cell.metadata.pop("execution", None)
             cell.metadata.pop(STAMP_KEY, None)
     env = {**os.environ, SMALL_ENV: "1" if small else "0", "PYTHONHASHSEED": "0"}
-    client = NotebookClient(nb, timeout=timeout, kernel_name=kernel_name, allow_errors=False,
-                            record_timing=False,  # (store_widget_state=False breaks nbclient
-                            # 0.11 on an Output widget: the state is stored, then dropped below)
-                            resources={"metadata": {"path": str(cwd or path.parent)}})
+    client = _client_class()(
+        nb, timeout=timeout, kernel_name=kernel_name, allow_errors=False,
+        record_timing=False,  # (store_widget_state=False breaks nbclient 0.11 on an Output
+        # widget: the state is stored, then dropped below)
+        resources={"metadata": {"path": str(cwd or path.parent)}})
     client.execute(env=env)  # passed on to the kernel manager's start_kernel
     for cell in nb.cells:
         if cell.cell_type != "code":
@@ -94,6 +94,52 @@ def execute(path: Path, *, small: bool = False, kernel_name: str = "python3",
     nb.metadata[STAMP_KEY] = {"executed_by": "make notebooks", "small": small}
     nbformat.validate(nb)
     nbformat.write(nb, path)
+
+
+POLL_SLICE_S = 1.0  # the longest a missed wake-up of the client's poll can cost
+
+
+def _poll_in_slices(channel, slice_s: float = POLL_SLICE_S) -> None:
+    """Make an async kernel-client channel's `get_msg(timeout)` poll in `slice_s` slices.
+
+    nbclient waits for a cell's reply with one `await socket.poll(timeout)` of the whole cell
+    timeout. Under load, the asyncio poll of pyzmq 27 can miss the socket's (edge-triggered)
+    wake-up: the reply is there, but the poll sleeps on until its timer fires, then finds the
+    message and goes on without an error. Measured: the panel notebook, 14 s alone, waited 614 s
+    (its 600 s timeout) on a finished cell while the rest of the suite ran. Polling in slices
+    bounds that wait by one slice; the overall timeout is unchanged.
+    """
+    import queue
+
+    get = channel.get_msg
+
+    async def get_msg(timeout: float | None = None):
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = slice_s if deadline is None else max(0.0, min(slice_s,
+                                                                 deadline - time.monotonic()))
+            try:
+                return await get(timeout=left)
+            except queue.Empty:
+                if deadline is not None and time.monotonic() >= deadline:
+                    raise
+
+    channel.get_msg = get_msg
+
+
+def _client_class():
+    from nbclient import NotebookClient
+
+    class SlicedPollClient(NotebookClient):
+        """nbclient's client, its shell and IOPub waits polled in slices (`_poll_in_slices`)."""
+
+        async def async_start_new_kernel_client(self):
+            kc = await super().async_start_new_kernel_client()
+            _poll_in_slices(kc.shell_channel)
+            _poll_in_slices(kc.iopub_channel)
+            return kc
+
+    return SlicedPollClient
 
 
 def freshness_problems(path: Path) -> list[str]:
