@@ -79,7 +79,7 @@ def lift_table_report(
 
     Each distinct shape (t, m, p) is solved once for all its angles (c_l = a_cos cos(alpha) +
     a_sin sin(alpha)). With `fit`, the shapes of each p that number at least
-    `panel_fit.FIT_MIN_SHAPES` come from a verified Chebyshev interpolant in (t, m) of a few
+    `fit.FIT_MIN_SHAPES` come from a verified Chebyshev interpolant in (t, m) of a few
     direct solves (`multires_q.aero.fit`: within `fit_tol` of direct solves at held-out shapes);
     the other shapes, and every shape without `fit`, are solved directly. A round of at most
     HOST_MAX_SOLVES direct solves runs on the host (`coefficients_host`, nothing compiled),

@@ -12,7 +12,7 @@ learning rate (an optax schedule), separate tanh MLPs for the policy and the val
 orthogonal initialisation. Two deliberate differences: a truncated episode (the step cap)
 bootstraps from the value of its true last observation (`info["final_observation"]`) rather
 than being treated as terminal; and the policy's parameters are kept at `chunks` evenly
-spaced points of the run, so the tabular agents' Monte Carlo test (`monte_carlo.success_rate`,
+spaced points of the run, so the tabular agents' Monte Carlo test (`evaluate.success_rate`,
 greedy on the policy's logits) draws a learning curve afterwards.
 """
 

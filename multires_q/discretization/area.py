@@ -60,7 +60,7 @@ class AreaOfInterest(NamedTuple):
       states: the next level's vertices (`refine_states` of the seeds).
       seeds: the pseudo-goals that seeded the patch (a prefix of `order`).
       in_patch: the seeds and the pseudo-goals in the next level's box whose nearest fine
-        vertex is one of its states (`multires.Level.covers`' test): the goals that lead into
+        vertex is one of its states (`hierarchy.Level.covers`' test): the goals that lead into
         the next level.
       order: int64[K] the pseudo-goals' flat C-order indices on the grid, best (lowest cost)
         first.

@@ -260,7 +260,7 @@ def train_and_evaluate(
     """Train one learner per key on one grid and Monte Carlo evaluate every snapshot.
 
     The snapshots of the `c`-th call are evaluated with `rng.chunk_keys(eval_keys, c)`.
-    `pad_states`: learn and test on the level padded to this many vertices (`env.pad_tables`:
+    `pad_states`: learn and test on the level padded to this many vertices (`level_env.pad_tables`:
     no run reaches a padding vertex, so every number is the same), so that levels of
     different sizes share one compiled learner and one compiled test; the result holds the
     real vertices only.

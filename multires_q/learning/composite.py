@@ -43,7 +43,7 @@ def _stack_q(qs: Sequence[jax.Array], size: int) -> jax.Array:
 
 
 def _check_maps(levels, up, down) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """M-1 up maps and M-1 down maps (M each, as `maps.LevelMaps` holds them, are accepted)."""
+    """M-1 up maps and M-1 down maps (M each, as `crosslevel.LevelMaps` holds them, are accepted)."""
     num_levels = len(levels)
     up = [np.asarray(u) for u in up][: num_levels - 1]
     down = [np.asarray(d) for d in down][-(num_levels - 1):] if num_levels > 1 else []
@@ -88,7 +88,7 @@ def composite_success(
       qs: M tables [..., S_j, A] with the same leading axes (e.g. [seeds]).
       up: M-1 arrays int32[S_j]: level-j vertex -> index of the same point on level j+1
         (only read at level-j pseudo-goals; other entries may be -1). M arrays (as in
-        `maps.LevelMaps`, last one unused) are accepted too.
+        `crosslevel.LevelMaps`, last one unused) are accepted too.
       down: M-1 arrays int32[S_j] for j = 1..M-1: level-j vertex -> nearest level j-1 vertex.
         M arrays (first one unused) are accepted too.
       params: per-level `EnvParams` (the cap is the sum of their `max_steps`), or one

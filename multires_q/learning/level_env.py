@@ -45,7 +45,7 @@ class LevelTables(NamedTuple):
 
 
 class EnvParams(NamedTuple):
-    """Traced environment parameters (safe to vmap over); defaults: `params.env_params`."""
+    """Traced environment parameters (safe to vmap over); defaults: `adapter.env_params`."""
 
     goal: float | jax.Array  # g in Eq. 13 (target c_l)
     boundary_penalty: float | jax.Array  # added to the reward of a boundary step
@@ -138,7 +138,7 @@ def make_tables(cl: npt.ArrayLike, goal: npt.ArrayLike, region: npt.ArrayLike,
 
 
 def level_tables(level: Level) -> LevelTables:
-    """`LevelTables` of a hierarchy level (`multires.Level`: c_l and goals per state, Eq. 12)."""
+    """`LevelTables` of a hierarchy level (`hierarchy.Level`: c_l and goals per state, Eq. 12)."""
     every = np.ones(level.n_states, dtype=bool)  # a level's states are its region
     return make_tables(level.cl, level.pseudo_goals, every, level.neighbors())
 

@@ -128,7 +128,7 @@ def init_learner(
 
     Args:
       keys: typed PRNG keys [seeds] (`rng.seed_keys([0, 1, ...])`) or a sequence of int seeds.
-      tables: the level (`env.make_tables`).
+      tables: the level (`level_env.make_tables`).
       env_params: `EnvParams` shared by all seeds.
       cfg: static `LearnerConfig`.
       q_init: optional initial Q, [S, A] (shared) or [seeds, S, A] (e.g. `init_from_coarser`).

@@ -238,7 +238,7 @@ def value_policy_slice(level: Level, q_final: npt.ArrayLike, q_initial: npt.Arra
     ties: the lowest state index), so it passes through the chosen patch and holds a goal.
 
     Args:
-      level: a `multires.Level`; q_final, q_initial: its learned and initial tables [S, A].
+      level: a `hierarchy.Level`; q_final, q_initial: its learned and initial tables [S, A].
       axes: the two state axes of the slice.
     """
     from multires_q.reporting import plots
