@@ -1,4 +1,5 @@
-"""Learners that are not tabular: a PureJaxRL-style DQN on the continuous shape.
+"""Learners that are not tabular: PureJaxRL-style DQN and PPO on the continuous shape.
 
-Modules: dqn. Imported by module (`from multires_q.agents import dqn`).
+Imported by module (`from multires_q.agents import dqn`); docs/architecture.md lists the
+modules of every layer.
 """

@@ -1,5 +1,5 @@
 """What a run leaves behind: summary.json, figures, tables, and sweep aggregation.
 
-Modules: aggregate, outputs, plots, run_summary. Imported by module (`from multires_q.reporting
-import aggregate`).
+Imported by module (`from multires_q.reporting import outputs`); docs/architecture.md lists the
+modules of every layer.
 """

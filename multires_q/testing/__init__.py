@@ -1,5 +1,5 @@
 """Test-only helpers: the NumPy reference the JAX learner matches step for step (used by tests and
 benchmarks).
 
-Modules: reference. Imported by module (`from multires_q.testing import reference`).
+Imported by module (`from multires_q.testing import reference`).
 """
