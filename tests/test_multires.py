@@ -9,7 +9,12 @@ from hypothesis import strategies as st
 
 from multires_q.core.errors import ConfigError
 from multires_q.discretization.crosslevel import covers, level_maps, locate
-from multires_q.discretization.grid import LEAVES_DOMAIN, LEAVES_REGION, GridLevel
+from multires_q.discretization.grid import (
+    LEAVES_DOMAIN,
+    LEAVES_REGION,
+    GridLevel,
+    single_resolution_counts,
+)
 from multires_q.discretization.hierarchy import (
     Level,
     build_hierarchy,
@@ -18,7 +23,6 @@ from multires_q.discretization.hierarchy import (
     level_counts,
     make_schedule,
     pseudo_goals,
-    single_resolution_counts_of,
 )
 from multires_q.discretization.refine import refine
 from multires_q.discretization.sparse import from_mask
@@ -153,7 +157,7 @@ def test_paper_counts_by_formula_and_enumeration_agree_and_beat_single_resolutio
     levels = paper()
     assert [c.states for c in level_counts(levels)] == [187, 1296, 10426]
     assert hierarchy_counts(levels) == hierarchy_counts_formula(levels) == (11355, 45420)
-    assert single_resolution_counts_of(levels) == (100_651, 402_604)
+    assert single_resolution_counts(LOWER, UPPER, levels[-1].grid.h) == (100_651, 402_604)
 
 
 def test_band_rule_counts_on_the_paper_settings():
@@ -476,7 +480,9 @@ def test_three_and_four_dimensional_hierarchies_build(rule):
             assert counts == (total, 2 * n * total)
         else:  # a strict subset of the box rule's last level (91035), and fewer states in all
             assert states[2] < 91035 and counts.states < 91515
-        assert single_resolution_counts_of(levels) == (single, 2 * n * single)
+        single_counts = single_resolution_counts(levels[0].domain_lower, levels[0].domain_upper,
+                                                 levels[-1].grid.h)
+        assert single_counts == (single, 2 * n * single)
         if rule == "box":
             assert counts == hierarchy_counts_formula(levels)
 

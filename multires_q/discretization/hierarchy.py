@@ -28,7 +28,6 @@ from multires_q.discretization.grid import (
     distinct_counts,
     float_tuple,
     multiresolution_counts_formula,
-    single_resolution_counts,
     states_bound,
 )
 from multires_q.discretization.refine import RULES, refine_states
@@ -427,12 +426,3 @@ def hierarchy_counts_formula(levels: Sequence[Level]) -> StateCounts:
             "Eq. 8 does not apply to masked regions (rule='band'); use hierarchy_counts"
         )
     return multiresolution_counts_formula([lv.grid for lv in levels])
-
-
-def single_resolution_counts_of(levels: Sequence[Level]) -> StateCounts:
-    """The hypothetical single grid over the whole domain at the finest spacing h^M (Eqs. 10-11)."""
-    return single_resolution_counts(
-        levels[0].domain_lower, levels[0].domain_upper, levels[-1].grid.h
-    )
-
-

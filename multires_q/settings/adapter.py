@@ -16,7 +16,7 @@ import jax.numpy as jnp
 from multires_q.core.errors import ConfigError, SizeLimitError
 from multires_q.discretization import hierarchy
 from multires_q.discretization.area import COSTS, make_cost
-from multires_q.discretization.grid import GridLevel
+from multires_q.discretization.grid import GridLevel, single_resolution_counts
 from multires_q.drivers import training
 from multires_q.learning import level_env, qlearning
 from multires_q.plants.base import PlantError
@@ -28,7 +28,6 @@ if TYPE_CHECKING:
     import numpy as np
     from jax.typing import ArrayLike
 
-    from multires_q.discretization.grid import StateCounts
     from multires_q.discretization.hierarchy import LevelSize
     from multires_q.drivers.operational import FlightConfig, FlightParams
 
@@ -123,15 +122,6 @@ def single_resolution_grid(cfg: schema.Config, levels: Sequence[hierarchy.Level]
     """
     a = cfg.airfoil
     return GridLevel(tuple(a.lower), tuple(a.upper), levels[-1].grid.h)
-
-
-def single_resolution_counts(cfg: schema.Config,
-                             levels: Sequence[hierarchy.Level]) -> StateCounts:
-    """States of the baseline's grid (Eqs. 10-11), also when h^M does not divide the domain."""
-    from multires_q.discretization.grid import single_resolution_counts as counts
-
-    a = cfg.airfoil
-    return counts(tuple(a.lower), tuple(a.upper), levels[-1].grid.h)
 
 
 def build_single_resolution(cfg: schema.Config, levels: Sequence[hierarchy.Level],
@@ -234,7 +224,8 @@ def flight_settings(cfg: schema.Config, level_params: Sequence[level_env.EnvPara
 
 def baseline_skip_reason(cfg: schema.Config, levels: Sequence[hierarchy.Level]) -> dict | None:
     """Why the baseline is not trained, as summary.json records it: {reason, states, limit}."""
-    n = single_resolution_counts(cfg, levels).states
+    a = cfg.airfoil
+    n = single_resolution_counts(tuple(a.lower), tuple(a.upper), levels[-1].grid.h).states
     if not cfg.baseline.enabled:
         return {"reason": "baseline.enabled=false", "states": n, "limit": None}
     try:
