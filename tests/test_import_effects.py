@@ -60,8 +60,8 @@ def test_a_table_computed_from_a_float32_process_is_the_float64_table(tmp_path):
 import json
 import jax
 jax.config.update("jax_enable_x64", {x64})
-import multires_q
-cl = multires_q.lift_coefficient([10.0, 12.0, 18.0], [0.0, 2.0, 4.5], 0.4, [0.0, 1.0, -2.0])
+from multires_q.aero.panel import lift_coefficient
+cl = lift_coefficient([10.0, 12.0, 18.0], [0.0, 2.0, 4.5], 0.4, [0.0, 1.0, -2.0])
 print(json.dumps({{"cl": cl.tolist(), "dtype": str(cl.dtype),
                    "x64_after": bool(jax.config.jax_enable_x64)}}))
 """

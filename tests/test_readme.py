@@ -93,20 +93,20 @@ def test_the_bring_your_own_system_example_learns_its_toy_plant(capsys, tmp_path
 
 
 def test_the_library_example_runs(monkeypatch, capsys):
-    import multires_q
+    from multires_q.aero import panel
 
-    monkeypatch.setattr(multires_q, "lift_table", _cheap_lift)  # the panel method is below
+    monkeypatch.setattr(panel, "lift_table", _cheap_lift)  # the panel method is below
     levels = _run_library_block()["levels"]
     assert len(levels) == 3 and capsys.readouterr().out.count("\n") == 2
 
 
 @pytest.mark.slow
 def test_the_library_example_prints_the_papers_level_sizes(capsys):
-    import multires_q as mq
+    from multires_q.discretization.hierarchy import hierarchy_counts
 
     levels = _run_library_block()["levels"]  # the real panel method: about 1,200 solves
     assert [lv.states.n_states for lv in levels] == [187, 891, 8421]
-    assert tuple(mq.hierarchy_counts(levels)) == (9043, 36172)
+    assert tuple(hierarchy_counts(levels)) == (9043, 36172)
     assert "[187, 891, 8421]" in capsys.readouterr().out
 
 

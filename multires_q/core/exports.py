@@ -1,7 +1,9 @@
 """Lazy re-exports for a package's `__init__` (PEP 562): a name's module loads on first use.
 
 `import multires_q` then costs nothing but this table, and a process that needs one corner of
-the package (a panel worker, `multires_q.envs`) imports only that corner.
+the package (a panel worker, `multires_q.envs`) imports only that corner. Tools do not run
+`__getattr__`: the `__init__` names the same imports under `if TYPE_CHECKING:` (the
+scientific-Python lazy_loader pattern, SPEC 1), and installs the lazy pair only at run time.
 """
 
 from __future__ import annotations
