@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from multires_q.core.errors import ConfigError
-from multires_q.learning import dynamics as D
+from multires_q.operational import dynamics as D
 
 LAG = D.first_order_lag()
 SECOND = D.second_order()

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "multires_q"
 # Bottom up; one rank may hold several subpackages, which then do not import each other.
 LAYERS = (("core",), ("xla",), ("aero", "discretization"), ("plants",), ("learning", "agents"),
-          ("drivers",),
+          ("drivers", "operational"),
           ("settings",), ("envs", "reporting"), ("experiment",), ("testing",))
 RANK = {sub: rank for rank, subs in enumerate(LAYERS) for sub in subs}
 

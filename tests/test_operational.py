@@ -11,9 +11,9 @@ import pytest
 
 from multires_q.core.rng import Purpose, purpose_keys
 from multires_q.discretization import crosslevel, hierarchy
-from multires_q.drivers import operational as op
 from multires_q.learning import composite, evaluate, planning
 from multires_q.learning.level_env import EnvParams, level_tables, step_cap
+from multires_q.operational import flight, summary
 from multires_q.settings import schema
 
 
@@ -30,7 +30,7 @@ def _with_q_star(levels):
     qs = [jnp.asarray(planning.optimal_q(t, p, 0.9), jnp.float32)
           for t, p in zip(tables, params, strict=True)]
     return types.SimpleNamespace(levels=levels, maps=maps, tables=tables, params=params, qs=qs,
-                                 ft=op.flight_tables(levels, maps))
+                                 ft=flight.flight_tables(levels, maps))
 
 
 @pytest.fixture(scope="module")
@@ -56,17 +56,18 @@ def _fly(hier, seeds=(0, 1), runs=32, qs=None, **changes):
     changes.setdefault("horizon_s", 20.0)
     keys = purpose_keys(list(seeds), Purpose.OPERATIONAL, 0)
     actuator = changes.get("actuator", "lag")
-    state, step_keys, n_start = op.start_states(hier.ft, hier.tables[0], keys, runs, actuator)
+    state, step_keys, n_start = flight.start_states(hier.ft, hier.tables[0], keys, runs, actuator)
     cfg, p = _settings(hier, n_start, **changes)
-    q = op.stack_q([jnp.stack([q] * len(seeds)) for q in (hier.qs if qs is None else qs)])
-    return op.fly_from(hier.ft, q, step_keys, state, p, cfg, 0.2, hier.levels[-1].goal_band), keys
+    q = flight.stack_q([jnp.stack([q] * len(seeds)) for q in (hier.qs if qs is None else qs)])
+    f = summary.fly_from(hier.ft, q, step_keys, state, p, cfg, 0.2, hier.levels[-1].goal_band)
+    return f, keys
 
 
 def test_nearest_vertex_is_the_grids_nearest_snap(hier):
     rng = np.random.default_rng(1)
     pts = rng.uniform([9.0, -1.0], [19.0, 6.0], (500, 2))
     for j, lv in enumerate(hier.levels):
-        got, exists = jax.jit(jax.vmap(op.nearest_vertex, in_axes=(None, None, 0)))(
+        got, exists = jax.jit(jax.vmap(flight.nearest_vertex, in_axes=(None, None, 0)))(
             hier.ft, j, jnp.asarray(pts))
         want = lv.snap(pts)  # the state at the nearest lattice point (whole boxes: all exist)
         np.testing.assert_array_equal(np.asarray(exists), want >= 0)
@@ -76,7 +77,7 @@ def test_nearest_vertex_is_the_grids_nearest_snap(hier):
 def test_interpolated_cl_is_exact_for_a_bilinear_landscape_and_reads_the_finest_box(hier):
     rng = np.random.default_rng(2)
     pts = rng.uniform([10.0, 0.0], [18.0, 5.0], (400, 2))
-    interp = jax.jit(jax.vmap(op.interpolate_cl, in_axes=(None, 0)))
+    interp = jax.jit(jax.vmap(flight.interpolate_cl, in_axes=(None, 0)))
     got = np.asarray(interp(hier.ft, jnp.asarray(pts)))
     np.testing.assert_allclose(got, bilinear_cl(pts), rtol=0, atol=1e-12)
     # At level-3 vertices the value is that level's table entry (to rounding of the weights).
@@ -97,10 +98,10 @@ def test_on_a_sparse_hierarchy_interpolation_uses_the_finest_cell_whose_corners_
                                       cl_fn=curved_cl, rule="band")
     fine, mid = levels[2], levels[1]
     assert not fine.is_box and mid.is_box
-    ft = op.flight_tables(levels, crosslevel.level_maps(levels))
+    ft = flight.flight_tables(levels, crosslevel.level_maps(levels))
     rng = np.random.default_rng(3)
     pts = rng.uniform(fine.grid.lower, fine.grid.upper, (600, 2))
-    got = np.asarray(jax.jit(jax.vmap(op.interpolate_cl, in_axes=(None, 0)))(
+    got = np.asarray(jax.jit(jax.vmap(flight.interpolate_cl, in_axes=(None, 0)))(
         ft, jnp.asarray(pts)))
 
     def bilinear(lv, x):  # by hand: the cell's 4 corners, each looked up among the states
@@ -120,7 +121,7 @@ def test_on_a_sparse_hierarchy_interpolation_uses_the_finest_cell_whose_corners_
         n_whole += whole
         np.testing.assert_allclose(g, v3 if whole else bilinear(mid, x)[0], rtol=0, atol=1e-12)
     assert 50 < n_whole < len(pts) - 50  # both cases occur
-    near, exists = jax.vmap(op.nearest_vertex, in_axes=(None, None, 0))(ft, 2, jnp.asarray(pts))
+    near, exists = jax.vmap(flight.nearest_vertex, in_axes=(None, None, 0))(ft, 2, jnp.asarray(pts))
     want = fine.snap(pts)
     np.testing.assert_array_equal(np.asarray(exists), want >= 0)
     np.testing.assert_array_equal(np.asarray(near)[want >= 0], want[want >= 0])
@@ -195,7 +196,7 @@ def test_a_shape_at_a_coarse_pseudo_goal_is_located_and_handed_up(hier):
     for j in (0, 1):
         coarse = hier.levels[j]
         x = coarse.coords(np.flatnonzero(coarse.pseudo_goals))
-        level, vertex = op.locate_starts(hier.levels, hier.ft, x)
+        level, vertex = flight.locate_starts(hier.levels, hier.ft, x)
         finest = np.zeros(len(x), np.int64)
         for k, (lo, hi) in enumerate(boxes):  # by hand: the last box that holds the point
             finest[np.all((x >= lo - 1e-9) & (x <= hi + 1e-9), axis=1)] = k
@@ -212,10 +213,10 @@ def test_a_shape_at_a_coarse_pseudo_goal_is_located_and_handed_up(hier):
 def test_cl_metrics_on_a_hand_made_history():
     t = jnp.arange(1, 7) * 0.5
     cl = jnp.array([0.1, 0.19, 0.205, 0.199, 0.2019, 0.2])  # enters at 1.5 s, leaves, re-enters
-    settled, settle, over = op.cl_metrics(t, cl, 0.2, 0.002)
+    settled, settle, over = summary.cl_metrics(t, cl, 0.2, 0.002)
     assert bool(settled) and float(settle) == 2.0
     np.testing.assert_allclose(float(over), 0.005)
-    settled, settle, _ = op.cl_metrics(t, cl.at[-1].set(0.3), 0.2, 0.002)
+    settled, settle, _ = summary.cl_metrics(t, cl.at[-1].set(0.3), 0.2, 0.002)
     assert not bool(settled) and np.isinf(float(settle))
 
 
@@ -228,7 +229,7 @@ def test_the_lag_reaches_each_command_so_travel_matches_the_path(hier):
     untrained = [jnp.zeros_like(q) for q in hier.qs]
     for qs in (None, untrained):
         f, keys = _fly(hier, qs=qs, record_every=1)
-        state, _, _ = op.start_states(hier.ft, hier.tables[0], keys, 32, "lag")
+        state, _, _ = flight.start_states(hier.ft, hier.tables[0], keys, 32, "lag")
         x = np.concatenate([np.asarray(state.act.x)[:, :, None], np.asarray(f.history.x)], 2)
         travel = np.asarray(f.final.travel)  # [B, R, N]
         assert x.shape[2] == 1 + round(20.0 / 0.02)  # horizon / dt: every integration step
@@ -250,11 +251,11 @@ def test_the_lag_reaches_each_command_so_travel_matches_the_path(hier):
 def test_the_batched_flight_equals_one_flight_at_a_time(hier):
     """fly_batch (vmap over seeds and runs) gives each run what `fly` gives it alone."""
     keys = purpose_keys([0, 1], Purpose.OPERATIONAL, 0)
-    state, step_keys, n_start = op.start_states(hier.ft, hier.tables[0], keys, 32, "lag")
+    state, step_keys, n_start = flight.start_states(hier.ft, hier.tables[0], keys, 32, "lag")
     cfg, p = _settings(hier, n_start, horizon_s=20.0)
-    q = op.stack_q([jnp.stack([q] * 2) for q in hier.qs])
-    _, batch = op.fly_batch(hier.ft, q, step_keys, state, p, cfg)
-    one = jax.jit(op.fly, static_argnames=("config",))
+    q = flight.stack_q([jnp.stack([q] * 2) for q in hier.qs])
+    _, batch = flight.fly_batch(hier.ft, q, step_keys, state, p, cfg)
+    one = jax.jit(flight.fly, static_argnames=("config",))
     for b, r in ((0, 0), (1, 7), (1, 31)):
         run_state = jax.tree.map(lambda a, b=b, r=r: a[b, r], state)
         _, alone = one(hier.ft, q[b], step_keys[b, r], run_state, p, cfg)
@@ -281,7 +282,7 @@ def small():
     qs = [jnp.asarray(planning.optimal_q(t, p, 0.9), jnp.float32)
           for t, p in zip(tables, params, strict=True)]
     return types.SimpleNamespace(levels=levels, tables=tables, params=params, qs=qs,
-                                 ft=op.flight_tables(levels, crosslevel.level_maps(levels)))
+                                 ft=flight.flight_tables(levels, crosslevel.level_maps(levels)))
 
 
 def test_a_tabu_on_the_command_just_left_stops_a_greedy_two_cycle(small):
@@ -302,14 +303,14 @@ def test_a_tabu_on_the_command_just_left_stops_a_greedy_two_cycle(small):
         if q0[w].argmax() != back:
             break
     q0[w, back] = q0[w].max() + 1.0  # w's greedy step is now back to v
-    q = op.stack_q([jnp.asarray(q0)[None]])
+    q = flight.stack_q([jnp.asarray(q0)[None]])
     key = jax.random.split(jax.random.key(0), 1)[None]
-    state = jax.tree.map(lambda a: a[None, None], op.initial_state(hier.ft, "lag", 0, v))
+    state = jax.tree.map(lambda a: a[None, None], flight.initial_state(hier.ft, "lag", 0, v))
     n_start = int(np.asarray(hier.tables[0].start).sum())
     out = {}
     for tabu in (0, 1):
         cfg, p = _settings(hier, n_start, horizon_s=20.0, tabu=tabu)
-        f = op.fly_from(hier.ft, q, key, state, p, cfg, 0.2, hier.levels[-1].goal_band)
+        f = summary.fly_from(hier.ft, q, key, state, p, cfg, 0.2, hier.levels[-1].goal_band)
         out[tabu] = (_distinct_commands(np.asarray(f.history.cmd)[0, 0]), f)
     cmds, f = out[0]
     coords = hier.levels[0].coords(np.array([v, w]))
@@ -330,15 +331,15 @@ def test_cubic_interpolation_is_exact_for_a_tensor_cubic_landscape_on_either_loo
 
     levels = hierarchy.build_hierarchy((10.0, 0.0), (18.0, 5.0), (1.0, 0.5), 0.2, 1, 0.2,
                                       cl_fn=cubic_cl)
-    ft = op.flight_tables(levels, crosslevel.level_maps(levels))
+    ft = flight.flight_tables(levels, crosslevel.level_maps(levels))
     assert ft.dense.shape[1] > 0
     pts = jnp.asarray(np.random.default_rng(4).uniform((10.0, 0.0), (18.0, 5.0), (300, 2)))
     want = cubic_cl(np.asarray(pts))
-    cubic = jax.jit(jax.vmap(op.interpolate_cl_cubic, in_axes=(None, 0)))
+    cubic = jax.jit(jax.vmap(flight.interpolate_cl_cubic, in_axes=(None, 0)))
     np.testing.assert_allclose(np.asarray(cubic(ft, pts)), want, rtol=0, atol=1e-12)
     searched = ft._replace(dense=jnp.zeros((1, 0), jnp.int32))
     np.testing.assert_allclose(np.asarray(cubic(searched, pts)), want, rtol=0, atol=1e-12)
-    linear = np.asarray(jax.jit(jax.vmap(op.interpolate_cl, in_axes=(None, 0)))(ft, pts))
+    linear = np.asarray(jax.jit(jax.vmap(flight.interpolate_cl, in_axes=(None, 0)))(ft, pts))
     assert np.abs(linear - want).max() > 1e-3
 
 

@@ -29,7 +29,7 @@ RUNS = {
 
 
 def _flights(s: dict) -> dict:
-    """One batch of flights' headline figures (`operational.summarize_flights`)."""
+    """One batch of flights' headline figures (`operational.summary.summarize_flights`)."""
     t, cl = s["settling_time_s"], s.get("cl_table_vs_panel")
     return {"settled": s["success_pooled"], "settled_per_seed": s["success"]["per_seed"],
             "agent_success": s["agent_success"]["mean"],

@@ -1,6 +1,5 @@
-"""Host drivers over the kernels: training with checkpoints, the optimal-policy ceiling, the
-operational stage in time.
+"""Host drivers over the kernels: training with checkpoints, the optimal-policy ceiling.
 
-Modules: ceiling, operational, training. Imported by module (`from multires_q.drivers import
+Modules: ceiling, training. Imported by module (`from multires_q.drivers import
 ceiling`).
 """

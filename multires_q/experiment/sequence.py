@@ -7,7 +7,7 @@ hierarchy per distinct goal (in sequence: levels 2..M have goal-dependent boxes,
 tables do not stack into one vmapped batch), then flies a batch of starts through the whole
 sequence. Segment k flies goal k's composite agent for `dwell_s[k]` seconds from where
 segment k-1 left each airfoil (shape and actuator state); its shape is mapped to the level
-and vertex it belongs to (`maps.locate`, `operational.locate_starts`), which the actuator
+and vertex it belongs to (`maps.locate`, `flight.locate_starts`), which the actuator
 first settles onto. Reported: per-segment settling (the final band around that segment's
 goal), and the success of the whole sequence (settled at the end of every segment).
 """
@@ -27,7 +27,6 @@ from multires_q.core.io import write_json
 from multires_q.core.rng import Purpose, purpose_keys
 from multires_q.discretization import crosslevel
 from multires_q.discretization.grid import GridLevel
-from multires_q.drivers import operational
 from multires_q.experiment import flights, pipeline
 from multires_q.experiment.provenance import (
     config_fingerprint,
@@ -36,6 +35,7 @@ from multires_q.experiment.provenance import (
     result_config,
 )
 from multires_q.learning.level_env import level_tables
+from multires_q.operational import flight, summary
 from multires_q.reporting import outputs
 from multires_q.settings import adapter, limits, schema
 from multires_q.settings.plant_table import goal_fn, goal_table
@@ -130,12 +130,12 @@ def run_goal_sequence(cfg: schema.Config, run_dir: Path) -> dict:
         "composite_success": {str(g): learned[g][5] for g in distinct},
         "sequence": {
             "runs_per_seed": int(whole.shape[1]),
-            "success": operational.fraction_stats(whole.mean(axis=1)),
+            "success": summary.fraction_stats(whole.mean(axis=1)),
             "success_pooled": float(whole.mean()),
             # the epsilon = 0 agent reached a finest pseudo-goal in every segment
-            "agent_success": operational.fraction_stats(agent.mean(axis=1)),
+            "agent_success": summary.fraction_stats(agent.mean(axis=1)),
             "segments": [{"goal": g, "dwell_s": d, "final_band": learned[g][0][-1].goal_band,
-                          **operational.summarize_flights(s),
+                          **summary.summarize_flights(s),
                           "cl_table_vs_panel": flights.check_cl(s, cfg, direct)}
                          for g, d, s in zip(goals, dwell, segs, strict=True)],
         },
@@ -159,7 +159,7 @@ def fly_sequence(
     dwell: Sequence[float],
     learned: dict[float, tuple[Sequence[Level], LevelMaps, Sequence[LevelTables],
                                Sequence[EnvParams], Sequence[LevelResult], dict | None]],
-) -> tuple[list[operational.Flights], flights.FlightReport]:
+) -> tuple[list[summary.Flights], flights.FlightReport]:
     """Fly every segment from the end of the previous one; (Flights per segment, FlightReport).
 
     Args:
@@ -175,22 +175,21 @@ def fly_sequence(
     state = None
     for k, (g, d) in enumerate(zip(goals, dwell, strict=True)):
         levels, maps, tables, env_params, results, _ = learned[g]
-        ft = operational.flight_tables(levels, maps)
+        ft = flight.flight_tables(levels, maps)
         keys = purpose_keys(seeds, Purpose.OPERATIONAL, k + 1)
-        fresh, step_keys, n_start = operational.start_states(ft, tables[0], keys, op.starts,
-                                                             op.actuator)
+        fresh, step_keys, n_start = flight.start_states(ft, tables[0], keys, op.starts,
+                                                        op.actuator)
         if state is None:
             state = fresh
         else:  # where the previous segment left each airfoil, on this goal's hierarchy
             x = np.asarray(state.act.x).reshape(-1, state.act.x.shape[-1])
-            level, vertex = operational.locate_starts(levels, ft, x)
+            level, vertex = flight.locate_starts(levels, ft, x)
             shape = state.level.shape
-            state = operational.continue_states(ft, state, level.reshape(shape),
-                                                vertex.reshape(shape))
-        config, flight = adapter.flight_settings(cfg, env_params, n_start, duration_s=d)
-        q = operational.stack_q([r.q_final for r in results])
-        f = operational.fly_from(ft, q, step_keys, state, flight, config, g,
-                                 levels[-1].goal_band)
+            state = flight.continue_states(ft, state, level.reshape(shape),
+                                           vertex.reshape(shape))
+        config, params = adapter.flight_settings(cfg, env_params, n_start, duration_s=d)
+        q = flight.stack_q([r.q_final for r in results])
+        f = summary.fly_from(ft, q, step_keys, state, params, config, g, levels[-1].goal_band)
         segs.append(f)
         state = f.final
     n = min(op.plot_runs, op.starts)

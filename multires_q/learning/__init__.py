@@ -1,7 +1,6 @@
 """The learning kernels: one level's environment, TD targets, the batched Q-learner, the Monte
-Carlo test, the composite agent, planning, exact bounds, the exact failure map and the actuator
-dynamics.
+Carlo test, the composite agent, planning, exact bounds and the exact failure map.
 
-Modules: bounds, composite, dynamics, evaluate, failures, learner, level_env, planning, qlearning,
+Modules: bounds, composite, evaluate, failures, learner, level_env, planning, qlearning,
 step, streaming, td. Imported by module (`from multires_q.learning import bounds`).
 """

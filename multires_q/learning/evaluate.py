@@ -126,7 +126,7 @@ def run_streams(keys: jax.Array, runs: int,
     """Each run's start vertex and step key: `runs` runs per key, in key-major order.
 
     Run r of key k starts at a uniformly random start vertex of `start0` and draws step t
-    from `fold_in(step_key, t)`; the operational stage (`multires_q.drivers.operational`) flies the
+    from `fold_in(step_key, t)`; the operational stage (`multires_q.operational.flight`) flies the
     same runs, so its starts and decisions match this Monte Carlo run for run.
 
     Args:

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 
     from multires_q.discretization.grid import StateCounts
     from multires_q.discretization.hierarchy import LevelSize
-    from multires_q.drivers.operational import FlightConfig, FlightParams
+    from multires_q.operational.flight import FlightConfig, FlightParams
 
 
 class LearnerSettings(NamedTuple):
@@ -207,8 +207,8 @@ def flight_settings(cfg: schema.Config, level_params: Sequence[level_env.EnvPara
       level_params: the levels' `EnvParams` (the decision cap is the composite's, their sum).
       n_start: level-1 start vertices; duration_s: flight length (None: operational.horizon_s).
     """
-    from multires_q.drivers import operational
-    from multires_q.learning import dynamics
+    from multires_q.operational import dynamics
+    from multires_q.operational import flight as operational
 
     op, n = cfg.operational, len(cfg.airfoil.axes)
 

@@ -672,8 +672,8 @@ def _validate_ppo(q: PPOConfig) -> None:
 
 def _validate_operational(op: OperationalConfig, n_axes: int) -> None:
     """The dynamics, the decision rule, the horizon and the goal sequence."""
-    from multires_q.drivers.operational import CL_INTERPOLATIONS, DECISIONS
-    from multires_q.learning.dynamics import ACTUATORS
+    from multires_q.operational.dynamics import ACTUATORS
+    from multires_q.operational.flight import CL_INTERPOLATIONS, DECISIONS
 
     if op.actuator not in ACTUATORS:
         raise ConfigError(f"operational.actuator must be one of {ACTUATORS}, got {op.actuator!r}")

@@ -1,0 +1,5 @@
+"""The operational stage: the learned composite policy flown in time through actuator dynamics,
+and what its flights measure.
+
+Imported by module (`from multires_q.operational import flight`).
+"""
