@@ -12,7 +12,6 @@ jit. Two sources, both `cl_fn(x[N]) -> c_l[]`:
 
 from __future__ import annotations
 
-import itertools
 from functools import partial
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -22,6 +21,7 @@ import numpy as np
 
 from multires_q.core.errors import ConfigError
 from multires_q.core.precision import default_float
+from multires_q.discretization import stencil
 from multires_q.discretization.grid import GridLevel
 from multires_q.settings import schema
 
@@ -54,15 +54,11 @@ def lift_grid(grid: GridLevel, cl: npt.ArrayLike) -> LiftGrid:
 
 def interpolate(table: LiftGrid, x: jax.Array) -> jax.Array:
     """Multilinear c_l at one point x[N] (clamped to the lattice box); exact at vertices."""
-    shape = jnp.array(table.values.shape)
     u = (jnp.asarray(x, default_float()) - table.lower) / table.h
-    cell = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, shape - 2)
-    frac = jnp.clip(u - cell, 0.0, 1.0)
+    cell = stencil.linear_cell(u, jnp.asarray(table.values.shape) - 1)
     total = jnp.zeros((), default_float())
-    for corner in itertools.product((0, 1), repeat=len(table.values.shape)):  # 2^N corners
-        c = jnp.array(corner)
-        weight = jnp.prod(jnp.where(c == 1, frac, 1.0 - frac))
-        total = total + weight * table.values[tuple(cell + c)]
+    for corner, weight in stencil.linear_corners(*cell):  # 2^N corners
+        total = total + weight * table.values[tuple(corner)]
     return total
 
 
@@ -73,17 +69,9 @@ def interpolate_cubic(table: LiftGrid, x: jax.Array) -> jax.Array:
     lattice's faces (a one-sided stencil there), so every gathered point is a vertex. Needs
     >= 4 vertices per axis.
     """
-    shape = jnp.array(table.values.shape)
-    n = len(table.values.shape)
-    u = jnp.clip((jnp.asarray(x, default_float()) - table.lower) / table.h, 0.0, shape - 1)
-    i0 = jnp.clip(jnp.floor(u).astype(jnp.int32) - 1, 0, shape - 4)
-    t = u - i0  # x on the stencil's nodes 0, 1, 2, 3, per axis
-    w = jnp.stack([-(t - 1) * (t - 2) * (t - 3) / 6, t * (t - 2) * (t - 3) / 2,
-                   -t * (t - 1) * (t - 3) / 2, t * (t - 1) * (t - 2) / 6], axis=-1)  # [N, 4]
-    offsets = jnp.asarray(list(itertools.product(range(4), repeat=n)), jnp.int32)  # [4^N, N]
-    weight = jnp.prod(jnp.take_along_axis(w, offsets.T, axis=1), axis=0)  # [4^N]
-    multi = i0 + offsets
-    return jnp.sum(weight * table.values[tuple(multi.T)])
+    u = (jnp.asarray(x, default_float()) - table.lower) / table.h
+    nodes, weight = stencil.cubic_stencil(u, jnp.asarray(table.values.shape) - 1)
+    return jnp.sum(weight * table.values[tuple(nodes.T)])
 
 
 INTERPOLATIONS = {"linear": interpolate, "cubic": interpolate_cubic}

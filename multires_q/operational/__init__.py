@@ -1,5 +1,6 @@
 """The operational stage: the learned composite policy flown in time through actuator dynamics,
 and what its flights measure.
 
-Imported by module (`from multires_q.operational import flight`).
+Modules: dynamics, flight, summary. Imported by module (`from multires_q.operational import
+flight`).
 """

@@ -26,7 +26,6 @@ actuator model (`operational.dynamics`) moves the continuous shape toward each c
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -36,6 +35,7 @@ import numpy as np
 
 from multires_q.core import rng
 from multires_q.core.errors import ConfigError
+from multires_q.discretization import stencil
 from multires_q.discretization.crosslevel import LevelMaps, locate
 from multires_q.learning import evaluate
 from multires_q.learning.learner import select_action
@@ -174,17 +174,11 @@ def nearest_vertex(ft: FlightTables, level: int | jax.Array,
 def _linear_cl(ft: FlightTables, j: int, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Multilinear c_l of level j at x float[N], and whether x is in the box and its cell's
     2^N corners are all states of the level."""
-    n = ft.lower.shape[1]
     u = (x - ft.lower[j]) / ft.spacing[j]
     inside = jnp.all((u >= -1e-9) & (u <= ft.steps[j] + 1e-9))
-    u = jnp.clip(u, 0.0, ft.steps[j])
-    i0 = jnp.minimum(jnp.floor(u), ft.steps[j] - 1).astype(jnp.int32)
-    w = u - i0
     v = jnp.asarray(0.0, jnp.float64)
-    for corner in itertools.product((0, 1), repeat=n):
-        c = jnp.asarray(corner, jnp.int32)
-        weight = jnp.prod(jnp.where(c == 1, w, 1.0 - w))
-        idx, exists = state_at(ft, j, i0 + c)
+    for corner, weight in stencil.linear_corners(*stencil.linear_cell(u, ft.steps[j])):
+        idx, exists = state_at(ft, j, corner)
         inside = inside & exists
         v = v + weight * ft.cl[j, idx]
     return v, inside
@@ -204,16 +198,8 @@ def _cubic_cl(ft: FlightTables, j: int | jax.Array,
               x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Tensor-product cubic (4-point Lagrange per axis) c_l of level j at x float[N], and
     whether its stencil's 4^N lattice points are all states of the level (inside its box)."""
-    n = ft.lower.shape[1]
     steps = ft.steps[j]
-    u = jnp.clip((x - ft.lower[j]) / ft.spacing[j], 0.0, steps)
-    i0 = jnp.clip(jnp.floor(u).astype(jnp.int32) - 1, 0, jnp.maximum(steps - 3, 0))
-    t = u - i0  # the point on the stencil's nodes 0, 1, 2, 3, per axis
-    w = jnp.stack([-(t - 1) * (t - 2) * (t - 3) / 6, t * (t - 2) * (t - 3) / 2,
-                   -t * (t - 1) * (t - 3) / 2, t * (t - 1) * (t - 2) / 6], axis=-1)  # [N, 4]
-    offsets = jnp.asarray(list(itertools.product(range(4), repeat=n)), jnp.int32)  # [4^N, N]
-    multi = i0 + offsets
-    weight = jnp.prod(jnp.take_along_axis(w, offsets.T, axis=1), axis=0)  # [4^N]
+    multi, weight = stencil.cubic_stencil((x - ft.lower[j]) / ft.spacing[j], steps)
     code = jnp.sum(multi.astype(jnp.int64) * ft.strides[j], axis=-1)
     in_frame = jnp.all(multi <= steps, axis=-1)
     if ft.dense.shape[1]:
