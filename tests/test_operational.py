@@ -291,8 +291,8 @@ def test_a_tabu_on_the_command_just_left_stops_a_greedy_two_cycle(small):
     return to the command just left is what it excludes) and goes on to the goal."""
     hier = small
     q0 = np.array(hier.qs[0])
-    nbr = np.asarray(hier.ft.h.neighbors[0])
-    goal = np.asarray(hier.ft.h.goal[0])
+    nbr = np.asarray(hier.ft.hierarchy.neighbors[0])
+    goal = np.asarray(hier.ft.hierarchy.goal[0])
     n = hier.levels[0].n_states
     for v in range(n):  # a vertex with one greedy action, to a non-goal w in the region
         best = np.flatnonzero(q0[v] == q0[v].max())

@@ -55,7 +55,7 @@ DENSE_FRAME_MAX = 1 << 22  # lattice points of the largest frame indexed densely
 class FlightTables(NamedTuple):
     """A hierarchy as arrays for flying: the composite engine's tables plus each grid's geometry."""
 
-    h: evaluate.Hierarchy
+    hierarchy: evaluate.Hierarchy  # the composite engine's stacked levels
     lower: jax.Array  # float64[M, N] box lower corner of each level
     spacing: jax.Array  # float64[M, N]
     steps: jax.Array  # int32[M, N] spacings per axis (vertices - 1)
@@ -123,8 +123,8 @@ class History(NamedTuple):
 def flight_tables(levels: Sequence[Level], maps: LevelMaps) -> FlightTables:
     """Stack a hierarchy (`multires.Level` list) and its maps for `fly`."""
     tables = [level_tables(lv) for lv in levels]
-    h = evaluate.stack_hierarchy(tables, maps.up[:-1], maps.down[1:])
-    size = h.goal.shape[1]
+    hierarchy = evaluate.stack_hierarchy(tables, maps.up[:-1], maps.down[1:])
+    size = hierarchy.goal.shape[1]
 
     def pad(a: np.ndarray, fill: int | float = 0) -> np.ndarray:
         a = np.asarray(a)
@@ -137,7 +137,7 @@ def flight_tables(levels: Sequence[Level], maps: LevelMaps) -> FlightTables:
         for j, lv in enumerate(levels):
             dense[j, np.asarray(lv.states.codes)] = np.arange(lv.n_states, dtype=np.int32)
     return FlightTables(
-        h=h,
+        hierarchy=hierarchy,
         lower=jnp.asarray([lv.grid.lower for lv in levels], jnp.float64),
         spacing=jnp.asarray([lv.grid.h for lv in levels], jnp.float64),
         steps=jnp.asarray([lv.grid.steps for lv in levels], jnp.int32),
@@ -236,7 +236,7 @@ def _decide(ft: FlightTables, q, key, p: FlightParams, s: FlightState):
     Returns (level, vertex, decisions, done, success) after the step (`evaluate.run_step`).
     """
     return evaluate.run_step(rng.run_step_words(key, s.decisions), s.decisions, s.level,
-                             s.vertex, q[None], 0, ft.h, p.n_start, p.cap, jnp.float32(0.0))
+                             s.vertex, q[None], 0, ft.hierarchy, p.n_start, p.cap, jnp.float32(0.0))
 
 
 def decide_tabu(ft: FlightTables, q, key, p: FlightParams, s: FlightState,
@@ -249,10 +249,10 @@ def decide_tabu(ft: FlightTables, q, key, p: FlightParams, s: FlightState,
     state s_i the next state is never s_i's k predecessors: a return to any state takes at
     least k + 2 moves.
     """
-    num_actions = ft.h.neighbors.shape[2]
+    num_actions = ft.hierarchy.neighbors.shape[2]
     d = rng.draws_from_bits(rng.run_step_words(key, s.decisions), num_actions, p.n_start)
     outcome = jax.vmap(evaluate.apply_action, in_axes=(None, None, None, 0))
-    level, vertex, fail, success = outcome(ft.h, s.level, s.vertex, jnp.arange(num_actions))
+    level, vertex, fail, success = outcome(ft.hierarchy, s.level, s.vertex, jnp.arange(num_actions))
     target = jnp.stack([level, vertex], axis=-1)  # [A, 2]
     banned = jnp.any(jnp.all(target[:, None] == recent[None], axis=-1), axis=-1) & ~fail
     banned = banned & ~jnp.all(banned | fail)
@@ -352,7 +352,7 @@ def continue_state(ft: FlightTables, end: FlightState, level: jax.typing.ArrayLi
     """
     level = jnp.asarray(level, jnp.int32)
     vertex = jnp.asarray(vertex, jnp.int32)
-    at_goal = (level == ft.h.goal.shape[0] - 1) & ft.h.goal[level, vertex]
+    at_goal = (level == ft.hierarchy.goal.shape[0] - 1) & ft.hierarchy.goal[level, vertex]
     return end._replace(level=level, vertex=vertex, cmd=ft.coords[level, vertex],
                         decisions=jnp.int32(0), done=at_goal, success=at_goal,
                         since=jnp.asarray(0.0, jnp.float64), travel=jnp.zeros_like(end.travel))
@@ -388,8 +388,8 @@ def locate_starts(levels: Sequence[Level], ft: FlightTables,
       (level int32[K], vertex int32[K]).
     """
     level, vertex = locate(levels, points)
-    up = np.asarray(ft.h.up)
-    goal = np.asarray(ft.h.goal)
+    up = np.asarray(ft.hierarchy.up)
+    goal = np.asarray(ft.hierarchy.goal)
     for _ in range(len(levels) - 1):
         promote = (level < len(levels) - 1) & goal[level, vertex]
         vertex = np.where(promote, up[level, vertex], vertex).astype(np.int32)
