@@ -207,8 +207,7 @@ def flight_settings(cfg: schema.Config, level_params: Sequence[level_env.EnvPara
       level_params: the levels' `EnvParams` (the decision cap is the composite's, their sum).
       n_start: level-1 start vertices; duration_s: flight length (None: operational.horizon_s).
     """
-    from multires_q.operational import dynamics
-    from multires_q.operational import flight as operational
+    from multires_q.operational import dynamics, flight
 
     op, n = cfg.operational, len(cfg.airfoil.axes)
 
@@ -222,14 +221,14 @@ def flight_settings(cfg: schema.Config, level_params: Sequence[level_env.EnvPara
                                          per_axis(op.rate_max))
     duration = op.horizon_s if duration_s is None else duration_s
     n_records = max(1, int(round(duration / (op.dt_s * op.record_every))))
-    config = operational.FlightConfig(op.actuator, op.decision, n_records, op.record_every,
-                                      op.tabu, op.cl_interpolation)
-    operational.check_flight(config.decision, config.actuator, config.n_records,
-                             config.record_every, config.cl_interpolation)
-    flight = operational.FlightParams(
+    config = flight.FlightConfig(op.actuator, op.decision, n_records, op.record_every,
+                                 op.tabu, op.cl_interpolation)
+    flight.check_flight(config.decision, config.actuator, config.n_records,
+                        config.record_every, config.cl_interpolation)
+    params = flight.FlightParams(
         dt=op.dt_s, arrival_tol=op.arrival_tol, decision_interval=op.decision_interval_s,
         actuator=act, cap=int(sum(int(p.max_steps) for p in level_params)), n_start=n_start)
-    return config, flight
+    return config, params
 
 
 def baseline_skip_reason(cfg: schema.Config, levels: Sequence[hierarchy.Level]) -> dict | None:
