@@ -16,7 +16,6 @@ import jax.numpy as jnp
 import numpy as np
 import numpy.typing as npt
 
-from multires_q.aero import fit as panel_fit
 from multires_q.aero import pool
 from multires_q.aero.airfoil import (
     GEOMETRY_CONVENTION,
@@ -28,6 +27,13 @@ from multires_q.aero.batches import (
     device_memory,
     plan_table,
     usable_cpus,
+)
+from multires_q.aero.fit import (
+    FIT_METHOD,
+    FIT_TOL,
+    FitReport,
+    fitted_coefficients,
+    validate_fit,
 )
 from multires_q.aero.solver import (
     DEFAULT_ORDER,
@@ -45,7 +51,7 @@ from multires_q.core.precision import uses_float64
 DEFAULT_CHUNK = 512  # moment_table's batch; lift tables size theirs with `plan_table`
 # A table's direct solves run on the host (`coefficients_host`: NumPy and SciPy's LAPACK) while
 # a round asks for at most this many: a fitted table's Chebyshev nodes and checks, the p-groups
-# too small to fit (under panel_fit.FIT_MIN_SHAPES shapes), and small tables without the fit
+# too small to fit (under FIT_MIN_SHAPES shapes), and small tables without the fit
 # (then the cache key says so, `method_description`). Below it the compiled solvers' fixed cost
 # (lowering and compiling two programs) outweighs their lower cost per shape; the crossover is
 # measured in docs/performance.md. The host's c_l differs from the compiled solver's only at
@@ -73,13 +79,13 @@ def lift_table_report(
     workers: int | None = None,
     progress: bool = False,
     fit: bool = True,
-    fit_tol: float = panel_fit.FIT_TOL,
-) -> tuple[np.ndarray, panel_fit.FitReport | None]:
+    fit_tol: float = FIT_TOL,
+) -> tuple[np.ndarray, FitReport | None]:
     """c_l for many shapes, in cache- or memory-sized batches, on every core for big tables.
 
     Each distinct shape (t, m, p) is solved once for all its angles (c_l = a_cos cos(alpha) +
     a_sin sin(alpha)). With `fit`, the shapes of each p that number at least
-    `fit.FIT_MIN_SHAPES` come from a verified Chebyshev interpolant in (t, m) of a few
+    `aero.fit.FIT_MIN_SHAPES` come from a verified Chebyshev interpolant in (t, m) of a few
     direct solves (`multires_q.aero.fit`: within `fit_tol` of direct solves at held-out shapes);
     the other shapes, and every shape without `fit`, are solved directly. A round of at most
     HOST_MAX_SOLVES direct solves runs on the host (`coefficients_host`, nothing compiled),
@@ -102,7 +108,7 @@ def lift_table_report(
       fit_tol: the fit's verified bound on |c_l error| at any alpha.
 
     Returns:
-      (np.ndarray [K] float64 of c_l, panel_fit.FitReport or None without `fit`). Raises
+      (np.ndarray [K] float64 of c_l, FitReport or None without `fit`). Raises
       ConfigError naming shapes with unusable results.
     """
     n_panels = normalize_panels(n_panels)
@@ -116,7 +122,7 @@ def lift_table_report(
         raise ConfigError(f"workers must be a positive int, got {workers!r}")
     if not isinstance(fit, bool):
         raise ConfigError(f"panel.fit must be true or false, got {fit!r}")
-    panel_fit.validate_fit(fit_tol)
+    validate_fit(fit_tol)
     if len(pts) == 0:
         return np.empty(0), None
     shapes, inverse = distinct_shapes(pts)
@@ -129,7 +135,7 @@ def lift_table_report(
 
     report = None
     if fit:
-        a_cos, a_sin, piv, berr, report = panel_fit.fitted_coefficients(shapes, solve,
+        a_cos, a_sin, piv, berr, report = fitted_coefficients(shapes, solve,
                                                                         tol=fit_tol)
     else:
         a_cos, a_sin, piv, berr = solve(shapes)
@@ -245,7 +251,7 @@ def lift_coefficient(
 
 def method_description(n_panels: int | tuple[int, ...] | list[int] = DEFAULT_PANELS,
                        order: float = DEFAULT_ORDER, closed_te: bool = True, fit: bool = True,
-                       fit_tol: float = panel_fit.FIT_TOL, shapes: int | None = None
+                       fit_tol: float = FIT_TOL, shapes: int | None = None
                        ) -> dict[str, Any]:
     """Everything (besides the points) that changes a lift table's numbers, as a dict.
 
@@ -264,7 +270,7 @@ def method_description(n_panels: int | tuple[int, ...] | list[int] = DEFAULT_PAN
     if not fit and shapes is not None and solved_on_host(int(shapes)):
         description["solver"] = "host/v1"
     if fit:
-        tol, min_shapes, checks, points = panel_fit.validate_fit(fit_tol)
-        description["fit"] = {"method": panel_fit.FIT_METHOD, "tol": tol, "points": list(points),
+        tol, min_shapes, checks, points = validate_fit(fit_tol)
+        description["fit"] = {"method": FIT_METHOD, "tol": tol, "points": list(points),
                               "checks": checks, "min_shapes": min_shapes}
     return description
