@@ -141,13 +141,13 @@ def the_one_warning(caplog, path) -> str:
 # The notebook and tracker tests read the sweep of test_sweeps (a session fixture), so the three
 # share one.
 WORKER_GROUPS = {"test_dqn": "dqn", "test_ndim": "ndim", "test_operational": "operational",
-                 "test_reliability": "reliability", "test_run": "run",
+                 "test_reliability": "reliability", "test_run": "run", "test_golden": "golden",
                  "test_notebooks": "sweep", "test_sweeps": "sweep", "test_tracker": "sweep"}
 
 
 # Scheduled first (xdist hands out work in collection order): the long groups and the longest
 # single tests start while the many short tests are left to fill both workers at the end.
-SCHEDULED_FIRST = ("sweep", "reliability", "dqn", "run", "ndim", "operational", "test_golden",
+SCHEDULED_FIRST = ("sweep", "reliability", "dqn", "run", "ndim", "operational", "golden",
                    "test_kernels")
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import re
 from pathlib import Path
 
 import pytest
@@ -153,6 +154,18 @@ def test_the_architecture_page_lists_every_module_under_its_layer():
     for subs in LAYERS:  # the layer table names the subpackages in this order
         for sub in subs:
             assert f"`{sub}/`" in text, sub
+
+
+def test_the_subpackages_describe_their_layer_and_leave_the_module_list_to_that_page():
+    # One list of modules, the architecture page's (checked above): a list in an __init__'s
+    # docstring goes stale when a module moves.
+    listing = [sub for sub in sorted({m.split(".")[1] for m in MODULES if m.count(".") == 2})
+               if re.search(r"^\s*Modules?:", importlib.import_module(
+                   f"multires_q.{sub}").__doc__ or "", re.M)]
+    assert listing == []
+    undocumented = [sub for sub in sorted({m.split(".")[1] for m in MODULES if m.count(".") == 2})
+                    if not (importlib.import_module(f"multires_q.{sub}").__doc__ or "").strip()]
+    assert undocumented == []
 
 
 @pytest.mark.parametrize("name", importlib.import_module("multires_q").__all__)
