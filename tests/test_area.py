@@ -269,9 +269,9 @@ def _cfg(**disc):
 
 
 def test_the_default_config_builds_todays_hierarchy_and_a_capped_one_respects_its_cap():
-    from multires_q.settings import adapter, schema
+    from multires_q.settings import adapter, validation
 
-    schema.validate(_cfg())
+    validation.validate(_cfg())
     today = adapter.build_levels(_cfg(), cl_fn=cl_2d)
     paper = build_hierarchy(LOWER, UPPER, 0.5, 0.2, 3, 0.2, cl_fn=cl_2d)
     assert [lv.grid for lv in today] == [lv.grid for lv in paper]
@@ -279,7 +279,7 @@ def test_the_default_config_builds_todays_hierarchy_and_a_capped_one_respects_it
                                                                                strict=True))
     calls = []
     capped_cfg = _cfg(area_cost="shape_distance", area_reference=[10.0, 0.0], area_cap=2000)
-    schema.validate(capped_cfg)
+    validation.validate(capped_cfg)
     capped = adapter.build_levels(capped_cfg, cl_fn=lambda p: calls.append(len(p)) or cl_2d(p))
     assert all(lv.n_states <= 2000 for lv in capped[1:]) and capped[2].n_states < paper[2].n_states
     assert calls == [lv.n_states for lv in capped]
@@ -300,10 +300,10 @@ def test_the_default_config_builds_todays_hierarchy_and_a_capped_one_respects_it
     ],
 )
 def test_bad_area_settings_fail_validation_with_one_line(disc, pattern):
-    from multires_q.settings import schema
+    from multires_q.settings import validation
 
     with pytest.raises(ConfigError, match=pattern):
-        schema.validate(_cfg(**disc))
+        validation.validate(_cfg(**disc))
 
 
 def test_the_configured_moment_cost_is_the_panel_moment_at_the_full_airfoil_point():

@@ -12,6 +12,7 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationErr
 from multires_q.core.errors import ConfigError
 from multires_q.settings import adapter as params
 from multires_q.settings import schema as config_mod
+from multires_q.settings import validation
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 config_mod.register_configs()
@@ -27,12 +28,12 @@ def _group_options(group: str) -> list[str]:
 
 
 def test_default_config_is_the_papers_numerical_example():
-    cfg = config_mod.from_dictconfig(_compose())
+    cfg = validation.from_dictconfig(_compose())
     assert cfg.discretization.h == [0.5, 0.5] and cfg.discretization.g_f == 0.2
     assert cfg.discretization.M == 3 and cfg.goal.value == 0.2 and cfg.goal.band == 0.05
     assert cfg.agent.episodes_per_level == 5000 and cfg.agent.record_every == 200
     assert cfg.airfoil.lower == [10.0, 0.0] and cfg.airfoil.upper == [18.0, 5.0]
-    assert config_mod.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
+    assert params.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
     assert params.baseline_episodes(cfg) == 15000
 
 
@@ -42,7 +43,7 @@ def test_default_config_is_the_papers_numerical_example():
 def test_every_group_option_composes(group):
     for option in _group_options(group):
         cfg = _compose([f"{group}={option}"])
-        config_mod.from_dictconfig(cfg)
+        validation.from_dictconfig(cfg)
 
 
 def test_sweep_file_composes_into_a_multirun_over_g_f_and_M():
@@ -63,7 +64,7 @@ def test_sweep_file_composes_into_a_multirun_over_g_f_and_M():
     ("discretization.h=[1.0,0.5]", "discretization.h", [1.0, 0.5]),
     ("experiment=smoke", "name", "smoke")])
 def test_documented_override_names_exist_and_take_effect(override, setting, value):
-    cfg, default = (config_mod.from_dictconfig(_compose(o)) for o in ([override], []))
+    cfg, default = (validation.from_dictconfig(_compose(o)) for o in ([override], []))
     for part in setting.split("."):
         cfg, default = getattr(cfg, part), getattr(default, part)
     assert cfg == value != default
@@ -115,7 +116,7 @@ BAD_VALUES = [
 def test_bad_values_raise_a_config_error_naming_the_setting(override, setting):
     value = override.split("=", 1)[1]
     with pytest.raises(ConfigError) as info:
-        config_mod.from_dictconfig(_compose([override]))
+        validation.from_dictconfig(_compose([override]))
     message = str(info.value)
     assert setting in message
     assert "\n" not in message
@@ -158,7 +159,7 @@ def test_every_setting_of_a_group_is_documented_in_its_file_with_its_default(gro
     defaults = {f.name: getattr(schema(), f.name) for f in dataclasses.fields(schema)}
     assert documented == defaults
     # Nothing set for real: every value the paper uses is already the default.
-    assert config_mod.from_dictconfig(_compose()) == config_mod.Config()
+    assert validation.from_dictconfig(_compose()) == config_mod.Config()
 
 
 def test_every_top_level_setting_is_documented_in_config_yaml():

@@ -22,7 +22,7 @@ from conftest import (
 from multires_q.agents import dqn
 from multires_q.core.errors import ConfigError
 from multires_q.learning import bounds, evaluate
-from multires_q.settings import schema
+from multires_q.settings import schema, validation
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -82,7 +82,7 @@ def test_bad_training_settings_name_the_setting():
     cfg = schema.Config()
     cfg.dqn.cl_source = "oracle"
     with pytest.raises(ConfigError, match="dqn.cl_source must be"):
-        schema.validate(cfg)
+        validation.validate(cfg)
 
 
 def test_the_configs_dqn_defaults_are_the_best_of_the_recorded_sweep():

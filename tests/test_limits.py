@@ -15,7 +15,7 @@ from multires_q.discretization import hierarchy
 from multires_q.discretization.grid import GridLevel, distinct_vertices, min_spacing, states_bound
 from multires_q.drivers import ceiling
 from multires_q.reporting import aggregate
-from multires_q.settings import adapter, limits, schema
+from multires_q.settings import adapter, limits, schema, validation
 
 HYDRA_FILES = {".hydra", "run.log"}  # what Hydra itself writes into a run directory
 
@@ -143,7 +143,7 @@ def test_bad_limits_are_config_errors():
     cfg = schema.Config()
     cfg.limits.memory_fraction = 1.5
     with pytest.raises(ConfigError, match="limits.memory_fraction"):
-        schema.validate(cfg)
+        validation.validate(cfg)
 
 
 def _assert_fails_fast(tmp_path: Path, panel_cache, *overrides: str) -> str:

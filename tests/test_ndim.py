@@ -18,7 +18,7 @@ from multires_q.core.errors import ConfigError
 from multires_q.discretization.area import make_cost, patch_states
 from multires_q.discretization.hierarchy import build_hierarchy
 from multires_q.reporting import outputs, plots
-from multires_q.settings import schema
+from multires_q.settings import adapter, schema, validation
 
 ROOT = Path(__file__).resolve().parents[1]
 schema.register_configs()
@@ -26,7 +26,7 @@ schema.register_configs()
 
 def _typed(*overrides: str) -> schema.Config:
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        return schema.from_dictconfig(compose(config_name="config",
+        return validation.from_dictconfig(compose(config_name="config",
                                                   overrides=list(overrides)))
 
 
@@ -37,7 +37,7 @@ def test_the_experiment_configs_compose_into_capped_paper_schedules(name, axes):
     cfg = _typed(f"experiment={name}")
     d = cfg.discretization
     assert cfg.airfoil.axes == axes and len(d.h) == len(axes) and cfg.goal.value == 0.2
-    assert schema.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
+    assert adapter.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
     h_next = [x * d.g_f for x in d.h]
     assert d.area_cap >= patch_states(d.h, h_next) == round(2 / d.g_f + 1) ** len(axes)
 

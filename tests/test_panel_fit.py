@@ -196,9 +196,9 @@ def test_the_cache_key_separates_fitted_from_direct_tables_and_keeps_old_direct_
 def test_config_rejects_a_bad_fit_setting():
     import dataclasses
 
-    from multires_q.settings import schema
+    from multires_q.settings import schema, validation
 
     cfg = schema.Config()
     bad = dataclasses.replace(cfg, panel=dataclasses.replace(cfg.panel, fit_tol=-1.0))
     with pytest.raises(ConfigError, match="panel.fit_tol"):
-        schema.validate(bad)
+        validation.validate(bad)

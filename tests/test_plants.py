@@ -14,7 +14,7 @@ import pytest
 from multires_q.core.errors import ConfigError
 from multires_q.plants.base import PlantError, PlantTable
 from multires_q.plants.function import FunctionPlant
-from multires_q.settings import adapter, schema
+from multires_q.settings import adapter, schema, validation
 from multires_q.settings.plant_table import goal_table, make_plant
 from multires_q.testing import plants as toys
 
@@ -30,7 +30,7 @@ def _plane_config() -> schema.Config:
     d.h, d.g_f, d.M = [0.25, 0.25], 0.5, 2
     cfg.goal.value, cfg.goal.band, cfg.goal.output = 1.0, 0.05, "s"
     cfg.progress = False
-    schema.validate(cfg)
+    validation.validate(cfg)
     return cfg
 
 
@@ -64,7 +64,7 @@ def test_the_three_built_in_plants_go_through_the_same_hierarchy(panel_cache):
         cfg.panel.cache_dir, cfg.progress = panel_cache, False
         cfg.discretization.h, cfg.discretization.g_f, cfg.discretization.M = [2.0, 1.0], 0.5, 2
         cfg.goal.band = 0.1
-        schema.validate(cfg)
+        validation.validate(cfg)
         lift = goal_table(cfg)
         levels = adapter.build_levels(cfg, lift)
         plant = make_plant(cfg)
@@ -143,7 +143,7 @@ def test_the_min_drag_experiment_at_a_tiny_size_ends_near_its_brute_force_minimu
     assert doc["plant"]["name"] == "neuralfoil" and opt["output"] == "c_d"
     assert doc["composite_success"]["mean"] >= 0.9 and doc["optimal_policy"]["composite"]
     # The pruned brute force finds the same minimum and goal set as the whole lattice.
-    cfg = schema.from_dictconfig(dcfg)
+    cfg = validation.from_dictconfig(dcfg)
     whole = optimum.brute_force_minimum(cfg, goal_table(cfg).table, "c_d", opt["goal_band"],
                                         [0.1, 0.1], coarse=1)
     ref = opt["reference"]

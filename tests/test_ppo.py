@@ -22,7 +22,7 @@ from multires_q.discretization.grid import GridLevel
 from multires_q.envs.interpolation import interpolate_cubic, interpolation
 from multires_q.experiment import cli
 from multires_q.experiment.provenance import result_config
-from multires_q.settings import limits, schema
+from multires_q.settings import limits, schema, validation
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,11 +89,11 @@ def test_bad_ppo_settings_name_the_setting():
         cfg = schema.Config()
         setattr(cfg.ppo, setting.split(".")[1], value)
         with pytest.raises(ConfigError, match=message):
-            schema.validate(cfg)
+            validation.validate(cfg)
     cfg = schema.Config()
     cfg.dqn.enabled = cfg.ppo.enabled = True
     with pytest.raises(ConfigError, match="dqn.enabled and ppo.enabled are both true"):
-        schema.validate(cfg)
+        validation.validate(cfg)
 
 
 @pytest.mark.slow
@@ -152,18 +152,18 @@ def four_dof(overrides=()):
 
 
 def test_the_4d_task_needs_a_coarser_table_and_says_so():
-    cfg = schema.from_dictconfig(four_dof(["experiment=four_dof_dqn", "dqn.table_spacing=null",
+    cfg = validation.from_dictconfig(four_dof(["experiment=four_dof_dqn", "dqn.table_spacing=null",
                                            "dqn.cl_interpolation=linear"]))
     with pytest.raises(limits.SizeLimitError,
                        match=r"770,695,751 states.*coarser dqn.table_spacing with "
                              r"dqn.cl_interpolation=cubic"):
         limits.check_dqn(cfg, available_gib=20.0, task=cfg.dqn)
-    limits.check_dqn(schema.from_dictconfig(four_dof(["experiment=four_dof_dqn"])),
+    limits.check_dqn(validation.from_dictconfig(four_dof(["experiment=four_dof_dqn"])),
                      available_gib=20.0)
     # The tabular runs' fingerprints do not see the PPO settings, nor DQN runs their new ones.
-    tabular = result_config(schema.from_dictconfig(four_dof(["experiment=four_dof"])))
+    tabular = result_config(validation.from_dictconfig(four_dof(["experiment=four_dof"])))
     assert "ppo" not in tabular and "dqn" not in tabular
-    old_dqn = result_config(schema.from_dictconfig(four_dof(["experiment=dqn_baseline"])))
+    old_dqn = result_config(validation.from_dictconfig(four_dof(["experiment=dqn_baseline"])))
     assert "table_spacing" not in old_dqn["dqn"] and "cl_interpolation" not in old_dqn["dqn"]
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from multires_q.settings import schema
+from multires_q.settings import schema, validation
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -175,7 +175,7 @@ def _job_error(job: tuple[str, ...]) -> str | None:
             return next(filter(None, (_job_error(job + extra) for extra in sweep_jobs)), None)
         with open_dict(cfg):
             del cfg["hydra"]  # what the job itself sees
-        schema.from_dictconfig(cfg)
+        validation.from_dictconfig(cfg)
     except Exception as err:  # composition, schema and validation errors alike
         return f"{type(err).__name__}: {err}".splitlines()[0]
     return None

@@ -12,7 +12,7 @@ import pytest
 
 from multires_q.core.errors import ConfigError
 from multires_q.experiment import sequence
-from multires_q.settings import schema
+from multires_q.settings import schema, validation
 
 ROOT = Path(__file__).resolve().parents[1]
 # The smoke hierarchy (h = (1, 0.5), g_f = 0.5, M = 2), two of the three goals, short dwells.
@@ -57,7 +57,7 @@ def test_bad_sequence_settings_are_config_errors_naming_the_setting(override, se
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         cfg = compose(config_name="config", overrides=["experiment=goal_sequence", override])
     with pytest.raises(ConfigError, match=setting.replace(".", r"\.")):
-        schema.from_dictconfig(cfg)
+        validation.from_dictconfig(cfg)
 
 
 def _run(tmp_path, panel_cache, *overrides):

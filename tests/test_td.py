@@ -10,7 +10,7 @@ from multires_q.drivers import training as T
 from multires_q.learning import learner, td
 from multires_q.learning import level_env as E
 from multires_q.learning import qlearning as QL
-from multires_q.settings import schema
+from multires_q.settings import schema, validation
 from multires_q.testing.reference import train_reference
 
 ROW = jnp.array([1.0, 4.0, 2.0, 4.0], jnp.float32)  # Q(s', .): two tied maxima
@@ -128,7 +128,7 @@ def test_unknown_algorithm_is_a_config_error_naming_the_setting_and_value():
     cfg = schema.Config()
     cfg.agent.algorithm = "sarsa_lambda"
     with pytest.raises(ConfigError, match=r"agent\.algorithm .*'sarsa_lambda'"):
-        schema.validate(cfg)
+        validation.validate(cfg)
     with pytest.raises(ConfigError, match="algorithm"):
         QL.LearnerConfig(num_envs=1, episodes=10, record_every=10, q_dtype="float32",
                          algorithm="dqn")
@@ -139,7 +139,7 @@ def test_bad_eps_hold_is_a_config_error(hold):
     cfg = schema.Config()
     cfg.agent.eps_hold_episodes = hold
     with pytest.raises(ConfigError, match="agent.eps_hold_episodes"):
-        schema.validate(cfg)
+        validation.validate(cfg)
 
 
 def test_eps_hold_reaches_eps_end_that_many_episodes_early():

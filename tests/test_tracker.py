@@ -16,7 +16,7 @@ from conftest import mlflow_runs, tensorboard_scalars
 from multires_q.core.errors import ConfigError
 from multires_q.experiment.provenance import config_fingerprint
 from multires_q.reporting import aggregate, scalars, tracker
-from multires_q.settings import schema
+from multires_q.settings import schema, validation
 
 
 def runs_by_g_f(sweep) -> dict[float, object]:
@@ -171,4 +171,4 @@ def test_the_tracker_settings_change_no_fingerprint_and_an_unknown_kind_is_refus
     tracked = schema.Config(tracker=schema.TrackerConfig(kind="mlflow", experiment="x"))
     assert config_fingerprint(tracked) == config_fingerprint(schema.Config())
     with pytest.raises(ConfigError, match="tracker.kind must be one of"):
-        schema.validate(schema.Config(tracker=schema.TrackerConfig(kind="wandb")))
+        validation.validate(schema.Config(tracker=schema.TrackerConfig(kind="wandb")))

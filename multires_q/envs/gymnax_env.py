@@ -45,7 +45,8 @@ from multires_q.envs.interpolation import (
     table_lift,
 )
 from multires_q.learning import level_env
-from multires_q.settings import schema
+from multires_q.settings import adapter, schema
+from multires_q.settings.validation import validate
 
 if TYPE_CHECKING:
     from jax.typing import ArrayLike
@@ -356,7 +357,6 @@ def grid_airfoil(config: schema.Config | None = None, level: int = 1,
     `cl_fn(points[K, N]) -> c_l[K]` defaults to the configured plant's goal output (cached in
     `panel.cache_dir`).
     """
-    from multires_q.settings import adapter
     from multires_q.settings.plant_table import airfoil_points, goal_table
 
     if tables is not None:
@@ -364,7 +364,7 @@ def grid_airfoil(config: schema.Config | None = None, level: int = 1,
             raise ConfigError("grid_airfoil: tables given without params (EnvParams)")
         return GridAirfoil(tables, params)
     cfg = config if config is not None else schema.Config()
-    schema.validate(cfg)
+    validate(cfg)
     M = cfg.discretization.M
     if isinstance(level, bool) or not isinstance(level, int) or not 1 <= level <= M:
         raise ConfigError(f"level must be an integer in [1, {M}] (discretization.M), got {level!r}")
@@ -398,7 +398,7 @@ def continuous_airfoil(config: schema.Config | None = None,
     from multires_q.settings.plant_table import airfoil_points, plant_table
 
     cfg = config if config is not None else schema.Config()
-    schema.validate(cfg)
+    validate(cfg)
     if cl_source not in CL_SOURCES:
         raise ConfigError(f"cl_source must be one of {CL_SOURCES}, got {cl_source!r}")
     if cl_source == "solver" and (cfg.plant.kind != "panel" or cfg.goal.output != "c_l"):
@@ -409,7 +409,7 @@ def continuous_airfoil(config: schema.Config | None = None,
     a = cfg.airfoil
     spacing = finest_spacing(cfg) if spacing is None else tuple(np.broadcast_to(
         np.asarray(spacing, np.float64), (len(a.axes),)))
-    band = schema.level_bands(cfg)[-1]
+    band = adapter.level_bands(cfg)[-1]
     cap = level_env.step_cap(GridLevel(tuple(a.lower), tuple(a.upper), spacing).shape,
                              cfg.env.step_cap_factor)
     params = ShapeParams(goal=cfg.goal.value, goal_band=band,

@@ -23,7 +23,8 @@ from multires_q.core.errors import ConfigError
 from multires_q.core.precision import default_float
 from multires_q.discretization import stencil
 from multires_q.discretization.grid import GridLevel
-from multires_q.settings import schema
+from multires_q.plants.naca import AXIS_NAMES
+from multires_q.settings import adapter, schema
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -105,10 +106,7 @@ def table_lift(cfg: schema.Config, spacing: Sequence[float] | None = None,
 
 def finest_spacing(cfg: schema.Config) -> tuple[float, ...]:
     """h^M = h^1 g_f^(M-1): the spacing of the finest level and of the single-resolution grid."""
-    from multires_q.discretization.hierarchy import make_schedule
-
-    d = cfg.discretization
-    return tuple(make_schedule(tuple(d.h), d.g_f, d.M, delta1=cfg.goal.band).spacings[-1])
+    return tuple(adapter.schedule(cfg).spacings[-1])
 
 
 def solver_lift(cfg: schema.Config) -> Callable[[jax.Array], jax.Array]:
@@ -116,8 +114,7 @@ def solver_lift(cfg: schema.Config) -> Callable[[jax.Array], jax.Array]:
     from multires_q.aero import solver
 
     a = cfg.airfoil
-    fixed = {"thickness": a.thickness, "camber": a.camber,
-             "camber_position": a.camber_position, "alpha_deg": a.alpha_deg}
+    fixed = a.fixed_values()
     from multires_q.plants.panel import panel_counts
 
     n_panels = panel_counts(cfg.panel.n_panels, "panel.n_panels")
@@ -125,7 +122,7 @@ def solver_lift(cfg: schema.Config) -> Callable[[jax.Array], jax.Array]:
     def cl_fn(x: jax.Array) -> jax.Array:
         """c_l of the NACA section at state x (the axes not in the state stay fixed)."""
         full = [x[a.axes.index(name)] if name in a.axes
-                else jnp.asarray(fixed[name], default_float()) for name in schema.AXIS_NAMES]
+                else jnp.asarray(fixed[name], default_float()) for name in AXIS_NAMES]
         t, m, p, alpha = full
         if isinstance(n_panels, tuple):
             co = solver.lift_coefficients_extrapolated(t, m, p, n_panels=n_panels)

@@ -21,6 +21,7 @@ import numpy as np
 from multires_q.core.errors import ConfigError
 from multires_q.plants.base import Plant, check_plant
 from multires_q.settings import schema
+from multires_q.settings.validation import validate
 
 
 class LearnResult(NamedTuple):
@@ -134,7 +135,7 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
     if area_cap is not None:  # draws each level's agent along the goal set into its patch
         cfg.env.goal_reward = 1.0  # (the N-D experiments' setting; override to change it)
     _setting(dict(overrides or {}), cfg)
-    schema.validate(cfg)
+    validate(cfg)
     return cfg
 
 

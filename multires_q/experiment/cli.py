@@ -58,9 +58,9 @@ def run_from_dictconfig(cfg: DictConfig, run_dir: Path) -> dict | None:
 
 def _run(cfg: DictConfig, run_dir: Path) -> dict | None:
     """The job in `run_dir` (the `resume=` directory when one is given)."""
-    from multires_q.settings import schema
+    from multires_q.settings.validation import from_dictconfig
 
-    typed = schema.from_dictconfig(cfg)
+    typed = from_dictconfig(cfg)
     if typed.resume and not run_dir.is_dir():
         raise ConfigError(f"resume: directory {str(run_dir)!r} does not exist")
     check_directories(typed, run_dir)

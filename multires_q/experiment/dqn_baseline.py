@@ -34,6 +34,7 @@ from multires_q.experiment.provenance import (
 )
 from multires_q.reporting import run_summary
 from multires_q.settings import adapter, limits, schema
+from multires_q.settings.validation import validate
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -170,7 +171,7 @@ def run_function_approximation(cfg: schema.Config, run_dir: Path, agent: str,
     """Train and test `agent` ("dqn" or "ppo", settings `cfg.<agent>`) on the run's seeds;
     write summary.json with its learning curve, final success and where its test runs end."""
     t_start = time.perf_counter()
-    schema.validate(cfg)
+    validate(cfg)
     q = getattr(cfg, agent)
     limits.check_dqn(cfg, task=q, group=agent)  # the c_l table's size and memory, before any work
     run_dir = prepare_run_dir(cfg, run_dir)

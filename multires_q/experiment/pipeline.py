@@ -37,6 +37,7 @@ from multires_q.learning.level_env import level_tables
 from multires_q.reporting import outputs, run_summary
 from multires_q.settings import adapter, limits, schema
 from multires_q.settings.plant_table import goal_fn, plant_table
+from multires_q.settings.validation import validate
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -63,7 +64,7 @@ def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
         ) -> tuple[dict, list[Level], list[np.ndarray]]:
     """`run_experiment`, also returning the levels and each level's final Q [seeds, S, A]."""
     t_start = time.perf_counter()
-    schema.validate(cfg)
+    validate(cfg)
     guard = limits.check_start(cfg)  # sizes and memory, before any work (limits.SizeGuard)
     log.info("limits: %s states per level, memory %.3g GiB (%s); estimated so far %.3g GiB",
              f"{guard.max_states:,}", guard.memory.gib, guard.memory.source,

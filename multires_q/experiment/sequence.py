@@ -39,6 +39,7 @@ from multires_q.operational import flight, summary
 from multires_q.reporting import outputs
 from multires_q.settings import adapter, limits, schema
 from multires_q.settings.plant_table import goal_fn, goal_table
+from multires_q.settings.validation import validate
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -84,7 +85,7 @@ def dwell_times(cfg: schema.Config) -> list[float]:
 def run_goal_sequence(cfg: schema.Config, run_dir: Path) -> dict:
     """Learn one hierarchy per distinct goal, fly the sequence, write summary and figure."""
     t_start = time.perf_counter()
-    schema.validate(cfg)
+    validate(cfg)
     if not cfg.operational.goals:
         raise ConfigError("operational.goals must list the goal sequence, got "
                           f"{cfg.operational.goals!r}")

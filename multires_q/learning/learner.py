@@ -47,7 +47,7 @@ class LearnerConfig:
     algorithm: str = "q_learning"  # TD target (`td.ALGORITHMS`); it changes the traced program
 
     def __post_init__(self):
-        """Type and shape guards (the user-facing checks are `schema.validate`)."""
+        """Type and shape guards (the user-facing checks are `validation.validate`)."""
         for name in ("num_envs", "episodes", "record_every"):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < 1:

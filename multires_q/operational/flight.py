@@ -397,19 +397,21 @@ def locate_starts(levels: Sequence[Level], ft: FlightTables,
     return level, vertex
 
 
-def check_flight(decision: str, actuator: str, n_records: int, record_every: int,
-                 cl_interpolation: str = "linear") -> None:
-    """Eager checks of the static flight settings."""
+def check_flight(decision: str, actuator: str, n_records: int | None, record_every: int,
+                 cl_interpolation: str = "linear", *, prefix: str = "") -> None:
+    """Eager checks of the static flight settings, each named `prefix` + its name (a config's
+    ``operational.``); `n_records` None: not known yet."""
     if decision not in DECISIONS:
-        raise ConfigError(f"operational.decision must be one of {DECISIONS}, got {decision!r}")
+        raise ConfigError(f"{prefix}decision must be one of {DECISIONS}, got {decision!r}")
     if cl_interpolation not in CL_INTERPOLATIONS:
-        raise ConfigError(f"operational.cl_interpolation must be one of {CL_INTERPOLATIONS}, "
+        raise ConfigError(f"{prefix}cl_interpolation must be one of {CL_INTERPOLATIONS}, "
                           f"got {cl_interpolation!r}")
     if actuator not in dynamics.ACTUATORS:
         raise ConfigError(
-            f"operational.actuator must be one of {dynamics.ACTUATORS}, got {actuator!r}")
-    for name, v in (("n_records", n_records), ("operational.record_every", record_every)):
-        if not isinstance(v, int) or v < 1:
+            f"{prefix}actuator must be one of {dynamics.ACTUATORS}, got {actuator!r}")
+    counts = [("n_records", n_records)] if n_records is not None else []
+    for name, v in [*counts, (f"{prefix}record_every", record_every)]:
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
             raise ConfigError(f"{name} must be a positive integer, got {v!r}")
 
 

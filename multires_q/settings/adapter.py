@@ -39,6 +39,17 @@ class LearnerSettings(NamedTuple):
     agent: qlearning.AgentParams
 
 
+def schedule(cfg: schema.Config) -> hierarchy.Schedule:
+    """The configured levels' spacings h^j and goal bands delta^j (Sec. V), j = 1..M."""
+    d = cfg.discretization
+    return hierarchy.make_schedule(tuple(d.h), d.g_f, d.M, bands=d.bands, delta1=cfg.goal.band)
+
+
+def level_bands(cfg: schema.Config) -> list[float]:
+    """Goal band per level: explicit list, or delta^j = delta^1 g_f^(j-1) (0.05, 0.01, 0.002)."""
+    return list(schedule(cfg).bands)
+
+
 def seeds(cfg: schema.Config) -> list[int]:
     """The seeds of this job: seed, seed+1, ..., seed+num_seeds-1."""
     return [cfg.seed + i for i in range(cfg.num_seeds)]
@@ -111,7 +122,7 @@ def build_levels(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] |
     `check_size` (`limits.SizeGuard`) sees every level's size before its c_l table exists.
     """
     d = cfg.discretization
-    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, schema.level_bands(cfg), check_size,
+    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, level_bands(cfg), check_size,
                       area=d.area_cap is not None)
 
 
@@ -184,7 +195,7 @@ def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[hi
         raise ConfigError(
             f"{err} [settings: discretization.h={list(d.h)}, discretization.g_f={d.g_f}, "
             f"discretization.M={d.M}, goal.value={cfg.goal.value}, goal.band/discretization."
-            f"bands -> bands={[float(f'{b:.6g}') for b in schema.level_bands(cfg)]}]"
+            f"bands -> bands={[float(f'{b:.6g}') for b in level_bands(cfg)]}]"
         ) from None
 
 
@@ -214,7 +225,7 @@ def flight_settings(cfg: schema.Config, level_params: Sequence[level_env.EnvPara
     config = flight.FlightConfig(op.actuator, op.decision, n_records, op.record_every,
                                  op.tabu, op.cl_interpolation)
     flight.check_flight(config.decision, config.actuator, config.n_records,
-                        config.record_every, config.cl_interpolation)
+                        config.record_every, config.cl_interpolation, prefix="operational.")
     params = flight.FlightParams(
         dt=op.dt_s, arrival_tol=op.arrival_tol, decision_interval=op.decision_interval_s,
         actuator=act, cap=int(sum(int(p.max_steps) for p in level_params)), n_start=n_start)

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from multires_q.core.errors import SizeLimitError
 from multires_q.discretization.grid import min_spacing, single_resolution_counts, states_bound
-from multires_q.discretization.hierarchy import LevelSize, make_schedule
+from multires_q.discretization.hierarchy import LevelSize
 from multires_q.drivers.ceiling import CEILING_MAX_STATES
 from multires_q.settings import adapter, schema
 
@@ -222,9 +222,7 @@ class SizeGuard:
 
 
 def _finest_spacing(cfg: schema.Config) -> tuple[float, ...]:
-    d = cfg.discretization
-    return tuple(make_schedule(tuple(d.h), d.g_f, d.M, bands=d.bands,
-                               delta1=cfg.goal.band).spacings[-1])
+    return tuple(adapter.schedule(cfg).spacings[-1])
 
 
 def _trained_baseline_states(cfg: schema.Config) -> int | None:
@@ -240,8 +238,7 @@ def check_resolution(cfg: schema.Config) -> None:
     """Every level's spacing must be resolvable by float64 lattice indexing on the domain."""
     a, d = cfg.airfoil, cfg.discretization
     floor = min_spacing(a.lower, a.upper)
-    spacings = make_schedule(tuple(d.h), d.g_f, d.M, bands=d.bands,
-                             delta1=cfg.goal.band).spacings
+    spacings = adapter.schedule(cfg).spacings
     for j, h in enumerate(spacings, start=1):
         h = tuple(h)
         bad = [i for i, (v, f) in enumerate(zip(h, floor, strict=True)) if v < f]
@@ -265,8 +262,7 @@ def check_start(cfg: schema.Config, available_gib: float | None = None) -> SizeG
     check_resolution(cfg)
     guard = SizeGuard(cfg, available_gib)
     a, d = cfg.airfoil, cfg.discretization
-    spacings = make_schedule(tuple(d.h), d.g_f, d.M, bands=d.bands,
-                             delta1=cfg.goal.band).spacings
+    spacings = adapter.schedule(cfg).spacings
     h1 = tuple(float(v) for v in spacings[0])
     guard(LevelSize(1, h1, states_bound(a.lower, a.upper, h1), True, tuple(a.lower),
                     tuple(a.upper)))

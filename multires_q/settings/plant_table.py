@@ -18,25 +18,23 @@ from multires_q.core.errors import ConfigError
 from multires_q.discretization.area import COSTS
 from multires_q.plants import naca
 from multires_q.plants.base import OutputFn, Plant, PlantTable
+from multires_q.plants.neuralfoil import NeuralFoilPlant
+from multires_q.plants.panel import PanelPlant
 from multires_q.settings import schema
 
 log = logging.getLogger("multires_q")
 
-KINDS = schema.PLANT_KINDS
+KINDS = ("panel", "neuralfoil", "function")  # `plant.kind`: what `make_plant` builds
 
 
 def make_plant(cfg: schema.Config) -> Plant:
     """The plant `cfg.plant` names (a ConfigError naming the setting when it cannot be made)."""
     pc = cfg.plant
     if pc.kind == "panel":
-        from multires_q.plants.panel import PanelPlant
-
         p = cfg.panel
         return PanelPlant(n_panels=p.n_panels, cache_dir=p.cache_dir if p.use_cache else None,
                           fit=p.fit, fit_tol=p.fit_tol, progress=cfg.progress)
     if pc.kind == "neuralfoil":
-        from multires_q.plants.neuralfoil import NeuralFoilPlant
-
         return NeuralFoilPlant(reynolds=pc.reynolds, mach=pc.mach, model_size=pc.model_size)
     if pc.kind == "function":
         return function_plant(cfg)
@@ -70,11 +68,15 @@ def fixed_values(cfg: schema.Config, plant: Plant) -> dict[str, float]:
     """Values of the plant's axes that are not state axes."""
     a = cfg.airfoil
     if set(plant.axis_names) == set(naca.AXIS_NAMES):
-        fixed = {"thickness": a.thickness, "camber": a.camber,
-                 "camber_position": a.camber_position, "alpha_deg": a.alpha_deg}
-    else:
-        fixed = {k: float(v) for k, v in dict(cfg.plant.fixed).items()}
+        return a.fixed_values()
+    fixed = {k: float(v) for k, v in dict(cfg.plant.fixed).items()}
     return {k: v for k, v in fixed.items() if k not in a.axes}
+
+
+def plant_outputs(kind: str) -> tuple[str, ...] | None:
+    """The output names of a built-in airfoil plant (None for a function plant)."""
+    plant = {"panel": PanelPlant, "neuralfoil": NeuralFoilPlant}.get(kind)
+    return None if plant is None else tuple(o.name for o in plant.outputs)
 
 
 def plant_table(cfg: schema.Config, plant: Plant | None = None) -> PlantTable:

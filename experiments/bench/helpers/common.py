@@ -84,11 +84,11 @@ def typed_config(overrides=()):
     """The validated typed config of configs/config.yaml with Hydra `overrides`."""
     from hydra import compose, initialize_config_dir
 
-    from multires_q.settings import schema
+    from multires_q.settings import schema, validation
 
     schema.register_configs()
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        return schema.from_dictconfig(compose(config_name="config", overrides=list(overrides)))
+        return validation.from_dictconfig(compose(config_name="config", overrides=list(overrides)))
 
 
 def run_checked(cmd: list[str], cwd: Path = ROOT, env: dict | None = None) -> tuple[str, float]:

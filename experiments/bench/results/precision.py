@@ -28,6 +28,8 @@ def main(args) -> dict:
     """`benchmark.py precision`: writes benchmarks/precision.json."""
     from multires_q.aero import solver
     from multires_q.core.precision import float64
+    from multires_q.plants.naca import AXIS_NAMES
+    from multires_q.settings.schema import AirfoilConfig
 
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
@@ -47,10 +49,8 @@ def main(args) -> dict:
     coords = np.asarray(final["lower"]) + keys * np.asarray(final["spacing"])
     pick = np.linspace(0, len(coords) - 1, CHECKS).round().astype(int)
     a = cfg["airfoil"]
-    fixed = {"thickness": a["thickness"], "camber": a["camber"],
-             "camber_position": a["camber_position"], "alpha_deg": a["alpha_deg"]}
-    full = np.array([[c[a["axes"].index(n)] if n in a["axes"] else fixed[n]
-                      for n in ("thickness", "camber", "camber_position", "alpha_deg")]
+    fixed = AirfoilConfig(**a).fixed_values()
+    full = np.array([[c[a["axes"].index(n)] if n in a["axes"] else fixed[n] for n in AXIS_NAMES]
                      for c in coords[pick]])
     from multires_q.aero import panel
 
