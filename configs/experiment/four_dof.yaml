@@ -19,8 +19,6 @@ discretization:
   area_cost: shape_distance
   area_reference: [14.0, 2.5, 0.4, 1.0]
   area_cap: 40000                # >= one patch, (2 / g_f + 1)^4 = 14,641 states
-env:
-  goal_reward: 1.0              # draws each level's agent along the goal surface into its patch
 agent:
   episodes_per_level: 50000      # the patches hold ~31,000 states each
   record_every: 2500

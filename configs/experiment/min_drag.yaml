@@ -20,8 +20,6 @@ discretization:
   area_cost: c_d                 # each finer level where the goal set has the least drag
   area_cap: 400                  # >= one patch, (2 / g_f + 1)^2 = 121 states
   area_final: true               # the finest goals too: the cheapest of the goal set
-env:
-  goal_reward: 1.0               # draws each level's agent along the goal set into its patch
 evaluation:
   optimum: true
 operational:

@@ -18,8 +18,6 @@ discretization:
   area_cost: c_d
   area_cap: 1331                 # one patch, (2 / g_f + 1)^3 = 1,331 states: around the single cheapest goal
   area_final: true               # the finest goals too: the cheapest of the goal set
-env:
-  goal_reward: 1.0               # draws each level's agent along the goal set into its patch
 agent:
   episodes_per_level: 20000
   record_every: 1000

@@ -16,8 +16,6 @@ discretization:
   area_cost: shape_distance      # the goal section nearest the middle of the domain
   area_reference: [14.0, 2.5, 0.4]
   area_cap: 8000                 # >= one patch, (2 / g_f + 1)^3 = 1,331 states
-env:
-  goal_reward: 1.0              # draws each level's agent along the goal surface into its patch
 agent:
   episodes_per_level: 20000
   record_every: 1000

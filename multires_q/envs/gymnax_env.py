@@ -414,7 +414,7 @@ def continuous_airfoil(config: schema.Config | None = None,
                              cfg.env.step_cap_factor)
     params = ShapeParams(goal=cfg.goal.value, goal_band=band,
                          boundary_penalty=cfg.env.boundary_penalty, max_steps_in_episode=cap,
-                         goal_reward=cfg.env.goal_reward)
+                         goal_reward=adapter.goal_reward(cfg))
     lift, cl_range = None, None
     if cl_source == "table":
         lift = table_lift(cfg, table_spacing, cl_fn if cl_fn is not None

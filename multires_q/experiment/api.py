@@ -132,8 +132,6 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
     cfg.figures, cfg.progress = bool(figures), False
     cfg.operational.enabled = False
     cfg.baseline.enabled = False
-    if area_cap is not None:  # draws each level's agent along the goal set into its patch
-        cfg.env.goal_reward = 1.0  # (the N-D experiments' setting; override to change it)
     _setting(dict(overrides or {}), cfg)
     validate(cfg)
     return cfg
@@ -162,8 +160,8 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
       seeds: a count (seeds 0..n-1) or consecutive integers, learned in parallel (vmapped).
       area_cost, area_cap: rank the pseudo-goals by a cost (a plant output such as ``"c_d"``,
         or constant, moment, shape_distance) and cap each refined level's states: each finer
-        level then sits where the goal set is cheapest (a capped run rewards reaching a goal,
-        `env.goal_reward` = 1, as the N-D experiments do).
+        level then sits where the goal set is cheapest (a capped run rewards reaching a goal:
+        `env.goal_reward` defaults to 1 under a cap, `settings.adapter.goal_reward`).
       figures: also draw the run's figures into run_dir.
       run_dir: where summary.json, checkpoints and figures go (default: a new temporary
         directory, kept); a rerun in the same directory resumes from its checkpoints. Plant

@@ -86,11 +86,24 @@ def learner_settings(cfg: schema.Config, *, baseline: bool = False) -> LearnerSe
     return LearnerSettings(config, agent)
 
 
+# The goal reward of a capped area of interest: the patches of a 3-D or 4-D goal surface are
+# small against the goal set's extent, and Eq. 13's reward alone does not lead into them.
+CAPPED_AREA_GOAL_REWARD = 1.0
+
+
+def goal_reward(cfg: schema.Config) -> float:
+    """`env.goal_reward`, or by default CAPPED_AREA_GOAL_REWARD under `discretization.area_cap`
+    and 0 (Eq. 13 alone) without a cap."""
+    if cfg.env.goal_reward is not None:
+        return cfg.env.goal_reward
+    return CAPPED_AREA_GOAL_REWARD if cfg.discretization.area_cap is not None else 0.0
+
+
 def env_params(grid: GridLevel, cfg: schema.Config) -> level_env.EnvParams:
     """The environment parameters of one grid: goal (Eq. 13), boundary penalty, step cap."""
     return level_env.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
                          max_steps=level_env.step_cap(grid.shape, cfg.env.step_cap_factor),
-                         goal_reward=cfg.env.goal_reward)
+                         goal_reward=goal_reward(cfg))
 
 
 def eval_settings(cfg: schema.Config) -> training.EvalSettings:

@@ -93,9 +93,10 @@ class EnvConfig:
 
     boundary_penalty: float = 0.0  # added to the (zero) Eq. 13 reward of a step out of the region
     step_cap_factor: float = 3.0  # step cap = factor x grid diameter in steps (truncation)
-    # Added to the reward of a step onto a pseudo-goal; 0 = Eq. 13 alone (the paper's).
-    # With a capped area of interest it draws an agent along the goal surface into the patch.
-    goal_reward: float = 0.0
+    # Added to the reward of a step onto a pseudo-goal; 0 = Eq. 13 alone (the paper's). null:
+    # 1.0 with a capped area of interest (discretization.area_cap), where it draws each level's
+    # agent along the goal set into its patch, else 0 (`settings.adapter.goal_reward`).
+    goal_reward: float | None = None
 
 
 @dataclass

@@ -233,9 +233,9 @@ def _validate_run(cfg: Config) -> None:
                               f"{cfg.airfoil.axes}, got {list(ev.optimum_h)}")
     if not cfg.env.step_cap_factor > 0:
         raise ConfigError(f"env.step_cap_factor must be > 0, got {cfg.env.step_cap_factor}")
-    if not (math.isfinite(cfg.env.goal_reward) and cfg.env.goal_reward >= 0):
-        raise ConfigError(f"env.goal_reward must be a finite number >= 0, got "
-                          f"{cfg.env.goal_reward}")
+    r = cfg.env.goal_reward
+    if r is not None and not (math.isfinite(r) and r >= 0):
+        raise ConfigError(f"env.goal_reward must be a finite number >= 0 (or null), got {r}")
     if not math.isfinite(cfg.env.boundary_penalty):
         raise ConfigError(f"env.boundary_penalty must be finite, got {cfg.env.boundary_penalty}")
     if b.episodes is not None:
