@@ -3,7 +3,7 @@
 # wrong types fail at start-up. The group files list their settings as comments and set only
 # what differs from the defaults; the top-level settings are:
 # name: paper                  run directory outputs/<name>/<date>/
-# multiresolution: true        false = train only the single-resolution baseline
+# learner: hierarchy           what the job trains: hierarchy, single_resolution, dqn or ppo
 # seed: 0                      seeds seed ... seed + num_seeds - 1, vmapped in one job
 # num_seeds: 5
 # num_envs: 1                  parallel episodes per learner; 1 = the paper's sequential algorithm

@@ -176,3 +176,16 @@ def test_jax_info_noise_is_kept_out_of_the_run_log_but_its_warnings_are_not():
     logging = _compose(hydra=True).hydra.job_logging
     assert logging.loggers.jax.level == "WARNING"  # "Unable to initialize backend 'tpu'" is INFO
     assert logging.root.level == "INFO"
+
+
+def test_an_unknown_learner_stops_with_one_line_naming_the_setting_and_the_value(tmp_path,
+                                                                                  capsys):
+    from multires_q.experiment import cli
+
+    assert set(cli.PIPELINES) == {"hierarchy", "single_resolution", "dqn", "ppo"}
+    with pytest.raises(SystemExit) as stop:
+        cli.run_from_dictconfig(_compose(["learner=sac"]), tmp_path / "run")
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == ("multires_q: error: learner must be one of ('hierarchy', "
+                                       "'single_resolution', 'dqn', 'ppo'), got 'sac'\n")
+    assert not (tmp_path / "run").exists()  # before any work

@@ -109,9 +109,9 @@ def test_dqn_learns_the_chain_and_a_batch_of_seeds_equals_each_seed_alone(chain)
 
 
 @pytest.mark.slow
-def test_experiment_dqn_baseline_runs_at_a_tiny_size(tmp_path, panel_cache):
+def test_experiment_paper_dqn_runs_at_a_tiny_size(tmp_path, panel_cache):
     run_dir = tmp_path / "dqn"
-    cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "experiment=dqn_baseline",
+    cmd = [sys.executable, str(ROOT / "experiments" / "run.py"), "experiment=paper_dqn",
            "progress=false", "num_seeds=2", "evaluation.runs=32",
            "discretization.h=[1.0,0.5]", "discretization.g_f=0.5", "discretization.M=2",
            "dqn.total_steps=1024", "dqn.chunks=2", "dqn.num_envs=8", "dqn.learning_starts=64",
@@ -130,7 +130,7 @@ def test_experiment_dqn_baseline_runs_at_a_tiny_size(tmp_path, panel_cache):
 
 
 def test_the_tuning_sweep_ranks_every_fourth_snapshot_and_always_the_last():
-    from multires_q.experiment.dqn_baseline import snapshot_picks
+    from multires_q.experiment.function_approximation import snapshot_picks
 
     assert snapshot_picks(20, 4) == [3, 7, 11, 15, 19]
     assert snapshot_picks(10, 4) == [3, 7, 9]

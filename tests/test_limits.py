@@ -209,16 +209,16 @@ def test_smoke_just_over_its_memory_limit_fails_naming_the_override(tmp_path, ca
 
 
 def test_a_goal_sequence_over_its_states_limit_fails_before_any_work(tmp_path, capsys):
-    # experiment=goal_sequence checks every goal's hierarchy as the single-goal run does.
+    # experiment=paper_sequence checks every goal's hierarchy as the single-goal run does.
     line = _in_process_error(tmp_path, capsys, "operational.goals=[0.2,0.4]",
                              "operational.dwell_s=[10.0,10.0]", "limits.max_states_per_level=356")
     assert "level 2 of 2 (h = 0.5, 0.25): at most 357 states" in line
 
 
-def test_a_dqn_baseline_over_its_states_limit_fails_before_any_work(tmp_path, capsys):
-    # experiment=dqn_baseline reads the whole domain's c_l table at h^M: the smoke config's is
+def test_a_dqn_over_its_states_limit_fails_before_any_work(tmp_path, capsys):
+    # learner=dqn reads the whole domain's c_l table at h^M: the smoke config's is
     # [10, 18] x [0, 5] at (0.5, 0.25), 17 x 21 = 357 states.
-    line = _in_process_error(tmp_path, capsys, "dqn.enabled=true",
+    line = _in_process_error(tmp_path, capsys, "learner=dqn",
                              "limits.max_states_per_level=356")
     assert line.startswith("multires_q: error: DQN's c_l table ("
                            "dqn.cl_source=table, h = 0.5, 0.25 over [10, 18] x [0, 5]): "
@@ -226,5 +226,5 @@ def test_a_dqn_baseline_over_its_states_limit_fails_before_any_work(tmp_path, ca
     assert "over limits.max_states_per_level=356" in line and "dqn.cl_source=solver" in line
     assert not any((tmp_path / "run").iterdir())  # nothing was written
     (tmp_path / "run").rmdir()
-    line = _in_process_error(tmp_path, capsys, "dqn.enabled=true", "limits.max_memory_gib=1e-6")
+    line = _in_process_error(tmp_path, capsys, "learner=dqn", "limits.max_memory_gib=1e-6")
     assert "over the memory limit 1e-06 GiB (limits.max_memory_gib)" in line

@@ -90,10 +90,6 @@ def test_bad_ppo_settings_name_the_setting():
         setattr(cfg.ppo, setting.split(".")[1], value)
         with pytest.raises(ConfigError, match=message):
             validation.validate(cfg)
-    cfg = schema.Config()
-    cfg.dqn.enabled = cfg.ppo.enabled = True
-    with pytest.raises(ConfigError, match="dqn.enabled and ppo.enabled are both true"):
-        validation.validate(cfg)
 
 
 @pytest.mark.slow
@@ -160,11 +156,11 @@ def test_the_4d_task_needs_a_coarser_table_and_says_so():
         limits.check_dqn(cfg, available_gib=20.0, task=cfg.dqn)
     limits.check_dqn(validation.from_dictconfig(four_dof(["experiment=four_dof_dqn"])),
                      available_gib=20.0)
-    # The tabular runs' fingerprints do not see the PPO settings, nor DQN runs their new ones.
+    # A run's fingerprint sees the settings of the learner it trains, not the others'.
     tabular = result_config(validation.from_dictconfig(four_dof(["experiment=four_dof"])))
     assert "ppo" not in tabular and "dqn" not in tabular
-    old_dqn = result_config(validation.from_dictconfig(four_dof(["experiment=dqn_baseline"])))
-    assert "table_spacing" not in old_dqn["dqn"] and "cl_interpolation" not in old_dqn["dqn"]
+    fitted = result_config(validation.from_dictconfig(four_dof(["experiment=four_dof_ppo"])))
+    assert "ppo" in fitted and "dqn" not in fitted
 
 
 @pytest.mark.slow

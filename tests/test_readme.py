@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from multires_q.experiment import cli
 from multires_q.settings import schema, validation
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -175,7 +176,7 @@ def _job_error(job: tuple[str, ...]) -> str | None:
             return next(filter(None, (_job_error(job + extra) for extra in sweep_jobs)), None)
         with open_dict(cfg):
             del cfg["hydra"]  # what the job itself sees
-        validation.from_dictconfig(cfg)
+        cli.pipeline(validation.from_dictconfig(cfg).learner)
     except Exception as err:  # composition, schema and validation errors alike
         return f"{type(err).__name__}: {err}".splitlines()[0]
     return None
@@ -281,8 +282,8 @@ def test_the_readme_has_the_commands_it_promises():
     for expected in ("make run", "make test", "make lab", "make notebooks",
                      "python experiments/run.py experiment=three_dof",
                      "python experiments/run.py experiment=four_dof",
-                     "python experiments/run.py experiment=goal_sequence",
-                     "python experiments/run.py experiment=dqn_baseline",
+                     "python experiments/run.py experiment=paper_sequence",
+                     "python experiments/run.py experiment=paper_dqn",
                      "python experiments/run.py +sweep=gf_M",
                      "mlflow ui --backend-store-uri"):
         assert expected in commands

@@ -16,7 +16,7 @@ from multires_q.settings import schema, validation
 
 ROOT = Path(__file__).resolve().parents[1]
 # The smoke hierarchy (h = (1, 0.5), g_f = 0.5, M = 2), two of the three goals, short dwells.
-TINY = ["experiment=goal_sequence", "progress=false", "discretization.h=[1.0,0.5]",
+TINY = ["experiment=paper_sequence", "progress=false", "discretization.h=[1.0,0.5]",
         "discretization.g_f=0.5", "discretization.M=2", "agent.episodes_per_level=200",
         "agent.record_every=100", "evaluation.runs=64", "num_seeds=2", "num_envs=8",
         "operational.starts=16", "operational.goals=[0.2,0.4]", "operational.dwell_s=[10.0,10.0]",
@@ -49,13 +49,14 @@ def test_goal_config_changes_only_the_goal_and_drops_the_sequence():
 @pytest.mark.parametrize(("override", "setting"), [
     ("operational.dwell_s=[1.0]", "operational.dwell_s"),
     ("operational.goals=[]", "operational.goals"),
+    ("learner=dqn", "operational.goals"),  # the sequence flies the hierarchy's agents
 ])
 def test_bad_sequence_settings_are_config_errors_naming_the_setting(override, setting):
     from hydra import compose, initialize_config_dir
 
     schema.register_configs()
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        cfg = compose(config_name="config", overrides=["experiment=goal_sequence", override])
+        cfg = compose(config_name="config", overrides=["experiment=paper_sequence", override])
     with pytest.raises(ConfigError, match=setting.replace(".", r"\.")):
         validation.from_dictconfig(cfg)
 

@@ -1,7 +1,6 @@
-# DQN on the continuous-shape environment (multires_q.settings.schema.DQNConfig defaults; experiment=dqn_baseline).
+# DQN on the continuous-shape environment (multires_q.settings.schema.DQNConfig defaults; learner=dqn).
 # The budget matches the multiresolution agent's (~163,000 transitions per learner in the default run);
 # the other values are the best of the sweep in benchmarks/dqn.json (docs/results.md, "DQN baseline").
-# enabled: false               true: this job trains the DQN instead of the tabular agents
 # total_steps: 160000          environment transitions per seed
 # chunks: 20                   network snapshots tested by Monte Carlo (the learning curve)
 # num_envs: 16                 environments stepped side by side

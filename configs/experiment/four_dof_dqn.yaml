@@ -9,8 +9,8 @@ defaults:
   - four_dof
   - _self_
 name: four_dof_dqn
+learner: dqn
 dqn:
-  enabled: true
   table_spacing: [0.8, 0.25, 0.02, 0.25]
   cl_interpolation: cubic
   total_steps: 2304000            # the hierarchy's budget: 2.29 M transitions per seed over its 3 levels

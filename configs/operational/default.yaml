@@ -21,5 +21,5 @@
 # cl_interpolation: linear     c_l in the table: linear (2^N corners) or cubic (4^N stencil,
 #                              O(h^4); the N-D default, where coarse cells are wide)
 # plot_runs: 4                 flights drawn in operational.png's small multiples
-# goals: null                  a sequence of lift requirements (experiment=goal_sequence)
+# goals: null                  a sequence of lift requirements (experiment=paper_sequence)
 # dwell_s: null                seconds per goal of the sequence (null: horizon_s each)

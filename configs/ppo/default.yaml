@@ -1,6 +1,5 @@
-# PPO on the continuous-shape environment (multires_q.settings.schema.PPOConfig defaults; experiment=four_dof_ppo).
+# PPO on the continuous-shape environment (multires_q.settings.schema.PPOConfig defaults; learner=ppo).
 # PureJaxRL's PPO settings; the N-D experiments set the tuned ones (benchmarks/function_approximation.json).
-# enabled: false               true: this job trains PPO instead of the tabular agents
 # total_steps: 1024000         environment transitions per seed
 # chunks: 20                   policy snapshots tested by Monte Carlo (the learning curve)
 # num_envs: 16                 environments stepped side by side

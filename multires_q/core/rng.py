@@ -35,7 +35,7 @@ class Purpose(enum.IntEnum):
     BASELINE_EVAL = 4
     COMPOSITE = 5
     CEILING = 6
-    DQN_TRAIN = 7  # the DQN baseline (multires_q.experiment.dqn_baseline)
+    DQN_TRAIN = 7  # the DQN baseline (multires_q.experiment.function_approximation)
     DQN_EVAL = 8
     OPERATIONAL = 9  # the operational stage (experiment.flights, experiment.sequence)
 

@@ -21,6 +21,8 @@ if TYPE_CHECKING:
 
     from omegaconf import DictConfig
 
+    from multires_q.settings.schema import Config
+
 log = logging.getLogger("multires_q")
 
 
@@ -61,6 +63,7 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict | None:
     from multires_q.settings.validation import from_dictconfig
 
     typed = from_dictconfig(cfg)
+    run_pipeline = pipeline(typed.learner)
     if typed.resume and not run_dir.is_dir():
         raise ConfigError(f"resume: directory {str(run_dir)!r} does not exist")
     check_directories(typed, run_dir)
@@ -70,21 +73,57 @@ def _run(cfg: DictConfig, run_dir: Path) -> dict | None:
         print(f"multires_q: {summary_path} is complete; skipping this job")
         return json.loads(summary_path.read_text())
     enable_compilation_cache(typed.compile_cache_dir)
-    if typed.dqn.enabled:  # experiment=dqn_baseline: the neural baseline instead
-        from multires_q.experiment.dqn_baseline import run_dqn_experiment
+    return run_pipeline(typed, run_dir)
 
-        return run_dqn_experiment(typed, run_dir)
-    if typed.ppo.enabled:  # experiment=four_dof_ppo: PPO on the continuous task
-        from multires_q.experiment.dqn_baseline import run_ppo_experiment
 
-        return run_ppo_experiment(typed, run_dir)
-    if typed.operational.goals is not None:  # a goal sequence (experiment=goal_sequence)
+def _hierarchy(cfg: Config, run_dir: Path) -> dict:
+    """The paper's procedure; with `operational.goals`, one hierarchy per goal of the sequence.
+
+    A goal sequence is not a learner of its own: it learns the same hierarchy (once per goal)
+    and differs in what the operational stage flies, so it is the operational setting.
+    """
+    if cfg.operational.goals is not None:
         from multires_q.experiment.sequence import run_goal_sequence
 
-        return run_goal_sequence(typed, run_dir)
+        return run_goal_sequence(cfg, run_dir)
     from multires_q.experiment.pipeline import run_experiment
 
-    return run_experiment(typed, run_dir)
+    return run_experiment(cfg, run_dir)
+
+
+def _single_resolution(cfg: Config, run_dir: Path) -> dict:
+    """The single-resolution baseline alone (the pipeline without the levels' learning)."""
+    from multires_q.experiment.pipeline import run_experiment
+
+    return run_experiment(cfg, run_dir)
+
+
+def _dqn(cfg: Config, run_dir: Path) -> dict:
+    """DQN on the continuous-shape task."""
+    from multires_q.experiment.function_approximation import run_dqn_experiment
+
+    return run_dqn_experiment(cfg, run_dir)
+
+
+def _ppo(cfg: Config, run_dir: Path) -> dict:
+    """PPO on the continuous-shape task."""
+    from multires_q.experiment.function_approximation import run_ppo_experiment
+
+    return run_ppo_experiment(cfg, run_dir)
+
+
+# `learner` -> the pipeline that trains it and writes the run directory. A new learner is one
+# entry here, its settings a dataclass in `settings.schema` (the pipelines import lazily: the
+# command line pays only for the one it runs).
+PIPELINES: dict[str, Callable[[Config, Path], dict]] = {
+    "hierarchy": _hierarchy, "single_resolution": _single_resolution, "dqn": _dqn, "ppo": _ppo}
+
+
+def pipeline(learner: str) -> Callable[[Config, Path], dict]:
+    """The pipeline of `learner`; an unknown one is a ConfigError naming the setting."""
+    if learner not in PIPELINES:
+        raise ConfigError(f"learner must be one of {tuple(PIPELINES)}, got {learner!r}")
+    return PIPELINES[learner]
 
 
 def check_directories(cfg, run_dir: Path) -> None:

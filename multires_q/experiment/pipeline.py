@@ -88,11 +88,11 @@ def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
     # 2. The single-resolution baseline, beside the levels (it needs none of their results).
     base_job = single_resolution.start(cfg, run_dir, fingerprint, seeds, levels, lift)
     try:
-        tables = [level_tables(lv) for lv in levels] if cfg.multiresolution else []
+        tables = [level_tables(lv) for lv in levels] if cfg.learner == "hierarchy" else []
         env_params = [adapter.env_params(lv.grid, cfg) for lv in levels]
         # 3. Q-learning level by level, each level checkpointed when finished.
         results = train_levels(cfg, run_dir, fingerprint, seeds, levels, tables, env_params,
-                               maps) if cfg.multiresolution else []
+                               maps) if cfg.learner == "hierarchy" else []
         # 4. The composite agent (the paper's star) and the optimal-policy ceiling.
         t0 = time.perf_counter()
         with interrupt.phase("the Monte Carlo test of the composite agent"):

@@ -37,14 +37,9 @@ def result_config(cfg: schema.Config) -> dict:
         for parent in parents:
             node = node[parent]
         node.pop(leaf, None)
-    if not cfg.dqn.enabled:  # the tabular runs do not read these: their fingerprint stays
-        d.pop("dqn", None)
-    else:  # nor do DQN runs from before the table's spacing and interpolation were settings
-        for key in ("table_spacing", "cl_interpolation"):
-            if d["dqn"][key] == getattr(schema.DQNConfig, key):
-                d["dqn"].pop(key)
-    if not cfg.ppo.enabled:
-        d.pop("ppo", None)
+    for agent in ("dqn", "ppo"):  # only the learner that is trained reads its settings
+        if cfg.learner != agent:
+            d.pop(agent, None)
     if cfg.plant == schema.PlantConfig():  # the panel plant: fingerprints as before plants
         d.pop("plant", None)
     if not cfg.discretization.area_final:

@@ -1,6 +1,6 @@
 """A goal sequence: one hierarchy per lift requirement, flown one after the other.
 
-`run_goal_sequence(cfg, run_dir)` is what `experiments/run.py experiment=goal_sequence` runs
+`run_goal_sequence(cfg, run_dir)` is what `experiments/run.py experiment=paper_sequence` runs
 (`operational.goals` set): it checks every goal against the c_l range the domain reaches
 (level-1 vertices) and builds every goal's hierarchy before any learning, trains one
 hierarchy per distinct goal (in sequence: levels 2..M have goal-dependent boxes, so their
@@ -89,9 +89,6 @@ def run_goal_sequence(cfg: schema.Config, run_dir: Path) -> dict:
     if not cfg.operational.goals:
         raise ConfigError("operational.goals must list the goal sequence, got "
                           f"{cfg.operational.goals!r}")
-    if not cfg.multiresolution:
-        raise ConfigError("operational.goals needs multiresolution=true (it flies the "
-                          "composite agent)")
     goals, dwell = [float(g) for g in cfg.operational.goals], dwell_times(cfg)
     distinct = list(dict.fromkeys(goals))
     cfgs = {g: goal_config(cfg, g) for g in distinct}

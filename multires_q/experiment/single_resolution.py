@@ -102,4 +102,4 @@ def start(cfg: schema.Config, run_dir: Path, fingerprint: str, seeds: Sequence[i
     if not trainable(cfg, levels):
         return None
     return Background(run, cfg, run_dir, fingerprint, seeds, levels, cl_fn,
-                      concurrent=cfg.baseline.concurrent and cfg.multiresolution)
+                      concurrent=cfg.baseline.concurrent and cfg.learner == "hierarchy")

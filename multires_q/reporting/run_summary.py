@@ -174,7 +174,7 @@ def build_summary(cfg: schema.Config, *, fingerprint: str, seeds: Sequence[int],
         "multiresolution": multi, "single_resolution": single, "timings_s": timings_s,
         # With the baseline beside the levels their timings overlap (total is the wall time).
         "baseline_concurrent": bool(base is not None and cfg.baseline.concurrent
-                                    and cfg.multiresolution),
+                                    and cfg.learner == "hierarchy"),
         "throughput": {"env_steps": env_steps, "env_steps_per_s": (
             env_steps / timings_s["learning"] if timings_s["learning"] else None)},
         "seeds": list(seeds), "config": schema.to_dict(cfg), "provenance": provenance,

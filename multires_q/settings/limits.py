@@ -129,13 +129,13 @@ def estimate_memory(cfg: schema.Config, level_states: dict[int, int],
     for states in level_states.values():
         for k, v in _grid_bytes(states, ndim).items():
             items[k] += v
-        if cfg.multiresolution:
+        if cfg.learner == "hierarchy":
             learner = _learner_bytes(states, ndim, seeds, cfg.agent.episodes_per_level,
                                      cfg.agent.record_every, q_bytes,
                                      states <= cfg.agent.snapshot_max_states)
             for k, v in learner.items():
                 items[k] += v
-    if cfg.multiresolution and level_states:
+    if cfg.learner == "hierarchy" and level_states:
         s_max, m = max(level_states.values()), len(level_states)
         # The composite agent's stacked hierarchy (int32 tables, masks) and Q stack, the Monte
         # Carlo pools; the ceiling's value iteration (float64 [S, A], ~4 arrays) per level.

@@ -190,13 +190,12 @@ class ContinuousTaskConfig:
 
 @dataclass
 class DQNConfig(ContinuousTaskConfig):
-    """DQN on the continuous-shape environment (`multires_q.agents.dqn`; `experiment=dqn_baseline`).
+    """DQN on the continuous-shape environment (`multires_q.agents.dqn`; `learner=dqn`).
 
     The budget is the multiresolution agent's: about 163,000 transitions per learner in the
     default run (3 levels x 5,000 episodes). Defaults: the best of the sweep below.
     """
 
-    enabled: bool = False  # true: this job trains the DQN instead of the tabular agents
     total_steps: int = 160_000  # environment transitions per seed
     chunks: int = 20  # snapshots tested by Monte Carlo (the learning curve)
     num_envs: int = 16
@@ -226,12 +225,11 @@ class DQNConfig(ContinuousTaskConfig):
 
 @dataclass
 class PPOConfig(ContinuousTaskConfig):
-    """PPO on the continuous-shape environment (`multires_q.agents.ppo`; `experiment=four_dof_ppo`).
+    """PPO on the continuous-shape environment (`multires_q.agents.ppo`; `learner=ppo`).
 
     Defaults are PureJaxRL's PPO settings; the N-D experiments set the tuned ones.
     """
 
-    enabled: bool = False  # true: this job trains PPO instead of the tabular agents
     total_steps: int = 1_024_000  # environment transitions per seed
     chunks: int = 20  # snapshots tested by Monte Carlo (the learning curve)
     num_envs: int = 16
@@ -285,7 +283,7 @@ class OperationalConfig:
     cl_tolerance: float = 1.0e-4  # largest |table - panel| c_l accepted at those samples
     cl_interpolation: str = "linear"  # c_l along the flights: "linear" or "cubic" (4^N stencil)
     plot_runs: int = 4  # flights drawn in the figure's small multiples
-    goals: list[float] | None = None  # a goal sequence (experiment=goal_sequence); None: off
+    goals: list[float] | None = None  # a goal sequence (experiment=paper_sequence); None: off
     dwell_s: list[float] | None = None  # seconds per goal; None: horizon_s each
 
 
@@ -322,7 +320,9 @@ class Config:
     operational: OperationalConfig = field(default_factory=OperationalConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     name: str = "paper"
-    multiresolution: bool = True  # False: train only the single-resolution baseline
+    # What this job trains (`experiment.cli.PIPELINES`): hierarchy (the paper's levels, with the
+    # single-resolution baseline beside them), single_resolution (the baseline alone), dqn, ppo.
+    learner: str = "hierarchy"
     seed: int = 0
     num_seeds: int = 5
     num_envs: int = 1  # 1 = the paper's sequential algorithm, exactly; > record_every: streaming

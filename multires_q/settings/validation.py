@@ -88,9 +88,11 @@ def validate(cfg: Config) -> None:
     _validate_limits(cfg.limits)
     _validate_dqn(cfg.dqn)
     _validate_ppo(cfg.ppo)
-    if cfg.dqn.enabled and cfg.ppo.enabled:
-        raise ConfigError("dqn.enabled and ppo.enabled are both true: a job trains one of them")
     _validate_operational(cfg.operational, len(cfg.airfoil.axes))
+    if cfg.operational.goals is not None and cfg.learner != "hierarchy":
+        # The sequence is flown by the hierarchy's composite agents, one hierarchy per goal.
+        raise ConfigError(f"operational.goals (a goal sequence) needs learner=hierarchy, got "
+                          f"learner={cfg.learner!r}")
     _validate_tracker(cfg.tracker)
 
 
@@ -252,8 +254,9 @@ def _validate_run(cfg: Config) -> None:
     if not isinstance(cfg.panel.fit, bool):
         raise ConfigError(f"panel.fit must be true or false, got {cfg.panel.fit!r}")
     validate_fit(cfg.panel.fit_tol)
-    if not cfg.multiresolution and not b.enabled:
-        raise ConfigError("multiresolution=false needs baseline.enabled=true: nothing to train")
+    if cfg.learner == "single_resolution" and not b.enabled:
+        raise ConfigError("learner=single_resolution needs baseline.enabled=true: nothing to "
+                          "train")
 
 
 def _validate_tracker(t: TrackerConfig) -> None:

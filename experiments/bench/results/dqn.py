@@ -140,7 +140,7 @@ def bench_dqn(cfg, summary_path: str | None, out_dir: Path = common.OUT) -> dict
     """Sweep, final run, comparison; writes `out_dir/dqn.png` and returns the JSON document."""
     import jax
 
-    from multires_q.experiment import dqn_baseline as dqn_experiment
+    from multires_q.experiment import function_approximation as dqn_experiment
     from multires_q.settings import adapter as params
 
     t0 = time.perf_counter()

@@ -41,7 +41,7 @@ def _override(key: str, value) -> str:
 def tune(agent: str, cache: str, overrides: list[str]) -> dict:
     """The agent's sweep on the tuning seeds at 1/TUNE_FRACTION of its budget."""
     from multires_q.core.precision import float64
-    from multires_q.experiment import dqn_baseline
+    from multires_q.experiment import function_approximation
 
     base = common.typed_config([f"experiment={EXPERIMENTS[agent]}", *overrides])
     q = getattr(base, agent)
@@ -55,7 +55,8 @@ def tune(agent: str, cache: str, overrides: list[str]) -> dict:
                                *overrides])
     t0 = time.perf_counter()
     with float64():
-        rows = (dqn_baseline.sweep if agent == "dqn" else dqn_baseline.ppo_sweep)(
+        rows = (function_approximation.sweep if agent == "dqn"
+                else function_approximation.ppo_sweep)(
             cfg, snapshots_every=1)
     return {"seeds": TUNE_SEEDS, "total_steps": total, "runs": q.sweep_runs, "rows": rows,
             "wall_s": time.perf_counter() - t0}

@@ -1,4 +1,4 @@
-"""Precision on the converged physics: `experiment=precision` run cold (`precision.json`).
+"""Precision on the converged physics: `experiment=paper_precision` run cold (`precision.json`).
 
 The final band is +-1e-4 on c_l (five levels, delta^5 = 8e-5) and every table is the
 Richardson step of 200 and 400 panels. The run is made in a fresh process with empty table and
@@ -35,7 +35,7 @@ def main(args) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, str(common.RUN_SCRIPT), "experiment=precision",
+        subprocess.run([sys.executable, str(common.RUN_SCRIPT), "experiment=paper_precision",
                         "progress=false", f"hydra.run.dir={run_dir}",
                         f"panel.cache_dir={tmp}/tables", f"compile_cache_dir={tmp}/jax",
                         *args.overrides], check=True, cwd=common.ROOT, capture_output=True)

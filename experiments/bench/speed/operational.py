@@ -48,7 +48,7 @@ def bench_operational(overrides=()) -> dict:
         on = common.default_run(tmp / "on", panel, jax_cache, *overrides)
         stage = json.loads((tmp / "on" / "summary.json").read_text())["operational"]
         cpu0 = common.children_cpu_s()
-        seq_wall = common.run_script("experiment=goal_sequence", f"hydra.run.dir={tmp / 'seq'}",
+        seq_wall = common.run_script("experiment=paper_sequence", f"hydra.run.dir={tmp / 'seq'}",
                                      f"panel.cache_dir={tmp / 'seq_panel'}",
                                      f"compile_cache_dir={tmp / 'seq_jax'}", *overrides)
         seq_cpu = common.children_cpu_s() - cpu0

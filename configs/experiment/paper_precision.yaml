@@ -5,7 +5,7 @@
 # converged inviscid reference (640 / 1,280 panels; checked by `benchmark.py precision`). Each
 # refined level is one patch (121 states) around the goal section nearest the middle of the
 # domain, so the whole hierarchy holds fewer than 3,000 state-action pairs.
-name: precision
+name: paper_precision
 panel:
   n_panels: [200, 400]
 discretization:
@@ -15,8 +15,6 @@ discretization:
   area_cost: shape_distance
   area_reference: [14.0, 2.5]
   area_cap: 121                  # one patch, (2 / g_f + 1)^2 states
-env:
-  goal_reward: 1.0               # draws each level's agent along the goal set into its patch
 operational:
   enabled: false
 baseline:

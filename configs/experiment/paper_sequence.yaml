@@ -5,7 +5,7 @@
 # through the default actuator (operational group). All three goals lie inside the c_l range
 # of the default domain's level-1 vertices (about 0.00-0.71); a goal outside it fails before
 # any learning, naming the goal and the range.
-name: goal_sequence
+name: paper_sequence
 operational:
   goals: [0.2, 0.4, 0.1]
   dwell_s: [15.0, 15.0, 15.0]

@@ -1,4 +1,4 @@
 # @package _global_
 # The single-resolution baseline alone: finest spacing over the whole domain, same episode budget.
-name: single_resolution
-multiresolution: false
+name: paper_single_resolution
+learner: single_resolution

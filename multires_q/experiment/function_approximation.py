@@ -1,9 +1,9 @@
 """The function-approximation baselines as experiments: build the env, train every seed, test
 every snapshot.
 
-`run_dqn_experiment(cfg, run_dir)` is what `experiment=dqn_baseline` (and any config with
-`dqn.enabled`) runs through `multires_q.experiment.cli`, and `run_ppo_experiment` what
-`ppo.enabled` runs (`experiment=four_dof_ppo`); `sweep(cfg)` and `ppo_sweep(cfg)` are the
+`run_dqn_experiment(cfg, run_dir)` is what `learner=dqn` runs through
+`multires_q.experiment.cli` (`experiment=paper_dqn`, `four_dof_dqn`), and `run_ppo_experiment`
+what `learner=ppo` runs (`experiment=four_dof_ppo`); `sweep(cfg)` and `ppo_sweep(cfg)` are the
 tuning sweeps of `experiments/benchmark.py dqn` and `... function_approximation`. All use the
 multiresolution agent's goal (g, final band delta^M), its Monte Carlo test
 (`evaluation.runs`, `evaluation.random_action_prob`) and its seeds (`seed`, `num_seeds`); the
