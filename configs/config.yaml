@@ -1,31 +1,10 @@
 # multires_q -- the paper's numerical example by default.
-# Schema and every default: multires_q.settings.schema.Config (registered as base_config), so typos and
-# wrong types fail at start-up. The group files list their settings as comments and set only
-# what differs from the defaults; the top-level settings are:
-# name: paper                  run directory outputs/<name>/<date>/
-# learner: hierarchy           what the job trains: hierarchy, single_resolution, dqn or ppo
-# seed: 0                      seeds seed ... seed + num_seeds - 1, vmapped in one job
-# num_seeds: 5
-# num_envs: 1                  parallel episodes per learner; 1 = the paper's sequential algorithm
-# progress: true               a progress bar per level
-# figures: true                false = no figures (summary.json, tables, Q tables and CSVs only)
-# resume: null                 a run directory to continue
-# compile_cache_dir: .cache/jax  persistent XLA cache (null disables it)
+# Every setting and its default is a field of multires_q.settings.schema.Config (registered as
+# base_config), so typos and wrong types fail at start-up; docs/configuration.md lists them all.
+# The groups below are the real choices; any setting is an override by its dotted name.
 defaults:
   - base_config
-  - airfoil: naca_thickness_camber
   - plant: panel
-  - panel: default
-  - discretization: paper
-  - goal: paper
-  - env: default
-  - agent: paper
-  - evaluation: paper
-  - baseline: default
-  - limits: default
-  - dqn: default
-  - ppo: default
-  - operational: default
   - launcher: basic
   - tracker: none
   - experiment: paper

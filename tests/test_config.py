@@ -37,9 +37,7 @@ def test_default_config_is_the_papers_numerical_example():
     assert params.baseline_episodes(cfg) == 15000
 
 
-@pytest.mark.parametrize("group", ["airfoil", "panel", "discretization", "goal", "env", "agent",
-                                   "evaluation", "baseline", "dqn", "operational",
-                                   "experiment", "launcher"])
+@pytest.mark.parametrize("group", ["experiment", "launcher"])
 def test_every_group_option_composes(group):
     for option in _group_options(group):
         cfg = _compose([f"{group}={option}"])
@@ -123,53 +121,20 @@ def test_bad_values_raise_a_config_error_naming_the_setting(override, setting):
     assert value.strip("[]").split(",")[0] in message or "needs" in message
 
 
-GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/default.yaml",
-               "plant": "plant/panel.yaml",
-               "discretization": "discretization/paper.yaml", "goal": "goal/paper.yaml",
-               "env": "env/default.yaml", "agent": "agent/paper.yaml",
-               "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml",
-               "limits": "limits/default.yaml", "tracker": "tracker/none.yaml",
-               "dqn": "dqn/default.yaml", "ppo": "ppo/default.yaml",
-
-               "operational": "operational/default.yaml"}
-
-
-def _documented_settings(path: Path) -> dict:
-    """`# key: value   why` comment lines of a config file, values parsed as YAML."""
-    import re
-
-    import yaml
-
-    found = {}
-    for line in path.read_text().splitlines():
-        m = re.match(r"^#\s+(\w+):\s(.+?)(?:\s{2,}.*)?$", line)
-        if m:
-            found[m.group(1)] = yaml.safe_load(m.group(2))
-    return found
+def test_every_config_group_is_a_choice_and_every_file_sets_something():
+    """Defaults come from the dataclasses (the structured config); a group exists to choose
+    between files that each set something (`sweep/` adds one with +sweep=)."""
+    for group in sorted(p for p in CONFIGS.iterdir() if p.is_dir()):
+        options = _group_options(group.name)
+        assert len(options) >= 2 or group.name == "sweep", group
+        for option in options:
+            text = (group / f"{option}.yaml").read_text()
+            assert any(line.strip() and not line.lstrip().startswith("#")
+                       for line in text.splitlines()), f"{group.name}/{option}.yaml"
 
 
-@pytest.mark.parametrize("group", sorted(GROUP_FILES))
-def test_every_setting_of_a_group_is_documented_in_its_file_with_its_default(group):
-    """One source of defaults: the dataclass. Each group file names every setting, and the
-    value it shows is the dataclass default (a stale comment fails here)."""
-    import dataclasses
-
-    schema = type(getattr(config_mod.Config(), group))
-    documented = _documented_settings(CONFIGS / GROUP_FILES[group])
-    defaults = {f.name: getattr(schema(), f.name) for f in dataclasses.fields(schema)}
-    assert documented == defaults
-    # Nothing set for real: every value the paper uses is already the default.
+def test_the_composed_default_is_the_schemas_default():
     assert validation.from_dictconfig(_compose()) == config_mod.Config()
-
-
-def test_every_top_level_setting_is_documented_in_config_yaml():
-    import dataclasses
-
-    documented = _documented_settings(CONFIGS / "config.yaml")
-    root = config_mod.Config()
-    scalars = {f.name: getattr(root, f.name) for f in dataclasses.fields(root)
-               if f.name not in GROUP_FILES}
-    assert documented == scalars
 
 
 def test_jax_info_noise_is_kept_out_of_the_run_log_but_its_warnings_are_not():

@@ -1,4 +1,5 @@
-"""docs/: the rendered tables are the render of the committed benchmark files, and links hold."""
+"""docs/: the rendered tables are the render of the committed benchmark files and of the schema,
+and links hold."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 sys.path.insert(0, str(ROOT / "experiments"))
+import config_doc  # noqa: E402
 import perf_table  # noqa: E402
 
 TABLES = perf_table.TABLES
@@ -40,6 +42,22 @@ def test_only_the_table_of_a_changed_benchmark_file_is_stale(tmp_path):
     bound = json.loads((perf_table.BENCHMARKS / "bound.json").read_text())
     bound["experiments"]["three_dof"]["max_success"]["composite"] = 0.5
     assert perf_table.stale(_bench_dir_with(tmp_path, "bound.json", bound)) == [TABLES["bound"]]
+
+
+def test_the_settings_table_is_the_render_of_the_schema():
+    text = config_doc.DOC.read_text()
+    assert text.count(config_doc.BEGIN) == 1 and text.count(config_doc.END) == 1
+    assert not config_doc.stale(), (
+        "docs/configuration.md's settings table is stale: run python experiments/config_doc.py")
+
+
+def test_a_setting_without_a_comment_in_the_schema_is_an_error():
+    source = "class C:\n    documented: int = 1  # what it is\n    # above it\n    too: int = 2\n" \
+             "    bare: int = 3\n"
+    assert config_doc.field_comments(source) == {("C", "documented"): "what it is",
+                                                 ("C", "too"): "above it", ("C", "bare"): ""}
+    with pytest.raises(ValueError, match="Bare.bare has no comment"):
+        config_doc.setting_comment({("Bare", "bare"): ""}, type("Bare", (), {}), "bare")
 
 
 def test_the_performance_table_says_not_met_where_a_target_is_missed(tmp_path):

@@ -2,7 +2,7 @@
 # The operational stage through a series of lift requirements (the paper's reference [6]):
 # c_l = 0.2 -> 0.4 -> 0.1, each held for its dwell time. One hierarchy is learned per distinct
 # goal (the paper's Tables I-III otherwise), then a batch of starts flies the whole sequence
-# through the default actuator (operational group). All three goals lie inside the c_l range
+# through the default actuator (operational.*). All three goals lie inside the c_l range
 # of the default domain's level-1 vertices (about 0.00-0.71); a goal outside it fails before
 # any learning, naming the goal and the range.
 name: paper_sequence

@@ -2,5 +2,5 @@
 # _target_): plant=function plant.target=mypackage.module.name. A plain function
 # fn(points[K, N]) -> [K, n_outputs] is declared on the state box (airfoil.axes, airfoil.lower/
 # upper) with outputs plant.outputs; a Plant declares its own axes, bounds and outputs.
-# Settings: see plant/panel.yaml.
+# Settings: plant.* in docs/configuration.md.
 kind: function
