@@ -7,7 +7,7 @@ what `learner=ppo` runs (`experiment=four_dof_ppo`); `sweep(cfg)` and `ppo_sweep
 tuning sweeps of `experiments/benchmark.py dqn` and `... function_approximation`. All use the
 multiresolution agent's goal (g, final band delta^M), its Monte Carlo test
 (`evaluation.runs`, `evaluation.random_action_prob`) and its seeds (`seed`, `num_seeds`); the
-sweeps tune on `dqn.sweep_seeds` / `ppo.sweep_seeds`, disjoint from the reported ones.
+sweeps tune on `dqn.tuning.seeds` / `ppo.tuning.seeds`, disjoint from the reported ones.
 """
 
 from __future__ import annotations
@@ -229,24 +229,24 @@ def snapshot_picks(chunks: int, every: int) -> list[int]:
 
 def sweep(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] | None = None,
           snapshots_every: int = 4) -> list[dict]:
-    """Every combination of the `dqn.sweep_*` lists on `dqn.sweep_seeds`, ranked by the mean
+    """Every combination of the `dqn.tuning` grids on `dqn.tuning.seeds`, ranked by the mean
     success over every `snapshots_every`-th snapshot (an area under the learning curve).
 
     Static settings (hidden widths, train_every) are one compile each; the traced ones
     (learning rate, reward scale, gamma) are vmapped inside it.
     """
-    q = cfg.dqn
+    q, grid = cfg.dqn, cfg.dqn.tuning
     env, env_params = build_env(cfg, cl_fn)
     picks = snapshot_picks(q.chunks, snapshots_every)
-    traced = list(itertools.product(q.sweep_learning_rate, q.sweep_reward_scale, q.sweep_gamma))
+    traced = list(itertools.product(grid.learning_rate, grid.reward_scale, grid.gamma))
     rows = []
-    for hidden, train_every in itertools.product(q.sweep_hidden, q.sweep_train_every):
+    for hidden, train_every in itertools.product(grid.hidden, grid.train_every):
         tc, p = settings(q, hidden=hidden, train_every=train_every)
         p = p._replace(learning_rate=jnp.array([t[0] for t in traced]),
                        reward_scale=jnp.array([t[1] for t in traced]),
                        gamma=jnp.array([t[2] for t in traced]))
         p = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (len(traced),)), p)
-        res = train_and_test(env, env_params, tc, p, q.sweep_seeds, q.sweep_runs,
+        res = train_and_test(env, env_params, tc, p, grid.seeds, grid.runs,
                              cfg.evaluation.random_action_prob, snapshots=picks)
         for i, (lr, rs, gamma) in enumerate(traced):
             s = res["success"][i]  # [seeds, snapshots]
@@ -264,24 +264,24 @@ def sweep(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] | None =
 
 def ppo_sweep(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] | None = None,
               snapshots_every: int = 4) -> list[dict]:
-    """Every combination of the `ppo.sweep_*` lists on `ppo.sweep_seeds`, ranked as `sweep`
+    """Every combination of the `ppo.tuning` grids on `ppo.tuning.seeds`, ranked as `sweep`
     ranks the DQN's (mean success over every `snapshots_every`-th snapshot).
 
     Hidden widths are one compile each; learning rate, entropy coefficient and gamma are
     vmapped inside it.
     """
-    q = cfg.ppo
+    q, grid = cfg.ppo, cfg.ppo.tuning
     env, env_params = build_env(cfg, cl_fn, task=q)
     picks = snapshot_picks(q.chunks, snapshots_every)
-    traced = list(itertools.product(q.sweep_learning_rate, q.sweep_ent_coef, q.sweep_gamma))
+    traced = list(itertools.product(grid.learning_rate, grid.ent_coef, grid.gamma))
     rows = []
-    for hidden in q.sweep_hidden:
+    for hidden in grid.hidden:
         tc, p = ppo_settings(q, hidden=hidden)
         p = p._replace(learning_rate=jnp.array([t[0] for t in traced]),
                        ent_coef=jnp.array([t[1] for t in traced]),
                        gamma=jnp.array([t[2] for t in traced]))
         p = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x), (len(traced),)), p)
-        res = train_and_test(env, env_params, tc, p, q.sweep_seeds, q.sweep_runs,
+        res = train_and_test(env, env_params, tc, p, grid.seeds, grid.runs,
                              cfg.evaluation.random_action_prob, snapshots=picks)
         for i, (lr, ent, gamma) in enumerate(traced):
             s = res["success"][i]  # [seeds, snapshots]

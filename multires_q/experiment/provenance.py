@@ -24,7 +24,8 @@ log = logging.getLogger("multires_q")
 
 # Keys of the config that never change a result (excluded from the fingerprint).
 NON_RESULT_KEYS = ("progress", "figures", "resume", "compile_cache_dir", "panel.cache_dir",
-                   "panel.use_cache", "baseline.concurrent", "limits", "tracker")
+                   "panel.use_cache", "baseline.concurrent", "limits", "tracker", "dqn.tuning",
+                   "ppo.tuning")
 PACKAGES = ("jax", "jaxlib", "numpy", "scipy", "optax", "chex", "hydra-core", "matplotlib")
 
 

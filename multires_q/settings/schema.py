@@ -216,12 +216,50 @@ class ContinuousTaskConfig:
 
 
 @dataclass
+class TuningConfig:
+    """A learner's tuning sweep: every combination of its grids, trained on the tuning seeds (not
+    the reported ones) and ranked by its mean success over snapshots. No run reads it."""
+
+    # The tuning seeds, disjoint from the reported ones (seed ... seed + num_seeds - 1).
+    seeds: list[int] = field(default_factory=lambda: [100, 101, 102])
+    runs: int = 200  # Monte Carlo runs per snapshot while tuning
+
+
+@dataclass
+class DQNTuningConfig(TuningConfig):
+    """The DQN's sweep (`experiments/benchmark.py dqn`): each grid holds the values tried of the
+    `dqn` setting of its name; hidden and train_every are one compile each, the other grids are
+    vmapped inside it."""
+
+    # Adam step sizes tried (dqn.learning_rate).
+    learning_rate: list[float] = field(default_factory=lambda: [3e-4, 1e-3, 3e-3])
+    reward_scale: list[float] = field(default_factory=lambda: [10.0, 100.0])  # dqn.reward_scale
+    gamma: list[float] = field(default_factory=lambda: [0.9, 0.99])  # discounts (dqn.gamma)
+    # MLP widths tried (dqn.hidden).
+    hidden: list[list[int]] = field(default_factory=lambda: [[64, 64], [128, 128]])
+    train_every: list[int] = field(default_factory=lambda: [1, 2])  # dqn.train_every
+
+
+@dataclass
+class PPOTuningConfig(TuningConfig):
+    """PPO's sweep (`experiments/benchmark.py function_approximation`): each grid holds the
+    values tried of the `ppo` setting of its name; hidden is one compile each, the other grids
+    are vmapped inside it."""
+
+    # Adam step sizes tried (ppo.learning_rate).
+    learning_rate: list[float] = field(default_factory=lambda: [2.5e-4, 1e-3])
+    ent_coef: list[float] = field(default_factory=lambda: [0.0, 0.01])  # entropy bonuses
+    gamma: list[float] = field(default_factory=lambda: [0.99])  # discounts (ppo.gamma)
+    hidden: list[list[int]] = field(default_factory=lambda: [[64, 64]])  # MLP widths (ppo.hidden)
+
+
+@dataclass
 class DQNConfig(ContinuousTaskConfig):
     """DQN on the continuous-shape environment (`multires_q.agents.dqn`; `learner=dqn`).
 
     The budget is the multiresolution agent's: about 163,000 transitions per learner in the
-    default run (3 levels x 5,000 episodes). The other defaults are the best of the sweep
-    below (benchmarks/dqn.json; docs/results.md, "DQN baseline").
+    default run (3 levels x 5,000 episodes). The other defaults are the best of its sweep,
+    `dqn.tuning` (benchmarks/dqn.json; docs/results.md, "DQN baseline").
     """
 
     total_steps: int = 160_000  # environment transitions per seed
@@ -240,15 +278,7 @@ class DQNConfig(ContinuousTaskConfig):
     eps_decay_fraction: float = 0.5  # epsilon anneals over this fraction of total_steps
     tau: float = 1.0  # target = tau online + (1 - tau) target at each update; 1 = a hard copy
     reward_scale: float = 100.0  # multiplies the rewards: Eq. 13's are ~1e-3 per step
-    # The tuning sweep (`experiments/benchmark.py dqn`): every combination below is trained on
-    # the tuning seeds (not the reported ones) and ranked by its mean success over snapshots.
-    sweep_seeds: list[int] = field(default_factory=lambda: [100, 101, 102])
-    sweep_runs: int = 200  # Monte Carlo runs per snapshot while tuning
-    sweep_learning_rate: list[float] = field(default_factory=lambda: [3e-4, 1e-3, 3e-3])  # grid
-    sweep_reward_scale: list[float] = field(default_factory=lambda: [10.0, 100.0])  # grid
-    sweep_gamma: list[float] = field(default_factory=lambda: [0.9, 0.99])  # grid
-    sweep_hidden: list[list[int]] = field(default_factory=lambda: [[64, 64], [128, 128]])  # grid
-    sweep_train_every: list[int] = field(default_factory=lambda: [1, 2])  # grid
+    tuning: DQNTuningConfig = field(default_factory=DQNTuningConfig)  # the sweep behind these
 
 
 @dataclass
@@ -275,14 +305,7 @@ class PPOConfig(ContinuousTaskConfig):
     vf_coef: float = 0.5  # weight of the value loss
     max_grad_norm: float = 0.5  # global gradient-norm clip
     reward_scale: float = 100.0  # multiplies the rewards: Eq. 13's are ~1e-3 per step
-    # The tuning sweep (`experiments/benchmark.py function_approximation`): every combination
-    # below on the tuning seeds (not the reported ones), ranked by mean success over snapshots.
-    sweep_seeds: list[int] = field(default_factory=lambda: [100, 101, 102])
-    sweep_runs: int = 200  # Monte Carlo runs per snapshot while tuning
-    sweep_learning_rate: list[float] = field(default_factory=lambda: [2.5e-4, 1e-3])  # grid
-    sweep_ent_coef: list[float] = field(default_factory=lambda: [0.0, 0.01])  # grid
-    sweep_gamma: list[float] = field(default_factory=lambda: [0.99])  # grid
-    sweep_hidden: list[list[int]] = field(default_factory=lambda: [[64, 64]])  # grid
+    tuning: PPOTuningConfig = field(default_factory=PPOTuningConfig)  # the sweep behind these
 
 
 @dataclass

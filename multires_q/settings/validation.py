@@ -301,7 +301,7 @@ def _validate_dqn(q: DQNConfig) -> None:
 
 
 def _validate_task(group: str, q: ContinuousTaskConfig) -> None:
-    """The continuous task's settings and the tuning sweep's seeds of `group` (dqn, ppo)."""
+    """The continuous task's settings and the tuning sweep's seeds and runs of `group`."""
     if q.cl_source not in ("table", "solver"):
         raise ConfigError(f"{group}.cl_source must be 'table' or 'solver', got {q.cl_source!r}")
     if q.start not in ("lattice", "uniform"):
@@ -314,9 +314,9 @@ def _validate_task(group: str, q: ContinuousTaskConfig) -> None:
         if v is not None and not all(isinstance(h, int | float) and not isinstance(h, bool)
                                      and math.isfinite(h) and h > 0 for h in v):
             raise ConfigError(f"{group}.{name} must be null or positive numbers, got {v!r}")
-    _positive_int(f"{group}.sweep_runs", q.sweep_runs)
-    if not q.sweep_seeds:
-        raise ConfigError(f"{group}.sweep_seeds must list at least one seed, got []")
+    _positive_int(f"{group}.tuning.runs", q.tuning.runs)
+    if not q.tuning.seeds:
+        raise ConfigError(f"{group}.tuning.seeds must list at least one seed, got []")
 
 
 def _validate_ppo(q: PPOConfig) -> None:

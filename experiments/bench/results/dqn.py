@@ -1,6 +1,6 @@
 """DQN baseline vs the multiresolution agent: its sweep, its best setting, the comparison.
 
-1. The tuning sweep (`dqn.sweep_*`, on the tuning seeds `dqn.sweep_seeds`).
+1. The tuning sweep (`dqn.tuning`, on the tuning seeds `dqn.tuning.seeds`).
 2. The best setting on the reported seeds (`seed`, `num_seeds`: 0-4), every snapshot tested
    with the paper's Monte Carlo test (`evaluation.runs` runs, 5 % random actions).
 3. The multiresolution agent's numbers from the default run's summary.json (`--summary`, or a
@@ -168,7 +168,7 @@ def bench_dqn(cfg, summary_path: str | None, out_dir: Path = common.OUT) -> dict
         print(f"{r['agent']:45s} {m:.4f} [{lo:.4f}, {hi:.4f}]  transitions {r['transitions']:,.0f}"
               f"  to 98 %: {r['transitions_to_98']}  learning {r['learning_s']:.1f} s")
     return {"best_setting": chosen,
-            "sweep": {"seeds": list(cfg.dqn.sweep_seeds), "runs": cfg.dqn.sweep_runs,
+            "sweep": {"seeds": list(cfg.dqn.tuning.seeds), "runs": cfg.dqn.tuning.runs,
                       "criterion": "mean success over every 4th snapshot and the last",
                       "wall_s": sweep_s, "settings": rows},
             "dqn": dqn_doc, "multiresolution": multi, "table": rows_out,

@@ -26,10 +26,10 @@ from bench.helpers import common
 TUNE_FRACTION = 4  # the sweeps train 1/4 of the reported budget
 TUNE_SEEDS = [100, 101]
 EXPERIMENTS = {"dqn": "four_dof_dqn", "ppo": "four_dof_ppo"}
-SWEEPS = {"dqn": {"sweep_learning_rate": [3e-4, 1e-3], "sweep_reward_scale": [10.0, 100.0],
-                  "sweep_gamma": [0.99], "sweep_hidden": [[64, 64]], "sweep_train_every": [1]},
-          "ppo": {"sweep_learning_rate": [3e-4, 1e-3], "sweep_ent_coef": [0.0, 0.01],
-                  "sweep_gamma": [0.99], "sweep_hidden": [[64, 64]]}}
+SWEEPS = {"dqn": {"learning_rate": [3e-4, 1e-3], "reward_scale": [10.0, 100.0],
+                  "gamma": [0.99], "hidden": [[64, 64]], "train_every": [1]},
+          "ppo": {"learning_rate": [3e-4, 1e-3], "ent_coef": [0.0, 0.01],
+                  "gamma": [0.99], "hidden": [[64, 64]]}}
 WINNER_KEYS = {"dqn": ("learning_rate", "reward_scale", "gamma", "hidden", "train_every"),
                "ppo": ("learning_rate", "ent_coef", "gamma", "hidden")}
 
@@ -48,17 +48,17 @@ def tune(agent: str, cache: str, overrides: list[str]) -> dict:
     total = q.total_steps // TUNE_FRACTION
     unit = q.num_envs * q.chunks * (q.num_steps if agent == "ppo" else 1)
     total = max(unit, total - total % unit)
-    sweep = [_override(f"{agent}.{k}", v) for k, v in SWEEPS[agent].items()]
+    sweep = [_override(f"{agent}.tuning.{k}", v) for k, v in SWEEPS[agent].items()]
     cfg = common.typed_config([f"experiment={EXPERIMENTS[agent]}", f"panel.cache_dir={cache}",
                                f"{agent}.total_steps={total}",
-                               f"{agent}.sweep_seeds={json.dumps(TUNE_SEEDS)}", *sweep,
+                               f"{agent}.tuning.seeds={json.dumps(TUNE_SEEDS)}", *sweep,
                                *overrides])
     t0 = time.perf_counter()
     with float64():
         rows = (function_approximation.sweep if agent == "dqn"
                 else function_approximation.ppo_sweep)(
             cfg, snapshots_every=1)
-    return {"seeds": TUNE_SEEDS, "total_steps": total, "runs": q.sweep_runs, "rows": rows,
+    return {"seeds": TUNE_SEEDS, "total_steps": total, "runs": q.tuning.runs, "rows": rows,
             "wall_s": time.perf_counter() - t0}
 
 
