@@ -12,6 +12,7 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationErr
 from multires_q.core.errors import ConfigError
 from multires_q.settings import adapter as params
 from multires_q.settings import schema as config_mod
+from multires_q.settings import validation
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 config_mod.register_configs()
@@ -27,22 +28,20 @@ def _group_options(group: str) -> list[str]:
 
 
 def test_default_config_is_the_papers_numerical_example():
-    cfg = config_mod.from_dictconfig(_compose())
+    cfg = validation.from_dictconfig(_compose())
     assert cfg.discretization.h == [0.5, 0.5] and cfg.discretization.g_f == 0.2
     assert cfg.discretization.M == 3 and cfg.goal.value == 0.2 and cfg.goal.band == 0.05
     assert cfg.agent.episodes_per_level == 5000 and cfg.agent.record_every == 200
     assert cfg.airfoil.lower == [10.0, 0.0] and cfg.airfoil.upper == [18.0, 5.0]
-    assert config_mod.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
+    assert params.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
     assert params.baseline_episodes(cfg) == 15000
 
 
-@pytest.mark.parametrize("group", ["airfoil", "panel", "discretization", "goal", "env", "agent",
-                                   "evaluation", "baseline", "dqn", "operational",
-                                   "experiment", "launcher"])
+@pytest.mark.parametrize("group", ["experiment", "launcher"])
 def test_every_group_option_composes(group):
     for option in _group_options(group):
         cfg = _compose([f"{group}={option}"])
-        config_mod.from_dictconfig(cfg)
+        validation.from_dictconfig(cfg)
 
 
 def test_sweep_file_composes_into_a_multirun_over_g_f_and_M():
@@ -63,7 +62,7 @@ def test_sweep_file_composes_into_a_multirun_over_g_f_and_M():
     ("discretization.h=[1.0,0.5]", "discretization.h", [1.0, 0.5]),
     ("experiment=smoke", "name", "smoke")])
 def test_documented_override_names_exist_and_take_effect(override, setting, value):
-    cfg, default = (config_mod.from_dictconfig(_compose(o)) for o in ([override], []))
+    cfg, default = (validation.from_dictconfig(_compose(o)) for o in ([override], []))
     for part in setting.split("."):
         cfg, default = getattr(cfg, part), getattr(default, part)
     assert cfg == value != default
@@ -115,63 +114,43 @@ BAD_VALUES = [
 def test_bad_values_raise_a_config_error_naming_the_setting(override, setting):
     value = override.split("=", 1)[1]
     with pytest.raises(ConfigError) as info:
-        config_mod.from_dictconfig(_compose([override]))
+        validation.from_dictconfig(_compose([override]))
     message = str(info.value)
     assert setting in message
     assert "\n" not in message
     assert value.strip("[]").split(",")[0] in message or "needs" in message
 
 
-GROUP_FILES = {"airfoil": "airfoil/naca_thickness_camber.yaml", "panel": "panel/default.yaml",
-               "plant": "plant/panel.yaml",
-               "discretization": "discretization/paper.yaml", "goal": "goal/paper.yaml",
-               "env": "env/default.yaml", "agent": "agent/paper.yaml",
-               "evaluation": "evaluation/paper.yaml", "baseline": "baseline/default.yaml",
-               "limits": "limits/default.yaml", "tracker": "tracker/none.yaml",
-               "dqn": "dqn/default.yaml", "ppo": "ppo/default.yaml",
-
-               "operational": "operational/default.yaml"}
-
-
-def _documented_settings(path: Path) -> dict:
-    """`# key: value   why` comment lines of a config file, values parsed as YAML."""
-    import re
-
-    import yaml
-
-    found = {}
-    for line in path.read_text().splitlines():
-        m = re.match(r"^#\s+(\w+):\s(.+?)(?:\s{2,}.*)?$", line)
-        if m:
-            found[m.group(1)] = yaml.safe_load(m.group(2))
-    return found
+def test_every_config_group_is_a_choice_and_every_file_sets_something():
+    """Defaults come from the dataclasses (the structured config); a group exists to choose
+    between files that each set something (`sweep/` adds one with +sweep=)."""
+    for group in sorted(p for p in CONFIGS.iterdir() if p.is_dir()):
+        options = _group_options(group.name)
+        assert len(options) >= 2 or group.name == "sweep", group
+        for option in options:
+            text = (group / f"{option}.yaml").read_text()
+            assert any(line.strip() and not line.lstrip().startswith("#")
+                       for line in text.splitlines()), f"{group.name}/{option}.yaml"
 
 
-@pytest.mark.parametrize("group", sorted(GROUP_FILES))
-def test_every_setting_of_a_group_is_documented_in_its_file_with_its_default(group):
-    """One source of defaults: the dataclass. Each group file names every setting, and the
-    value it shows is the dataclass default (a stale comment fails here)."""
-    import dataclasses
-
-    schema = type(getattr(config_mod.Config(), group))
-    documented = _documented_settings(CONFIGS / GROUP_FILES[group])
-    defaults = {f.name: getattr(schema(), f.name) for f in dataclasses.fields(schema)}
-    assert documented == defaults
-    # Nothing set for real: every value the paper uses is already the default.
-    assert config_mod.from_dictconfig(_compose()) == config_mod.Config()
-
-
-def test_every_top_level_setting_is_documented_in_config_yaml():
-    import dataclasses
-
-    documented = _documented_settings(CONFIGS / "config.yaml")
-    root = config_mod.Config()
-    scalars = {f.name: getattr(root, f.name) for f in dataclasses.fields(root)
-               if f.name not in GROUP_FILES}
-    assert documented == scalars
+def test_the_composed_default_is_the_schemas_default():
+    assert validation.from_dictconfig(_compose()) == config_mod.Config()
 
 
 def test_jax_info_noise_is_kept_out_of_the_run_log_but_its_warnings_are_not():
     logging = _compose(hydra=True).hydra.job_logging
     assert logging.loggers.jax.level == "WARNING"  # "Unable to initialize backend 'tpu'" is INFO
     assert logging.root.level == "INFO"
+
+
+def test_an_unknown_learner_stops_with_one_line_naming_the_setting_and_the_value(tmp_path,
+                                                                                  capsys):
+    from multires_q.experiment import cli
+
+    assert set(cli.PIPELINES) == {"hierarchy", "single_resolution", "dqn", "ppo"}
+    with pytest.raises(SystemExit) as stop:
+        cli.run_from_dictconfig(_compose(["learner=sac"]), tmp_path / "run")
+    assert stop.value.code == 2
+    assert capsys.readouterr().err == ("multires_q: error: learner must be one of ('hierarchy', "
+                                       "'single_resolution', 'dqn', 'ppo'), got 'sac'\n")
+    assert not (tmp_path / "run").exists()  # before any work

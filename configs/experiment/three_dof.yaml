@@ -1,6 +1,6 @@
 # @package _global_
 # Three morphing dimensions (thickness, camber, max-camber position) at alpha = 0,
-# goal c_l = 0.2 (goal/paper.yaml), 2N = 6 actions, bands +-0.05 / 0.01 / 0.002 as in the paper.
+# goal c_l = 0.2 (goal.value), 2N = 6 actions, bands +-0.05 / 0.01 / 0.002 as in the paper.
 # The goal set is a surface across the domain: each refined level is a cost-chosen, capped patch
 # of it (refine.choose_area; docs/method.md "More than two state variables"). Single resolution
 # at the finest spacing: ~1.0e7 states, counted, not trained.
@@ -16,8 +16,6 @@ discretization:
   area_cost: shape_distance      # the goal section nearest the middle of the domain
   area_reference: [14.0, 2.5, 0.4]
   area_cap: 8000                 # >= one patch, (2 / g_f + 1)^3 = 1,331 states
-env:
-  goal_reward: 1.0              # draws each level's agent along the goal surface into its patch
 agent:
   episodes_per_level: 20000
   record_every: 1000

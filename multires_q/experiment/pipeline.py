@@ -37,6 +37,7 @@ from multires_q.learning.level_env import level_tables
 from multires_q.reporting import outputs, run_summary
 from multires_q.settings import adapter, limits, schema
 from multires_q.settings.plant_table import goal_fn, plant_table
+from multires_q.settings.validation import validate
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -63,7 +64,7 @@ def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
         ) -> tuple[dict, list[Level], list[np.ndarray]]:
     """`run_experiment`, also returning the levels and each level's final Q [seeds, S, A]."""
     t_start = time.perf_counter()
-    schema.validate(cfg)
+    validate(cfg)
     guard = limits.check_start(cfg)  # sizes and memory, before any work (limits.SizeGuard)
     log.info("limits: %s states per level, memory %.3g GiB (%s); estimated so far %.3g GiB",
              f"{guard.max_states:,}", guard.memory.gib, guard.memory.source,
@@ -87,11 +88,11 @@ def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
     # 2. The single-resolution baseline, beside the levels (it needs none of their results).
     base_job = single_resolution.start(cfg, run_dir, fingerprint, seeds, levels, lift)
     try:
-        tables = [level_tables(lv) for lv in levels] if cfg.multiresolution else []
+        tables = [level_tables(lv) for lv in levels] if cfg.learner == "hierarchy" else []
         env_params = [adapter.env_params(lv.grid, cfg) for lv in levels]
         # 3. Q-learning level by level, each level checkpointed when finished.
         results = train_levels(cfg, run_dir, fingerprint, seeds, levels, tables, env_params,
-                               maps) if cfg.multiresolution else []
+                               maps) if cfg.learner == "hierarchy" else []
         # 4. The composite agent (the paper's star) and the optimal-policy ceiling.
         t0 = time.perf_counter()
         with interrupt.phase("the Monte Carlo test of the composite agent"):

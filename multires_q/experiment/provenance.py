@@ -24,7 +24,8 @@ log = logging.getLogger("multires_q")
 
 # Keys of the config that never change a result (excluded from the fingerprint).
 NON_RESULT_KEYS = ("progress", "figures", "resume", "compile_cache_dir", "panel.cache_dir",
-                   "panel.use_cache", "baseline.concurrent", "limits", "tracker")
+                   "panel.use_cache", "baseline.concurrent", "limits", "tracker", "dqn.tuning",
+                   "ppo.tuning")
 PACKAGES = ("jax", "jaxlib", "numpy", "scipy", "optax", "chex", "hydra-core", "matplotlib")
 
 
@@ -37,14 +38,9 @@ def result_config(cfg: schema.Config) -> dict:
         for parent in parents:
             node = node[parent]
         node.pop(leaf, None)
-    if not cfg.dqn.enabled:  # the tabular runs do not read these: their fingerprint stays
-        d.pop("dqn", None)
-    else:  # nor do DQN runs from before the table's spacing and interpolation were settings
-        for key in ("table_spacing", "cl_interpolation"):
-            if d["dqn"][key] == getattr(schema.DQNConfig, key):
-                d["dqn"].pop(key)
-    if not cfg.ppo.enabled:
-        d.pop("ppo", None)
+    for agent in ("dqn", "ppo"):  # only the learner that is trained reads its settings
+        if cfg.learner != agent:
+            d.pop(agent, None)
     if cfg.plant == schema.PlantConfig():  # the panel plant: fingerprints as before plants
         d.pop("plant", None)
     if not cfg.discretization.area_final:

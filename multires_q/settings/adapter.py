@@ -39,6 +39,17 @@ class LearnerSettings(NamedTuple):
     agent: qlearning.AgentParams
 
 
+def schedule(cfg: schema.Config) -> hierarchy.Schedule:
+    """The configured levels' spacings h^j and goal bands delta^j (Sec. V), j = 1..M."""
+    d = cfg.discretization
+    return hierarchy.make_schedule(tuple(d.h), d.g_f, d.M, bands=d.bands, delta1=cfg.goal.band)
+
+
+def level_bands(cfg: schema.Config) -> list[float]:
+    """Goal band per level: explicit list, or delta^j = delta^1 g_f^(j-1) (0.05, 0.01, 0.002)."""
+    return list(schedule(cfg).bands)
+
+
 def seeds(cfg: schema.Config) -> list[int]:
     """The seeds of this job: seed, seed+1, ..., seed+num_seeds-1."""
     return [cfg.seed + i for i in range(cfg.num_seeds)]
@@ -75,11 +86,24 @@ def learner_settings(cfg: schema.Config, *, baseline: bool = False) -> LearnerSe
     return LearnerSettings(config, agent)
 
 
+# The goal reward of a capped area of interest: the patches of a 3-D or 4-D goal surface are
+# small against the goal set's extent, and Eq. 13's reward alone does not lead into them.
+CAPPED_AREA_GOAL_REWARD = 1.0
+
+
+def goal_reward(cfg: schema.Config) -> float:
+    """`env.goal_reward`, or by default CAPPED_AREA_GOAL_REWARD under `discretization.area_cap`
+    and 0 (Eq. 13 alone) without a cap."""
+    if cfg.env.goal_reward is not None:
+        return cfg.env.goal_reward
+    return CAPPED_AREA_GOAL_REWARD if cfg.discretization.area_cap is not None else 0.0
+
+
 def env_params(grid: GridLevel, cfg: schema.Config) -> level_env.EnvParams:
     """The environment parameters of one grid: goal (Eq. 13), boundary penalty, step cap."""
     return level_env.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
                          max_steps=level_env.step_cap(grid.shape, cfg.env.step_cap_factor),
-                         goal_reward=cfg.env.goal_reward)
+                         goal_reward=goal_reward(cfg))
 
 
 def eval_settings(cfg: schema.Config) -> training.EvalSettings:
@@ -111,7 +135,7 @@ def build_levels(cfg: schema.Config, cl_fn: Callable[[np.ndarray], np.ndarray] |
     `check_size` (`limits.SizeGuard`) sees every level's size before its c_l table exists.
     """
     d = cfg.discretization
-    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, schema.level_bands(cfg), check_size,
+    return _hierarchy(cfg, cl_fn, tuple(d.h), d.M, level_bands(cfg), check_size,
                       area=d.area_cap is not None)
 
 
@@ -184,7 +208,7 @@ def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[hi
         raise ConfigError(
             f"{err} [settings: discretization.h={list(d.h)}, discretization.g_f={d.g_f}, "
             f"discretization.M={d.M}, goal.value={cfg.goal.value}, goal.band/discretization."
-            f"bands -> bands={[float(f'{b:.6g}') for b in schema.level_bands(cfg)]}]"
+            f"bands -> bands={[float(f'{b:.6g}') for b in level_bands(cfg)]}]"
         ) from None
 
 
@@ -214,7 +238,7 @@ def flight_settings(cfg: schema.Config, level_params: Sequence[level_env.EnvPara
     config = flight.FlightConfig(op.actuator, op.decision, n_records, op.record_every,
                                  op.tabu, op.cl_interpolation)
     flight.check_flight(config.decision, config.actuator, config.n_records,
-                        config.record_every, config.cl_interpolation)
+                        config.record_every, config.cl_interpolation, prefix="operational.")
     params = flight.FlightParams(
         dt=op.dt_s, arrival_tol=op.arrival_tol, decision_interval=op.decision_interval_s,
         actuator=act, cap=int(sum(int(p.max_steps) for p in level_params)), n_start=n_start)

@@ -1,4 +1,4 @@
-"""Precision on the converged physics: `experiment=precision` run cold (`precision.json`).
+"""Precision on the converged physics: `experiment=paper_precision` run cold (`precision.json`).
 
 The final band is +-1e-4 on c_l (five levels, delta^5 = 8e-5) and every table is the
 Richardson step of 200 and 400 panels. The run is made in a fresh process with empty table and
@@ -28,12 +28,14 @@ def main(args) -> dict:
     """`benchmark.py precision`: writes benchmarks/precision.json."""
     from multires_q.aero import solver
     from multires_q.core.precision import float64
+    from multires_q.plants.naca import AXIS_NAMES
+    from multires_q.settings.schema import AirfoilConfig
 
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, str(common.RUN_SCRIPT), "experiment=precision",
+        subprocess.run([sys.executable, str(common.RUN_SCRIPT), "experiment=paper_precision",
                         "progress=false", f"hydra.run.dir={run_dir}",
                         f"panel.cache_dir={tmp}/tables", f"compile_cache_dir={tmp}/jax",
                         *args.overrides], check=True, cwd=common.ROOT, capture_output=True)
@@ -47,10 +49,8 @@ def main(args) -> dict:
     coords = np.asarray(final["lower"]) + keys * np.asarray(final["spacing"])
     pick = np.linspace(0, len(coords) - 1, CHECKS).round().astype(int)
     a = cfg["airfoil"]
-    fixed = {"thickness": a["thickness"], "camber": a["camber"],
-             "camber_position": a["camber_position"], "alpha_deg": a["alpha_deg"]}
-    full = np.array([[c[a["axes"].index(n)] if n in a["axes"] else fixed[n]
-                      for n in ("thickness", "camber", "camber_position", "alpha_deg")]
+    fixed = AirfoilConfig(**a).fixed_values()
+    full = np.array([[c[a["axes"].index(n)] if n in a["axes"] else fixed[n] for n in AXIS_NAMES]
                      for c in coords[pick]])
     from multires_q.aero import panel
 
