@@ -26,7 +26,7 @@ import pytest  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from multires_q.discretization.grid import LEAVES_DOMAIN, GridLevel  # noqa: E402
-from multires_q.learning import level_env as E  # noqa: E402
+from multires_q.learning import level_env  # noqa: E402
 
 # A Monte Carlo fraction of n runs is checked at its exact value p +- 4.5 standard errors
 # sqrt(p (1 - p) / n): a correct estimator fails about 7e-6 of the time (two-sided normal
@@ -74,7 +74,7 @@ def box_level(nx: int, ny: int, goal_row: int, goal_value: float = 1.0):
     """
     ij, nb = grid_neighbors(nx, ny)
     cl = goal_value * ij[:, 1] / goal_row
-    return E.make_tables(cl, ij[:, 1] == goal_row, np.ones(nx * ny, bool), nb), ij
+    return level_env.make_tables(cl, ij[:, 1] == goal_row, np.ones(nx * ny, bool), nb), ij
 
 
 def toward(ij_y, goal_y, num_states: int, reverse: bool = False):
@@ -94,7 +94,8 @@ def chain_level(length: int):
     idx = np.arange(length)
     right = np.where(idx + 1 < length, idx + 1, LEAVES_DOMAIN)
     neighbors = np.stack([right, np.where(idx > 0, idx - 1, LEAVES_DOMAIN)], 1).astype(np.int32)
-    return E.make_tables(idx / (length - 1), idx == length - 1, np.ones(length, bool), neighbors)
+    return level_env.make_tables(idx / (length - 1), idx == length - 1, np.ones(length, bool),
+                                 neighbors)
 
 
 def continuous_chain():
@@ -138,17 +139,17 @@ def the_one_warning(caplog, path) -> str:
 
 # Modules whose fixtures run whole experiments: with `pytest -n` (make test) each group stays
 # on one worker, so its fixtures run once; every other test is scheduled on its own.
-# The notebook and tracker tests read the sweep of test_sweeps (a session fixture), so the three
-# share one.
+# The tracker tests and two notebooks (marked in test_notebooks) read the sweep of test_sweeps
+# (a session fixture), so they share its worker.
 WORKER_GROUPS = {"test_dqn": "dqn", "test_ndim": "ndim", "test_operational": "operational",
                  "test_reliability": "reliability", "test_run": "run", "test_golden": "golden",
-                 "test_notebooks": "sweep", "test_sweeps": "sweep", "test_tracker": "sweep"}
+                 "test_sweeps": "sweep", "test_tracker": "sweep"}
 
 
 # Scheduled first (xdist hands out work in collection order): the long groups and the longest
 # single tests start while the many short tests are left to fill both workers at the end.
-SCHEDULED_FIRST = ("sweep", "reliability", "dqn", "run", "ndim", "operational", "golden",
-                   "test_kernels")
+SCHEDULED_FIRST = ("sweep", "reliability", "test_notebooks", "dqn", "run", "ndim", "operational",
+                   "golden", "test_kernels")
 
 
 def pytest_collection_modifyitems(config, items):
@@ -181,9 +182,15 @@ def paper_agent():
 
 
 @pytest.fixture(scope="session")
-def panel_cache(tmp_path_factory):
-    """One lift-table cache for every run a test session starts (tables are keyed exactly)."""
-    return tmp_path_factory.mktemp("panel_cache")
+def panel_cache(tmp_path_factory, worker_id):
+    """One lift-table cache for every run a test session starts, shared by the xdist workers
+    (tables are keyed exactly and written atomically, so a table one worker made is the table
+    the other would make; the second reads it instead of solving it again)."""
+    if worker_id == "master":
+        return tmp_path_factory.mktemp("panel_cache")
+    shared = tmp_path_factory.getbasetemp().parent / "panel_cache"
+    shared.mkdir(exist_ok=True)
+    return shared
 
 
 @st.composite

@@ -24,7 +24,7 @@ LOWER, UPPER = (10.0, 0.0), (18.0, 5.0)  # Table III
 
 
 def cl_2d(p):
-    """Synthetic lift (as in test_multires): camber dominates, thickness adds a little."""
+    """Synthetic lift (as in test_hierarchy): camber dominates, thickness adds a little."""
     return 0.11 * p[:, 1] + 0.002 * (p[:, 0] - 10.0)
 
 
@@ -119,7 +119,7 @@ def test_shape_distance_prefers_the_thinnest_least_cambered_goal():
     cap = patch_states((0.5, 0.5), (0.1, 0.1))
     assert cap == 11 * 11
     area = choose_area(lv.grid, lv.pseudo_goals, 0.1, cost=cost, cap=cap)
-    # The pseudo-goals are the rows m = 1.5 and 2.0 (test_multires); nearest (10, 0): (10, 1.5),
+    # The pseudo-goals are the rows m = 1.5 and 2.0 (test_hierarchy); nearest (10, 0): (10, 1.5),
     # then (10.5, 1.5). Its patch is clipped at t = 10: t [10, 10.5] x m [1, 2], 6 x 11 states;
     # with (10.5, 1.5) t [10, 11]: 11 x 11 = 121 fits; (11, 1.5) next would need 16 x 11.
     assert lv.grid.coords(area.order[:3]).tolist() == [[10.0, 1.5], [10.5, 1.5], [11.0, 1.5]]
@@ -187,7 +187,7 @@ def test_a_cap_smaller_than_one_patch_fails_before_the_cost_is_called():
 
 # ---- the hierarchy builder behind the switch (cost, cap; default off) ----------------------------
 def cl_3d(p):
-    """Synthetic 3-D lift (as in test_multires)."""
+    """Synthetic 3-D lift (as in test_hierarchy)."""
     return 0.11 * p[:, 1] + 0.002 * (p[:, 0] - 10.0) + 0.05 * (p[:, 2] - 0.4) ** 2
 
 
@@ -317,7 +317,7 @@ def test_the_configured_moment_cost_is_the_panel_moment_at_the_full_airfoil_poin
 
 
 def cl_4d(p):
-    """Synthetic 4-D lift (as in test_multires): an angle-of-attack-like fourth axis."""
+    """Synthetic 4-D lift (as in test_hierarchy): an angle-of-attack-like fourth axis."""
     return cl_3d(p[:, :3]) + 2 * np.pi * np.deg2rad(p[:, 3])
 
 

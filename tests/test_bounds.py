@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 from conftest import assert_near_exact
 
-from multires_q.learning import bounds, evaluate, planning
-from multires_q.learning import level_env as E
+from multires_q.learning import bounds, evaluate, level_env, planning
 
 EPS = 0.05
 
@@ -19,7 +18,7 @@ def test_soft_policy_iteration_on_a_three_vertex_chain_has_the_closed_form_answe
     so V0 = (a u + a gamma (a - b) u + b p) / (1 - a b gamma^2)."""
     gamma, p, eps = 0.9, -0.3, 0.2
     tables = toy.chain_level(3)
-    params = E.EnvParams(goal=1.0, boundary_penalty=p, max_steps=10)
+    params = level_env.EnvParams(goal=1.0, boundary_penalty=p, max_steps=10)
     q = bounds.soft_optimal_q(tables, params, gamma, eps)
     u, a, b = 0.5, 1 - eps / 2, eps / 2
     v0 = (a * u + a * gamma * (a - b) * u + b * p) / (1 - a * b * gamma**2)
@@ -30,7 +29,7 @@ def test_soft_policy_iteration_on_a_three_vertex_chain_has_the_closed_form_answe
 
 def test_soft_policy_iteration_with_epsilon_zero_is_value_iteration(toy):
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
-    params = E.EnvParams(goal=0.5, boundary_penalty=-0.1, max_steps=12)
+    params = level_env.EnvParams(goal=0.5, boundary_penalty=-0.1, max_steps=12)
     np.testing.assert_allclose(bounds.soft_optimal_q(tables, params, 0.9, 0.0),
                                planning.optimal_q(tables, params, 0.9), atol=1e-11)
 
@@ -43,8 +42,8 @@ def test_the_epsilon_soft_policy_keeps_off_the_cliff_that_q_star_walks_along(toy
     ij, nb = toy.grid_neighbors(6, 3)
     goal = (ij[:, 0] == 5) & (ij[:, 1] == 0)
     cl = ij[:, 0] / 5.0
-    tables = E.make_tables(cl, goal, np.ones(18, bool), nb)
-    params = E.EnvParams(goal=1.0, boundary_penalty=-5.0, max_steps=30)
+    tables = level_env.make_tables(cl, goal, np.ones(18, bool), nb)
+    params = level_env.EnvParams(goal=1.0, boundary_penalty=-5.0, max_steps=30)
     row0 = np.flatnonzero((ij[:, 1] == 0) & (ij[:, 0] > 0) & (ij[:, 0] < 3))  # 3+ steps to go
     right, up = 0, 2
     q_star = planning.optimal_q(tables, params, 0.9)
@@ -58,7 +57,7 @@ def test_best_success_is_reproduced_by_the_monte_carlo_test_within_4p5_standard_
     iteration's probability is that table's success, which the 10,000-run test must hit
     (within 4.5 standard errors, `conftest.MC_STANDARD_ERRORS`)."""
     tables = toy.chain_level(12)
-    params = E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=13)
+    params = level_env.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=13)
     eps = 0.6  # many failures (left end, step cap), so the check has power
     model = bounds.failure_model(evaluate.stack_hierarchy([tables], [], []))
     best = bounds.max_success(model, np.asarray(tables.start), eps, 13)
@@ -75,7 +74,7 @@ def test_exact_success_of_a_table_matches_the_monte_carlo_test_on_a_box(toy):
     """Ties split uniformly, the random action over all A, -2 steps fail, the cap fails; the
     10,000-run rate lies within 4.5 standard errors of the exact value."""
     tables, ij = toy.box_level(5, 6, goal_row=4, goal_value=0.5)
-    params = E.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=6)
+    params = level_env.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=6)
     model = bounds.failure_model(evaluate.stack_hierarchy([tables], [], []))
     start = np.asarray(tables.start)
     eps = 0.3
@@ -91,7 +90,7 @@ def test_best_success_bounds_every_table_and_is_one_without_random_actions(toy):
     tables, ij = toy.box_level(5, 6, goal_row=4, goal_value=0.5)
     model = bounds.failure_model(evaluate.stack_hierarchy([tables], [], []))
     start = np.asarray(tables.start)
-    params = E.EnvParams(goal=0.5, boundary_penalty=-1.0, max_steps=8)
+    params = level_env.EnvParams(goal=0.5, boundary_penalty=-1.0, max_steps=8)
     assert bounds.max_success(model, start, 0.0, 4) == 1.0  # 4 steps reach row 4 from row 0
     assert bounds.max_success(model, start, 0.0, 3) == pytest.approx(20 / 25)  # row 0 cannot
     best = bounds.max_success(model, start, EPS, 8)

@@ -10,12 +10,10 @@ from hydra.errors import ConfigCompositionException
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, ValidationError
 
 from multires_q.core.errors import ConfigError
-from multires_q.settings import adapter as params
-from multires_q.settings import schema as config_mod
-from multires_q.settings import validation
+from multires_q.settings import adapter, schema, validation
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-config_mod.register_configs()
+schema.register_configs()
 
 
 def _compose(overrides=(), hydra=False):
@@ -33,8 +31,8 @@ def test_default_config_is_the_papers_numerical_example():
     assert cfg.discretization.M == 3 and cfg.goal.value == 0.2 and cfg.goal.band == 0.05
     assert cfg.agent.episodes_per_level == 5000 and cfg.agent.record_every == 200
     assert cfg.airfoil.lower == [10.0, 0.0] and cfg.airfoil.upper == [18.0, 5.0]
-    assert params.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
-    assert params.baseline_episodes(cfg) == 15000
+    assert adapter.level_bands(cfg) == pytest.approx([0.05, 0.01, 0.002])
+    assert adapter.baseline_episodes(cfg) == 15000
 
 
 @pytest.mark.parametrize("group", ["experiment", "launcher"])
@@ -134,7 +132,7 @@ def test_every_config_group_is_a_choice_and_every_file_sets_something():
 
 
 def test_the_composed_default_is_the_schemas_default():
-    assert validation.from_dictconfig(_compose()) == config_mod.Config()
+    assert validation.from_dictconfig(_compose()) == schema.Config()
 
 
 def test_jax_info_noise_is_kept_out_of_the_run_log_but_its_warnings_are_not():
@@ -144,7 +142,7 @@ def test_jax_info_noise_is_kept_out_of_the_run_log_but_its_warnings_are_not():
 
 
 def test_an_unknown_learner_stops_with_one_line_naming_the_setting_and_the_value(tmp_path,
-                                                                                  capsys):
+                                                                                 capsys):
     from multires_q.experiment import cli
 
     assert set(cli.PIPELINES) == {"hierarchy", "single_resolution", "dqn", "ppo"}

@@ -16,7 +16,7 @@ import multires_q.envs as envs
 from multires_q.core.errors import ConfigError
 from multires_q.discretization.grid import GridLevel
 from multires_q.envs import gymnax_env
-from multires_q.learning import level_env as E
+from multires_q.learning import level_env
 from multires_q.settings import schema
 
 
@@ -43,10 +43,10 @@ def shape_env(cfg):
 
 def test_grid_env_trajectory_equals_the_internal_env_step_for_step(toy):
     tables, _ = toy.box_level(7, 9, goal_row=6)
-    params = E.EnvParams(goal=1.0, boundary_penalty=-0.5, max_steps=12)
+    params = level_env.EnvParams(goal=1.0, boundary_penalty=-0.5, max_steps=12)
     genv = envs.grid_airfoil(tables=tables, params=params)
     gp = genv.default_params
-    inner = E.make_env(tables)
+    inner = level_env.make_env(tables)
     key = jax.random.key(3)
     key, reset_key = jax.random.split(key)
     obs, gs = genv.reset(reset_key, gp)
@@ -72,14 +72,14 @@ def test_grid_env_trajectory_equals_the_internal_env_step_for_step(toy):
 
 
 def test_grid_env_from_the_config_is_the_learners_level(cfg, grid_env):
-    from multires_q.settings import adapter as params
+    from multires_q.settings import adapter
 
     env, p = grid_env
-    level = params.build_levels(cfg, linear_cl)[1]
-    tables = E.level_tables(level)
+    level = adapter.build_levels(cfg, linear_cl)[1]
+    tables = level_env.level_tables(level)
     np.testing.assert_array_equal(np.asarray(env.tables.neighbors), np.asarray(tables.neighbors))
     np.testing.assert_array_equal(np.asarray(env.tables.goal), np.asarray(tables.goal))
-    assert p.max_steps_in_episode == params.env_params(level.grid, cfg).max_steps
+    assert p.max_steps_in_episode == adapter.env_params(level.grid, cfg).max_steps
     assert env.observation_space(p).n == level.n_states and env.num_actions == 4
 
 

@@ -20,9 +20,7 @@ import jax
 import numpy as np
 
 from multires_q.discretization.grid import LEAVES_DOMAIN, LEAVES_REGION
-from multires_q.learning import composite as C
-from multires_q.learning import evaluate as EV
-from multires_q.learning import level_env as E
+from multires_q.learning import composite, evaluate, level_env
 
 Z = 4.5  # half-width of the acceptance interval, in binomial standard errors
 
@@ -132,10 +130,10 @@ def test_single_level_success_with_5_percent_random_actions_matches_the_exact_ch
     goal = x == CORRIDOR_GOAL
     region = np.ones(CORRIDOR, bool)
     greedy = np.where(x < CORRIDOR_GOAL, 0, 1)  # +x left of the goal, -x right of it
-    tables = E.make_tables(x, goal, region, nb)
+    tables = level_env.make_tables(x, goal, region, nb)
     q = q_for(greedy, 4)
     cap = int(max(CORRIDOR_GOAL, CORRIDOR - 1 - CORRIDOR_GOAL))  # the farthest start's distance
-    params = E.EnvParams(goal=float(CORRIDOR_GOAL), boundary_penalty=0.0, max_steps=cap)
+    params = level_env.EnvParams(goal=float(CORRIDOR_GOAL), boundary_penalty=0.0, max_steps=cap)
     eps, runs = 0.05, 40_000
 
     exact = exact_single_level(nb, goal, region, greedy, eps, cap)
@@ -148,12 +146,12 @@ def test_single_level_success_with_5_percent_random_actions_matches_the_exact_ch
     # The cap counts steps: a run may still succeed on its `max_steps`-th step.
     assert not lo <= exact_single_level(nb, goal, region, greedy, eps, cap - 1) <= hi
 
-    rate = float(EV.success_rate(jax.random.key(11), tables, q, params, runs=runs,
-                                 random_action_prob=eps))
+    rate = float(evaluate.success_rate(jax.random.key(11), tables, q, params, runs=runs,
+                                       random_action_prob=eps))
     assert lo <= rate <= hi, (rate, exact, (lo, hi), others)
 
-    deterministic = EV.success_rate(jax.random.key(12), tables, q, params, runs=2_000,
-                                    random_action_prob=0.0)
+    deterministic = evaluate.success_rate(jax.random.key(12), tables, q, params, runs=2_000,
+                                          random_action_prob=0.0)
     assert float(deterministic) == 1.0
 
 
@@ -254,10 +252,10 @@ def test_composite_hand_offs_with_random_actions_match_the_exact_absorbing_chain
     up0 = np.full(len(p0), -1, np.int32)
     up0[goal0] = nearest(p1, p0[goal0])
     down1 = nearest(p0, np.floor(p1 + 0.5))
-    levels = [E.make_tables(y0, goal0, np.ones(len(p0), bool), nb0),
-              E.make_tables(y1, goal1, np.ones(len(p1), bool), nb1)]
+    levels = [level_env.make_tables(y0, goal0, np.ones(len(p0), bool), nb0),
+              level_env.make_tables(y1, goal1, np.ones(len(p1), bool), nb1)]
     qs = [q_for(greedy0, 4), q_for(greedy1, 4)]
-    params = [E.EnvParams(goal=2.5, boundary_penalty=0.0, max_steps=8)] * 2
+    params = [level_env.EnvParams(goal=2.5, boundary_penalty=0.0, max_steps=8)] * 2
     cap = 16  # the sum of the per-level caps
     eps, runs = 0.3, 50_000
 
@@ -271,11 +269,11 @@ def test_composite_hand_offs_with_random_actions_match_the_exact_absorbing_chain
     for wrong in ("fail", "stay", "no_promote"):
         assert not lo <= exact(wrong) <= hi, wrong
 
-    rate = float(C.composite_success(jax.random.key(21), levels, qs, [up0], [down1], params,
-                                      runs=runs, random_action_prob=eps))
+    rate = float(composite.composite_success(jax.random.key(21), levels, qs, [up0], [down1], params,
+                                             runs=runs, random_action_prob=eps))
     assert lo <= rate <= hi, (rate, p, (lo, hi), {w: exact(w) for w in ("fail", "stay",
                                                                         "no_promote")})
 
-    greedy_only = C.composite_success(jax.random.key(22), levels, qs, [up0], [down1], params,
-                                       runs=2_000, random_action_prob=0.0)
+    greedy_only = composite.composite_success(jax.random.key(22), levels, qs, [up0], [down1],
+                                              params, runs=2_000, random_action_prob=0.0)
     assert float(greedy_only) == 1.0

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from multires_q.discretization.grid import LEAVES_DOMAIN
-from multires_q.learning import bounds, evaluate, failures
-from multires_q.learning import level_env as E
+from multires_q.learning import bounds, evaluate, failures, level_env
 
 EPS = 0.3
 OUT = LEAVES_DOMAIN
@@ -17,7 +16,7 @@ def chain_3d():
     nb = np.array([[1, OUT, OUT, OUT, OUT, OUT], [2, 0, OUT, OUT, OUT, OUT],
                    [OUT, 1, OUT, OUT, OUT, OUT]], np.int32)
     goal = np.array([False, False, True])
-    tables = E.make_tables(np.array([0.0, 0.5, 1.0]), goal, np.ones(3, bool), nb)
+    tables = level_env.make_tables(np.array([0.0, 0.5, 1.0]), goal, np.ones(3, bool), nb)
     return bounds.failure_model(evaluate.stack_hierarchy([tables], [], [])), ~goal
 
 

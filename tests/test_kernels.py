@@ -21,19 +21,18 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from multires_q.drivers import training as T
-from multires_q.learning import evaluate as EV
-from multires_q.learning import level_env as E
-from multires_q.learning import qlearning as QL
+from multires_q.drivers import training
+from multires_q.learning import evaluate, level_env, qlearning
 
 ROOT = Path(__file__).resolve().parents[1]
-PARAMS = E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=30)
+PARAMS = level_env.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=30)
 
 
 def _engine_args(tables, q, key, runs, cap=30, eps=0.05):
     """`pool_rates`/`serial_rates` arguments for q [B, M, S, A] on a one-level hierarchy."""
     keys = jax.random.split(key, q.shape[0])
-    return (keys, jnp.asarray(q), EV.stack_hierarchy([tables], [], []), tables, jnp.int32(cap),
+    return (keys, jnp.asarray(q), evaluate.stack_hierarchy([tables], [], []), tables,
+            jnp.int32(cap),
             jnp.float32(eps), runs)
 
 
@@ -43,8 +42,8 @@ def test_the_serial_engine_returns_the_pool_engines_bits(toy):
     q = rng.random((3, 1, len(ij), 4)).astype(np.float32)
     q[1, 0] = toy.toward(ij[:, 1], 4, len(ij))
     args = _engine_args(tables, q, jax.random.key(3), runs=64)
-    pool = EV.pool_rates(*args, pool=16)
-    serial = EV.serial_rates(*args)
+    pool = evaluate.pool_rates(*args, pool=16)
+    serial = evaluate.serial_rates(*args)
     for a, b in zip(pool, serial, strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert 0.0 < float(pool[0][0]) < 1.0 and float(pool[0][1]) > float(pool[0][0])
@@ -55,49 +54,50 @@ def test_the_serial_engine_returns_the_pool_bits_through_a_hierarchy(toy):
     coarse, ij = toy.box_level(5, 6, goal_row=2)
     fine, _ = toy.box_level(5, 6, goal_row=4)
     ident = np.arange(len(ij), dtype=np.int32)
-    h = EV.stack_hierarchy([coarse, fine], [ident], [ident])
+    h = evaluate.stack_hierarchy([coarse, fine], [ident], [ident])
     q = np.random.default_rng(1).random((2, 2, len(ij), 4)).astype(np.float32)
     args = (jax.random.split(jax.random.key(5), 2), jnp.asarray(q), h, coarse, jnp.int32(60),
             jnp.float32(0.05), 50)
-    for a, b in zip(EV.pool_rates(*args, pool=8), EV.serial_rates(*args), strict=True):
+    for a, b in zip(evaluate.pool_rates(*args, pool=8), evaluate.serial_rates(*args), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def _learner(algorithm="q_learning"):
-    return QL.LearnerConfig(num_envs=1, episodes=40, record_every=20, q_dtype="float32",
-                            algorithm=algorithm)
+    return qlearning.LearnerConfig(num_envs=1, episodes=40, record_every=20, q_dtype="float32",
+                                   algorithm=algorithm)
 
 
 @pytest.mark.parametrize("algorithm", ["q_learning", "double_q"])
 def test_one_seed_per_call_gives_the_batched_bits(toy, paper_agent, monkeypatch, algorithm):
     tables, _ = toy.box_level(5, 6, goal_row=3)
-    params, cfg = E.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=20), _learner(algorithm)
-    monkeypatch.setattr(T, "per_seed_calls", lambda cfg: False)
-    batched = T.train_level([0, 4, 9], tables, params, paper_agent, cfg)
-    monkeypatch.setattr(T, "per_seed_calls", lambda cfg: True)
-    split = T.train_level([0, 4, 9], tables, params, paper_agent, cfg)
+    params, cfg = level_env.EnvParams(goal=0.5, boundary_penalty=0.0,
+                                      max_steps=20), _learner(algorithm)
+    monkeypatch.setattr(training, "per_seed_calls", lambda cfg: False)
+    batched = training.train_level([0, 4, 9], tables, params, paper_agent, cfg)
+    monkeypatch.setattr(training, "per_seed_calls", lambda cfg: True)
+    split = training.train_level([0, 4, 9], tables, params, paper_agent, cfg)
     np.testing.assert_array_equal(split.q, batched.q)
     for a, b in zip(split.stats, batched.stats, strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    np.testing.assert_array_equal(np.asarray(QL.policy_q(split.state)),
-                                  np.asarray(QL.policy_q(batched.state)))
+    np.testing.assert_array_equal(np.asarray(qlearning.policy_q(split.state)),
+                                  np.asarray(qlearning.policy_q(batched.state)))
 
 
 def test_padded_levels_learn_and_test_exactly_as_unpadded(toy, paper_agent):
     tables, ij = toy.box_level(5, 6, goal_row=3)
-    params, cfg = E.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=20), _learner()
+    params, cfg = level_env.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=20), _learner()
     keys = jax.random.split(jax.random.key(2), 2)
     q_init = np.full((len(ij), 4), 1e-7, np.float32)
-    plain, padded = (T.train_and_evaluate(
-        tables, params, paper_agent, cfg, T.EvalSettings(runs=40, random_action_prob=0.05),
+    plain, padded = (training.train_and_evaluate(
+        tables, params, paper_agent, cfg, training.EvalSettings(runs=40, random_action_prob=0.05),
         train_keys=keys, eval_keys=keys, q_init=q_init, pad_states=pad) for pad in (None, 77))
     for name, value in plain.arrays().items():
         if name in ("learn_s", "eval_s"):
             continue
         np.testing.assert_array_equal(padded.arrays()[name], value, err_msg=name)
     assert padded.q_final.shape == (2, len(ij), 4)
-    assert T.shared_size([187, 891, 8421, 100_651]) == 8421
-    assert T.shared_size([10**6]) is None
+    assert training.shared_size([187, 891, 8421, 100_651]) == 8421
+    assert training.shared_size([10**6]) is None
 
 
 CHILD = textwrap.dedent("""
@@ -105,8 +105,8 @@ CHILD = textwrap.dedent("""
     from multires_q.xla import kernels
     kernels.enable_loop_kernels()
     sys.path.insert(0, sys.argv[1] + "/tests")
-    import test_kernels as K
-    print(json.dumps(K.fingerprints()))
+    import test_kernels
+    print(json.dumps(test_kernels.fingerprints()))
 """)
 
 
@@ -114,26 +114,25 @@ def fingerprints() -> dict:
     """Digests of a few learners and tests, and whether each program compiled into a kernel."""
     from conftest import box_level, toward
 
-    from multires_q.settings import adapter as params
-    from multires_q.settings import schema
+    from multires_q.settings import adapter, schema
     from multires_q.xla import kernels
 
-    agent = params.learner_settings(schema.Config()).agent
+    agent = adapter.learner_settings(schema.Config()).agent
     tables, ij = box_level(6, 7, goal_row=4)
-    env_params = E.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=25)
+    env_params = level_env.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=25)
     out = {"loop_kernels": kernels.loop_kernels()}
     for algorithm in ("q_learning", "sarsa", "expected_sarsa", "double_q"):
         cfg = _learner(algorithm)
-        state = QL.init_learner([3], tables, env_params, cfg)
-        compiled = QL.train_chunks.lower(state, tables, env_params, agent, cfg, 2).compile()
-        _, chunk = QL.train_chunks(state, tables, env_params, agent, cfg, 2)
+        state = qlearning.init_learner([3], tables, env_params, cfg)
+        compiled = qlearning.train_chunks.lower(state, tables, env_params, agent, cfg, 2).compile()
+        _, chunk = qlearning.train_chunks(state, tables, env_params, agent, cfg, 2)
         out[algorithm] = [kernels.is_loop_kernel(compiled),
                           hashlib.sha256(np.asarray(chunk.q).tobytes()).hexdigest()]
     q = np.stack([toward(ij[:, 1], 4, len(ij)), np.zeros((len(ij), 4), np.float32)])[:, None]
     args = _engine_args(tables, q, jax.random.key(4), runs=100)
-    compiled = EV.serial_rates.lower(*args).compile()
-    for name, rates in (("serial_rates", EV.serial_rates(*args)),
-                        ("pool_rates", EV.pool_rates(*args, pool=32))):  # never a kernel
+    compiled = evaluate.serial_rates.lower(*args).compile()
+    for name, rates in (("serial_rates", evaluate.serial_rates(*args)),
+                        ("pool_rates", evaluate.pool_rates(*args, pool=32))):  # never a kernel
         out[name] = [kernels.is_loop_kernel(compiled), hashlib.sha256(
             b"".join(np.asarray(x).tobytes() for x in rates)).hexdigest()]
     return out
@@ -150,17 +149,17 @@ def test_loop_kernels_compile_the_learner_and_the_test_into_kernels_with_the_sam
     child = json.loads(proc.stdout.strip().splitlines()[-1])
     here = fingerprints()
     assert child["loop_kernels"] is True and here["loop_kernels"] is False
-    for name in (*T.KERNEL_EXACT_ALGORITHMS, "expected_sarsa"):
+    for name in (*training.KERNEL_EXACT_ALGORITHMS, "expected_sarsa"):
         assert child[name][0] is True, f"{name} is not a loop kernel with loop kernels on"
         assert here[name][0] is False, f"{name} is a loop kernel without loop kernels"
-        if name in T.KERNEL_EXACT_ALGORITHMS:
+        if name in training.KERNEL_EXACT_ALGORITHMS:
             assert child[name][1] == here[name][1], f"{name}: other bits in a loop kernel"
     assert child["serial_rates"][0] is True
     assert child["serial_rates"][1] == here["pool_rates"][1]  # the kernel test = the pool's
     # expected_sarsa's kernel rounded differently (before the step carried its targets,
     # 985b5e2, this very case): not pinned either way, it stays batched.
     cfg = _learner("expected_sarsa")
-    assert not T.per_seed_calls(cfg)
+    assert not training.per_seed_calls(cfg)
 
 
 def test_enabling_loop_kernels_after_the_backend_started_changes_nothing(monkeypatch):

@@ -93,12 +93,12 @@ def test_the_real_n_d_experiments_build_the_levels_their_benchmark_ran(name, pan
     per-level states, pseudo-goals and boxes of their measured runs (benchmarks/ndim.json)."""
     from multires_q.discretization.grid import single_resolution_counts
     from multires_q.discretization.hierarchy import hierarchy_counts
-    from multires_q.settings import adapter as params
+    from multires_q.settings import adapter
     from multires_q.settings.plant_table import goal_table
 
     ran = json.loads((ROOT / "benchmarks" / "ndim.json").read_text())["experiments"][name]
     cfg = _typed(f"experiment={name}", f"panel.cache_dir={panel_cache}", "progress=false")
-    levels = params.build_levels(cfg, goal_table(cfg))
+    levels = adapter.build_levels(cfg, goal_table(cfg))
     assert [lv.n_states for lv in levels] == [r["states"] for r in ran["levels"]]
     assert [int(lv.pseudo_goals.sum()) for lv in levels] == [r["pseudo_goals"]
                                                              for r in ran["levels"]]

@@ -151,7 +151,9 @@ READS_THE_SWEEP = {"02_multiresolution_walkthrough", "03_sweep_results"}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("path", PATHS, ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", [
+    pytest.param(p, marks=pytest.mark.xdist_group("sweep")) if p.stem in READS_THE_SWEEP else p
+    for p in PATHS], ids=lambda p: p.stem)
 def test_notebook_executes_at_the_small_size(path, cache_dir, monkeypatch, tmp_path, request):
     # The kernel inherits this environment; it runs in notebooks/, the copy is elsewhere.
     monkeypatch.setenv("MULTIRES_Q_CACHE_DIR", str(cache_dir))

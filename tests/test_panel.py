@@ -12,8 +12,12 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from multires_q.aero import batches, panel, solver  # noqa: E402
-from multires_q.aero import pool as panel_pool  # noqa: E402
+from multires_q.aero import (  # noqa: E402
+    batches,
+    panel,
+    pool,  # noqa: E402
+    solver,
+)
 from multires_q.aero.airfoil import naca4_nodes  # noqa: E402
 from multires_q.core.errors import ConfigError  # noqa: E402
 
@@ -256,7 +260,7 @@ def test_worker_folders_of_dead_runs_are_removed_and_live_ones_kept(tmp_path):
     for d in (stale, live, other):
         d.mkdir()
         (d / "in0.npy").write_bytes(b"x")
-    assert panel_pool.remove_stale_worker_dirs(str(tmp_path)) == [str(stale)]
+    assert pool.remove_stale_worker_dirs(str(tmp_path)) == [str(stale)]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name])
 
 
@@ -265,7 +269,7 @@ def _live_workers_of(parent_pid: int) -> list[int]:
     names the temporary folder `multires_q_lift_<parent_pid>_...`."""
     import os
 
-    tag = f"{panel_pool.WORKER_DIR_PREFIX}{parent_pid}_".encode()
+    tag = f"{pool.WORKER_DIR_PREFIX}{parent_pid}_".encode()
     found = []
     for name in os.listdir("/proc"):
         if not name.isdigit():
@@ -324,7 +328,7 @@ def _points(k: int) -> np.ndarray:
 
 @pytest.mark.parametrize("progress", [True, False])
 def test_a_table_shows_a_progress_bar_with_its_rate_unless_turned_off(progress, monkeypatch,
-                                                                     capsys):
+                                                                      capsys):
     monkeypatch.setattr(panel, "PROGRESS_DELAY_S", 0.0)  # the bar of a long table, at once
     monkeypatch.setattr(panel, "HOST_MAX_SOLVES", 0)  # compiled batches, as a big table's
     panel.lift_table(_points(8), chunk=4, workers=1, progress=progress, fit=False)

@@ -126,14 +126,14 @@ def test_the_fit_on_the_default_level_3_box_matches_held_out_direct_solves():
     from pathlib import Path
 
     from multires_q.discretization.grid import GridLevel
-    from multires_q.settings import schema as config
+    from multires_q.settings import schema
 
     golden = Path(__file__).resolve().parent / "golden" / "default_run.json"
     lv3 = json.loads(golden.read_text())["levels"][2]
     grid = GridLevel(tuple(lv3["lower"]), tuple(lv3["upper"]), tuple(lv3["spacing"]))
     tm = grid.vertices()
     assert len(tm) == lv3["states"] == 401 * 21  # a whole box (the default rule)
-    airfoil = config.Config().airfoil
+    airfoil = schema.Config().airfoil
     alphas = (airfoil.alpha_deg, 4.0, -3.0)
     assert alphas[0] == 0.0
 

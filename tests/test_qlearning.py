@@ -8,25 +8,22 @@ import numpy as np
 import pytest
 
 from multires_q.core.errors import ConfigError
-from multires_q.drivers import training as T
-from multires_q.learning import learner, td
-from multires_q.learning import level_env as E
-from multires_q.learning import qlearning as QL
-from multires_q.learning import streaming as S
+from multires_q.drivers import training
+from multires_q.learning import learner, level_env, qlearning, streaming, td
 from multires_q.learning.planning import optimal_q
 from multires_q.testing.reference import train_reference, train_reference_streaming
 
 
 def env_params_of(goal, max_steps, boundary_penalty=0.0):
     """EnvParams of a toy level (every field given: the defaults live in the config)."""
-    return E.EnvParams(goal=goal, boundary_penalty=boundary_penalty, max_steps=max_steps)
+    return level_env.EnvParams(goal=goal, boundary_penalty=boundary_penalty, max_steps=max_steps)
 
 
 def test_hand_computed_td_update():
     q = jnp.array([[1.0, 2.0], [3.0, 5.0]], jnp.float32)
     one = lambda x, dt=jnp.int32: jnp.array([x], dt)  # noqa: E731
     new = learner.td_update(q, one(0), one(1), one(0.5, jnp.float32), one(1), one(False, bool),
-                       one(True, bool), 0.5, 0.9)
+                            one(True, bool), 0.5, 0.9)
     # delta = 0.5 + 0.9 * max(3, 5) - 2 = 3.0; Q[0, 1] = 2 + 0.5 * 3 = 3.5
     np.testing.assert_array_equal(np.asarray(new), [[1.0, 3.5], [3.0, 5.0]])
 
@@ -40,7 +37,7 @@ def test_a_learned_exit_ties_with_untried_actions_only_from_a_zero_table(q0, exi
     one = lambda x, dt=jnp.int32: jnp.array([x], dt)  # noqa: E731
     # Vertex 1 takes action 3 out of the region: reward 0, terminated, state stays.
     q = learner.td_update(q, one(1), one(3), one(0.0, jnp.float32), one(1), one(True, bool),
-                     one(True, bool), 0.5, 0.9)
+                          one(True, bool), 0.5, 0.9)
     assert float(q[1, 3]) == np.float32(q0) / 2  # q0 + 0.5 * (0 - q0)
     chosen = {int(learner.greedy_action(q[1], jnp.uint32(bits))) for bits in range(64)}
     assert (3 in chosen) is exit_can_win
@@ -84,9 +81,9 @@ def test_argmax_ties_are_broken_at_random_not_by_action_order():
 def test_learner_converges_to_value_iteration_q_star_on_a_chain(toy):
     tables = toy.chain_level(6)
     env_params = env_params_of(0.6, 30)
-    agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
-    cfg = QL.LearnerConfig(num_envs=8, episodes=1200, record_every=400, q_dtype="float32")
-    out = T.train_level([0], tables, env_params, agent, cfg)
+    agent = qlearning.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
+    cfg = qlearning.LearnerConfig(num_envs=8, episodes=1200, record_every=400, q_dtype="float32")
+    out = training.train_level([0], tables, env_params, agent, cfg)
     learned = np.asarray(out.q[0, -1])
     expected = optimal_q(tables, env_params, 0.9)
     non_goal = ~np.asarray(tables.goal)
@@ -99,10 +96,11 @@ def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs, pap
     # One-step episodes: every action from a start reaches a goal or leaves the domain,
     # so the steps of a chunk count its episodes independently of the learner's counters.
     neighbors = np.array([[1, -2], [1, 1], [-2, 1]], np.int32)
-    tables = E.make_tables([0.0, 1.0, 0.5], [False, True, False], [True] * 3, neighbors)
-    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=300, record_every=100, q_dtype="float32")
+    tables = level_env.make_tables([0.0, 1.0, 0.5], [False, True, False], [True] * 3, neighbors)
+    cfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=300, record_every=100,
+                                  q_dtype="float32")
     env_params = env_params_of(1.0, 5)
-    out = T.train_level([0, 1], tables, env_params, paper_agent, cfg)
+    out = training.train_level([0, 1], tables, env_params, paper_agent, cfg)
     np.testing.assert_array_equal(out.stats.steps, 100)
     np.testing.assert_array_equal(out.stats.episodes, [[100, 200, 300]] * 2)
     np.testing.assert_array_equal(out.stats.iterations, -(-100 // min(num_envs, 100)))
@@ -111,9 +109,10 @@ def test_every_chunk_holds_exactly_record_every_completed_episodes(num_envs, pap
 @pytest.mark.parametrize("num_envs", [1, 7, 64])
 def test_episode_count_is_exact_with_episodes_of_random_length(num_envs, toy, paper_agent):
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=150, record_every=50, q_dtype="float32")
+    cfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=150, record_every=50,
+                                  q_dtype="float32")
     env_params = env_params_of(0.5, 40)
-    out = T.train_level([3], tables, env_params, paper_agent, cfg, per_call=2)
+    out = training.train_level([3], tables, env_params, paper_agent, cfg, per_call=2)
     np.testing.assert_array_equal(out.stats.episodes[0], [50, 100, 150])
     assert int(out.state.episodes[0]) == 150
     assert out.q.shape == (1, 3, 42, 4)
@@ -151,11 +150,12 @@ def test_streaming_credits_episodes_in_step_then_environment_order(num_envs, per
     # chunks (those chunks then take no step of their own); the level still ends with
     # exactly `episodes` completed and every environment idle. One-step episodes again.
     neighbors = np.array([[1, -2], [1, 1], [-2, 1]], np.int32)
-    tables = E.make_tables([0.0, 1.0, 0.5], [False, True, False], [True] * 3, neighbors)
-    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=450, record_every=50, q_dtype="float32")
+    tables = level_env.make_tables([0.0, 1.0, 0.5], [False, True, False], [True] * 3, neighbors)
+    cfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=450, record_every=50,
+                                  q_dtype="float32")
     assert cfg.streaming and cfg.envs == num_envs
-    out = T.train_level([0, 1], tables, env_params_of(1.0, 5), paper_agent, cfg,
-                        per_call=per_call)
+    out = training.train_level([0, 1], tables, env_params_of(1.0, 5), paper_agent, cfg,
+                               per_call=per_call)
     steps, iterations = _streaming_chunks(num_envs, 450, 50)
     if num_envs == 130:  # the model itself, written out: 130 | 130 | 130 | 60 per step
         assert steps == [130, 0, 130, 0, 0, 130, 0, 60, 0]
@@ -177,9 +177,9 @@ def test_streaming_matches_the_numpy_reference_step_for_step(toy, paper_agent):
     # flight across them) changes nothing.
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
     env_params = env_params_of(0.5, 40)
-    cfg = QL.LearnerConfig(num_envs=37, episodes=150, record_every=10, q_dtype="float32")
-    out = T.train_level([3, 5], tables, env_params, paper_agent, cfg, per_call=4)
-    alone = T.train_level([3], tables, env_params, paper_agent, cfg)
+    cfg = qlearning.LearnerConfig(num_envs=37, episodes=150, record_every=10, q_dtype="float32")
+    out = training.train_level([3, 5], tables, env_params, paper_agent, cfg, per_call=4)
+    alone = training.train_level([3], tables, env_params, paper_agent, cfg)
     for x, y in zip(jax.tree.leaves((out.q, out.stats)), jax.tree.leaves((alone.q, alone.stats)),
                     strict=True):
         np.testing.assert_array_equal(np.asarray(x)[0], np.asarray(y)[0])
@@ -207,7 +207,7 @@ def test_returns_of_compacted_slots_sum_as_over_every_environment_in_place():
     values = np.zeros(512, np.float32)
     values[:len(where)] = full[where]
     cfg = types.SimpleNamespace(envs=4096)
-    total = jax.jit(lambda v, i: S._return_sum(v, types.SimpleNamespace(index=i), cfg))(
+    total = jax.jit(lambda v, i: streaming._return_sum(v, types.SimpleNamespace(index=i), cfg))(
         jnp.asarray(values), jnp.asarray(index))
     assert total == jax.jit(jnp.sum)(jnp.asarray(full))
     assert jax.jit(jnp.sum)(jnp.asarray(values)) != total  # what it avoids
@@ -232,21 +232,21 @@ def test_every_algorithm_streams_the_same_bits_in_fewer_slots_and_in_any_calls(
     #   first actions come from the table at its start either way);
     # - q_learning: the NumPy replay of the same level, step for step.
     tables, _ = toy.box_level(6, 7, goal_row=4, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32",
-                           algorithm=algorithm)
-    assert cfg.streaming and S.compaction_sizes(600) == (600, 75)
+    cfg = qlearning.LearnerConfig(num_envs=600, episodes=2400, record_every=100, q_dtype="float32",
+                                  algorithm=algorithm)
+    assert cfg.streaming and streaming.compaction_sizes(600) == (600, 75)
 
     def run(per_call):
-        return T.train_level([2, 5], tables, env_params_of(0.5, 40), paper_agent, cfg,
-                             per_call=per_call)
+        return training.train_level([2, 5], tables, env_params_of(0.5, 40), paper_agent, cfg,
+                                    per_call=per_call)
 
     # The jitted learner reads compaction_sizes when it traces: the one-size run first, then
     # the real one (traced afresh and left in the caches, as any later caller would trace it).
-    sizes = S.compaction_sizes
-    monkeypatch.setattr(S, "compaction_sizes", lambda n: (n,))
+    sizes = streaming.compaction_sizes
+    monkeypatch.setattr(streaming, "compaction_sizes", lambda n: (n,))
     jax.clear_caches()
     one_size = run(12)
-    monkeypatch.setattr(S, "compaction_sizes", sizes)
+    monkeypatch.setattr(streaming, "compaction_sizes", sizes)
     jax.clear_caches()
     out = run(12)
     for x, y in zip(_leaves(out), _leaves(one_size), strict=True):
@@ -265,7 +265,7 @@ def test_every_algorithm_streams_the_same_bits_in_fewer_slots_and_in_any_calls(
         # Once every episode has started and at most 75 environments are in one (or
         # completed one in the last step), the learner goes on in 75 slots. The NumPy
         # replay knows nothing of slots: same steps per chunk, returns and tables (seed 2).
-        assert S.compaction_sizes(511) == (511,)
+        assert streaming.compaction_sizes(511) == (511,)
         ref = train_reference_streaming(tables, env_params_of(0.5, 40), paper_agent,
                                         num_envs=600, episodes=2400, record_every=100,
                                         key=jax.random.key(2))
@@ -282,8 +282,9 @@ def small_level(toy):
 
 
 def _small_run(tables, agent, seeds, num_envs=5):
-    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=60, record_every=20, q_dtype="float32")
-    out = T.train_level(seeds, tables, env_params_of(0.5, 25), agent, cfg)
+    cfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=60, record_every=20,
+                                  q_dtype="float32")
+    out = training.train_level(seeds, tables, env_params_of(0.5, 25), agent, cfg)
     return out.state, (out.q, out.stats)
 
 
@@ -312,13 +313,13 @@ def test_different_seeds_give_different_tables(small_level, paper_agent):
 def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, horizon, goal_reward,
                                                            toy):
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
-    env_params = E.EnvParams(goal=0.5, boundary_penalty=penalty, max_steps=12,
-                             goal_reward=goal_reward)
-    agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
-    cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10, q_dtype="float32",
-                           schedule_episodes=horizon)
+    env_params = level_env.EnvParams(goal=0.5, boundary_penalty=penalty, max_steps=12,
+                                     goal_reward=goal_reward)
+    agent = qlearning.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
+    cfg = qlearning.LearnerConfig(num_envs=1, episodes=40, record_every=10, q_dtype="float32",
+                                  schedule_episodes=horizon)
     q_init = None if q0 is None else np.full(tables.neighbors.shape, q0, np.float32)
-    out = T.train_level([11], tables, env_params, agent, cfg, q_init=q_init)
+    out = training.train_level([11], tables, env_params, agent, cfg, q_init=q_init)
     ref = train_reference(tables, env_params, agent, episodes=40, record_every=10,
                           key=jax.random.key(11), q_init=q_init, schedule_episodes=horizon)
     # Same trajectories (step counts, successes) and the same tables up to float32 rounding:
@@ -332,7 +333,7 @@ def test_one_env_matches_the_numpy_reference_step_for_step(penalty, q0, horizon,
 def test_numpy_reference_with_its_own_generator_learns_the_chain(toy):
     tables = toy.chain_level(5)
     env_params = env_params_of(0.5, 20)
-    agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
+    agent = qlearning.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=1.0)
     ref = train_reference(tables, env_params, agent, episodes=600, record_every=300, seed=0)
     non_goal = ~np.asarray(tables.goal)
     np.testing.assert_allclose(ref.q[-1][non_goal], optimal_q(tables, env_params, 0.9)[non_goal],
@@ -343,35 +344,36 @@ def test_non_finite_q_is_flagged_and_train_level_raises(toy, paper_agent):
     tables = toy.chain_level(4)
     q_init = np.zeros((4, 2), np.float32)
     q_init[0, 0] = np.nan
-    cfg = QL.LearnerConfig(num_envs=2, episodes=10, record_every=10, q_dtype="float32")
-    state = QL.init_learner([0], tables, env_params_of(0.5, 10), cfg, q_init)
-    _, out = QL.train_chunks(state, tables, env_params_of(0.5, 10), paper_agent, cfg, 1)
+    cfg = qlearning.LearnerConfig(num_envs=2, episodes=10, record_every=10, q_dtype="float32")
+    state = qlearning.init_learner([0], tables, env_params_of(0.5, 10), cfg, q_init)
+    _, out = qlearning.train_chunks(state, tables, env_params_of(0.5, 10), paper_agent, cfg, 1)
     assert not bool(out.stats.finite[0, 0])
     with pytest.raises(FloatingPointError):
-        T.train_level([0], tables, env_params_of(0.5, 10), paper_agent, cfg, q_init=q_init)
+        training.train_level([0], tables, env_params_of(0.5, 10), paper_agent, cfg, q_init=q_init)
 
 
 def test_train_chunks_compiles_once_per_level_shape(toy, paper_agent):
     tables, _ = toy.box_level(4, 5, goal_row=2, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=3, episodes=20, record_every=10, q_dtype="float32")
+    cfg = qlearning.LearnerConfig(num_envs=3, episodes=20, record_every=10, q_dtype="float32")
     env_params = env_params_of(0.5, 10)
-    state = QL.init_learner([0, 1], tables, env_params, cfg)
-    state, _ = QL.train_chunks(state, tables, env_params, paper_agent, cfg, 1)
-    before = QL.train_chunks._cache_size()
+    state = qlearning.init_learner([0, 1], tables, env_params, cfg)
+    state, _ = qlearning.train_chunks(state, tables, env_params, paper_agent, cfg, 1)
+    before = qlearning.train_chunks._cache_size()
     # Same shapes, other contents and parameters.
     other, _ = toy.box_level(4, 5, goal_row=3, goal_value=0.5)
-    QL.train_chunks(state, other, env_params._replace(goal=0.7), paper_agent._replace(gamma=0.8),
-                    cfg, 1)
-    assert QL.train_chunks._cache_size() == before
+    qlearning.train_chunks(state, other, env_params._replace(goal=0.7),
+                           paper_agent._replace(gamma=0.8),
+                           cfg, 1)
+    assert qlearning.train_chunks._cache_size() == before
 
 
 def test_epsilon_anneals_over_the_schedule_horizon_then_stays_at_its_end():
-    cfg = QL.LearnerConfig(num_envs=1, episodes=15000, record_every=200, q_dtype="float32",
-                           schedule_episodes=5000)
+    cfg = qlearning.LearnerConfig(num_envs=1, episodes=15000, record_every=200, q_dtype="float32",
+                                  schedule_episodes=5000)
     assert cfg.horizon == 5000 and cfg.num_chunks == 75
-    assert QL.LearnerConfig(1, 15000, 200, "float32").horizon == 15000
+    assert qlearning.LearnerConfig(1, 15000, 200, "float32").horizon == 15000
     with pytest.raises(ConfigError, match="schedule_episodes"):
-        QL.LearnerConfig(1, 200, 200, "float32", schedule_episodes=0)
+        qlearning.LearnerConfig(1, 200, 200, "float32", schedule_episodes=0)
 
 
 def test_epsilon_anneals_linearly_over_the_level_episodes(paper_agent):
@@ -383,7 +385,7 @@ def test_epsilon_anneals_linearly_over_the_level_episodes(paper_agent):
 
 def test_init_from_coarser_gathers_nearest_coarse_rows():
     q_coarse = jnp.arange(2 * 3 * 2, dtype=jnp.float32).reshape(2, 3, 2)  # [seeds, S_c, A]
-    fine = QL.init_from_coarser(q_coarse, np.array([2, 2, 0, 1]))
+    fine = qlearning.init_from_coarser(q_coarse, np.array([2, 2, 0, 1]))
     assert fine.shape == (2, 4, 2)
     np.testing.assert_array_equal(fine[1, 0], q_coarse[1, 2])
     np.testing.assert_array_equal(fine[0, 2], q_coarse[0, 0])
@@ -391,22 +393,23 @@ def test_init_from_coarser_gathers_nearest_coarse_rows():
 
 def test_bad_settings_are_rejected_eagerly(toy):
     with pytest.raises(ConfigError, match="record_every"):
-        QL.LearnerConfig(num_envs=1, episodes=5000, record_every=300, q_dtype="float32")
+        qlearning.LearnerConfig(num_envs=1, episodes=5000, record_every=300, q_dtype="float32")
     with pytest.raises(ConfigError, match="num_envs"):
-        QL.LearnerConfig(num_envs=0, episodes=200, record_every=200, q_dtype="float32")
+        qlearning.LearnerConfig(num_envs=0, episodes=200, record_every=200, q_dtype="float32")
     tables = toy.chain_level(4)
     with pytest.raises(ConfigError, match="q_init"):
-        QL.init_learner([0], tables, env_params_of(0.5, 10),
-                        QL.LearnerConfig(num_envs=1, episodes=200, record_every=200,
-                                         q_dtype="float32"), np.zeros((3, 2)))
+        qlearning.init_learner([0], tables, env_params_of(0.5, 10),
+                               qlearning.LearnerConfig(num_envs=1, episodes=200, record_every=200,
+                                                       q_dtype="float32"), np.zeros((3, 2)))
 
 
 def test_padding_a_level_changes_no_learning_result(toy, paper_agent):
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
-    cfg = QL.LearnerConfig(num_envs=4, episodes=40, record_every=20, q_dtype="float32")
+    cfg = qlearning.LearnerConfig(num_envs=4, episodes=40, record_every=20, q_dtype="float32")
     env_params = env_params_of(0.5, 20)
-    plain = T.train_level([2], tables, env_params, paper_agent, cfg)
-    padded = T.train_level([2], E.pad_tables(tables, 50), env_params, paper_agent, cfg)
+    plain = training.train_level([2], tables, env_params, paper_agent, cfg)
+    padded = training.train_level([2], level_env.pad_tables(tables, 50), env_params, paper_agent,
+                                  cfg)
     np.testing.assert_array_equal(padded.q[..., :30, :], plain.q)
     np.testing.assert_array_equal(padded.q[..., 30:, :], 0.0)
     np.testing.assert_array_equal(padded.stats.steps, plain.stats.steps)
@@ -426,8 +429,8 @@ def test_duplicate_averaging_matches_a_numpy_group_mean(batch):
     r = rng.normal(size=batch).astype(np.float32)
     valid = rng.random(batch) < 0.8
     new = learner.td_update(jnp.zeros((4, 2), jnp.float32), jnp.asarray(s), jnp.asarray(a),
-                       jnp.asarray(r), jnp.asarray(s), jnp.ones(batch, bool), jnp.asarray(valid),
-                       0.5, 0.9)
+                            jnp.asarray(r), jnp.asarray(s), jnp.ones(batch, bool),
+                            jnp.asarray(valid), 0.5, 0.9)
     expected = np.zeros((4, 2))
     for i in range(4):
         for j in range(2):

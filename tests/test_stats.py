@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from multires_q.core import stats as S
+from multires_q.core import stats
 
 
 def t_cdf(t: float, df: int) -> float:
@@ -21,22 +21,22 @@ def half_width_factor(n: int) -> float:
     """The t quantile the band of n seeds uses: half-width / (sd / sqrt(n))."""
     x = np.zeros((n, 1))
     x[0, 0] = 1e-3  # a small spread: the band stays inside [0, 1], unclipped
-    mean, lower, upper = S.summarize_over_seeds(x + 0.5)
+    mean, lower, upper = stats.summarize_over_seeds(x + 0.5)
     return float((upper[0] - mean[0]) / (x[:, 0].std(ddof=1) / math.sqrt(n)))
 
 
 def test_summarize_over_seeds_gives_a_student_t_interval_or_min_max():
     success = np.array([[0.5, 1.0], [0.7, 1.0], [0.9, 1.0]])
-    mean, lower, upper = S.summarize_over_seeds(success)
+    mean, lower, upper = stats.summarize_over_seeds(success)
     t2 = 0.95 / math.sqrt(2 * 0.975 * 0.025)  # closed form for 2 df: (2p - 1) / sqrt(2p(1-p))
     half = t2 * 0.2 / np.sqrt(3)  # t_{0.975, 2} * sd / sqrt(n), sd = 0.2
     np.testing.assert_allclose(mean, [0.7, 1.0])
     np.testing.assert_allclose(lower, [0.7 - half, 1.0], rtol=1e-12)
     np.testing.assert_allclose(upper, [min(0.7 + half, 1.0), 1.0], rtol=1e-12)
-    _, lo, hi = S.summarize_over_seeds(success, method="minmax")
+    _, lo, hi = stats.summarize_over_seeds(success, method="minmax")
     np.testing.assert_allclose(lo, [0.5, 1.0])
     np.testing.assert_allclose(hi, [0.9, 1.0])
-    m1, l1, u1 = S.summarize_over_seeds(success[:1])
+    m1, l1, u1 = stats.summarize_over_seeds(success[:1])
     np.testing.assert_allclose([m1, l1, u1], [[0.5, 1.0]] * 3)
 
 
@@ -52,11 +52,11 @@ def test_the_seed_band_uses_the_exact_t_quantile_at_every_seed_count(n):
 
 
 def test_binomial_interval_uses_the_normal_quantile():
-    lo, hi = S.binomial_interval(0.99, 10_000)
+    lo, hi = stats.binomial_interval(0.99, 10_000)
     half = (hi - lo) / 2
     z = half / math.sqrt(0.99 * 0.01 / 10_000)
     assert 0.5 * (1 + math.erf(z / math.sqrt(2))) == pytest.approx(0.975, abs=1e-12)
-    assert S.binomial_interval(1.0, 100) == (1.0, 1.0)
+    assert stats.binomial_interval(1.0, 100) == (1.0, 1.0)
 
 
 @pytest.mark.parametrize("df", [1, 2, 4, 9, 29, 39, 199, 1999])
@@ -65,5 +65,5 @@ def test_the_quantiles_are_scipy_stats_ppf_to_the_bit(df):
     a tenth of the import time (the summary's intervals are pinned by the golden run)."""
     from scipy import stats as scipy_stats
 
-    assert S._t_quantile(df) == float(scipy_stats.t.ppf(0.975, df))
-    assert S._normal_quantile() == float(scipy_stats.norm.ppf(0.975))
+    assert stats._t_quantile(df) == float(scipy_stats.t.ppf(0.975, df))
+    assert stats._normal_quantile() == float(scipy_stats.norm.ppf(0.975))

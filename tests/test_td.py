@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 
 from multires_q.core.errors import ConfigError
-from multires_q.drivers import training as T
-from multires_q.learning import learner, td
-from multires_q.learning import level_env as E
-from multires_q.learning import qlearning as QL
+from multires_q.drivers import training
+from multires_q.learning import learner, level_env, qlearning, td
 from multires_q.settings import schema, validation
 from multires_q.testing.reference import train_reference
 
@@ -50,11 +48,11 @@ def test_double_q_target_picks_with_its_own_table_and_values_with_the_other():
 
 def test_truncation_at_the_step_cap_bootstraps_in_the_kernel():
     """A truncated step is not terminated: every target bootstraps through it (env.step_to)."""
-    tables = E.make_tables(np.array([0.0, 0.5, 1.0]), np.array([False, False, True]),
-                           np.ones(3, bool), np.array([[1, -2], [2, 0], [2, 1]], np.int32))
-    _, tr = E.step_to(tables, E.EnvState(jnp.int32(0), jnp.int32(0)), jnp.int32(0),
-                      E.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=1),
-                      E.EnvState(jnp.int32(1), jnp.int32(0)))
+    tables = level_env.make_tables(np.array([0.0, 0.5, 1.0]), np.array([False, False, True]),
+                                   np.ones(3, bool), np.array([[1, -2], [2, 0], [2, 1]], np.int32))
+    _, tr = level_env.step_to(tables, level_env.EnvState(jnp.int32(0), jnp.int32(0)), jnp.int32(0),
+                              level_env.EnvParams(goal=1.0, boundary_penalty=0.0, max_steps=1),
+                              level_env.EnvState(jnp.int32(1), jnp.int32(0)))
     assert bool(tr.truncated) and not bool(tr.terminated)
     q_next = jnp.array([3.0, 1.0], jnp.float32)
     for value in (td.q_learning_value(q_next), td.sarsa_value(q_next, jnp.int32(1)),
@@ -64,12 +62,12 @@ def test_truncation_at_the_step_cap_bootstraps_in_the_kernel():
 
 
 def _run(algorithm, tables, eps, num_envs=1, seeds=(3,), episodes=40, max_steps=12):
-    params = E.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=max_steps)
-    agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=eps[0], eps_end=eps[1])
-    cfg = QL.LearnerConfig(num_envs=num_envs, episodes=episodes, record_every=10,
-                           q_dtype="float32", algorithm=algorithm)
+    params = level_env.EnvParams(goal=0.5, boundary_penalty=0.0, max_steps=max_steps)
+    agent = qlearning.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=eps[0], eps_end=eps[1])
+    cfg = qlearning.LearnerConfig(num_envs=num_envs, episodes=episodes, record_every=10,
+                                  q_dtype="float32", algorithm=algorithm)
     q_init = np.full(tables.neighbors.shape, 1e-7, np.float32)
-    return T.train_level(list(seeds), tables, params, agent, cfg, q_init=q_init)
+    return training.train_level(list(seeds), tables, params, agent, cfg, q_init=q_init)
 
 
 @pytest.mark.parametrize("num_envs", [1, 8])  # 8: the batched scatter of duplicate pairs
@@ -88,12 +86,12 @@ def test_every_learner_matches_the_numpy_reference_step_for_step(algorithm, toy)
     a step cap of 3 on a 6-row box truncates many of the exploring episodes."""
     tables, _ = toy.box_level(5, 6, goal_row=3, goal_value=0.5)
     for max_steps in (3, 12):
-        params = E.EnvParams(goal=0.5, boundary_penalty=-0.25, max_steps=max_steps)
-        agent = QL.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
-        cfg = QL.LearnerConfig(num_envs=1, episodes=40, record_every=10, q_dtype="float32",
-                               algorithm=algorithm)
+        params = level_env.EnvParams(goal=0.5, boundary_penalty=-0.25, max_steps=max_steps)
+        agent = qlearning.AgentParams(learning_rate=0.5, gamma=0.9, eps_start=1.0, eps_end=0.05)
+        cfg = qlearning.LearnerConfig(num_envs=1, episodes=40, record_every=10, q_dtype="float32",
+                                      algorithm=algorithm)
         q_init = np.full(tables.neighbors.shape, 1e-7, np.float32)
-        out = T.train_level([11], tables, params, agent, cfg, q_init=q_init)
+        out = training.train_level([11], tables, params, agent, cfg, q_init=q_init)
         ref = train_reference(tables, params, agent, episodes=40, record_every=10,
                               key=jax.random.key(11), q_init=q_init, algorithm=algorithm)
         np.testing.assert_array_equal(np.asarray(out.stats.steps[0]), ref.steps)
@@ -120,7 +118,8 @@ def test_double_q_final_table_is_the_mean_of_its_two_tables(toy):
     run = _run("double_q", tables, (1.0, 0.05))
     qa, qb = np.asarray(run.state.q), np.asarray(run.state.q_b)
     assert not np.array_equal(qa, qb)  # each transition updates one of them
-    np.testing.assert_array_equal(np.asarray(QL.policy_q(run.state)), (qa + qb) * np.float32(0.5))
+    np.testing.assert_array_equal(np.asarray(qlearning.policy_q(run.state)),
+                                  (qa + qb) * np.float32(0.5))
     np.testing.assert_array_equal(np.asarray(run.q[:, -1]), (qa + qb) * np.float32(0.5))
 
 
@@ -130,8 +129,8 @@ def test_unknown_algorithm_is_a_config_error_naming_the_setting_and_value():
     with pytest.raises(ConfigError, match=r"agent\.algorithm .*'sarsa_lambda'"):
         validation.validate(cfg)
     with pytest.raises(ConfigError, match="algorithm"):
-        QL.LearnerConfig(num_envs=1, episodes=10, record_every=10, q_dtype="float32",
-                         algorithm="dqn")
+        qlearning.LearnerConfig(num_envs=1, episodes=10, record_every=10, q_dtype="float32",
+                                algorithm="dqn")
 
 
 @pytest.mark.parametrize("hold", [-1, 5000, 1.5])
@@ -143,13 +142,13 @@ def test_bad_eps_hold_is_a_config_error(hold):
 
 
 def test_eps_hold_reaches_eps_end_that_many_episodes_early():
-    from multires_q.settings import adapter as params
+    from multires_q.settings import adapter
 
     cfg = schema.Config()
     cfg.agent.eps_hold_episodes = 1000
-    s = params.learner_settings(cfg)
+    s = adapter.learner_settings(cfg)
     assert s.config.horizon == 4000 and s.config.episodes == 5000
     assert float(learner.epsilon_at(s.agent, 4000, s.config.horizon)) == np.float32(0.05)
     assert float(learner.epsilon_at(s.agent, 3999, s.config.horizon)) > 0.05
-    assert params.learner_settings(cfg, baseline=True).config.horizon == 5000  # levels only
-    assert params.learner_settings(schema.Config()).config.schedule_episodes is None  # default
+    assert adapter.learner_settings(cfg, baseline=True).config.horizon == 5000  # levels only
+    assert adapter.learner_settings(schema.Config()).config.schedule_episodes is None  # default

@@ -2,7 +2,7 @@
 # Four morphing dimensions (thickness, camber, max-camber position, angle of attack),
 # goal c_l = 0.2 (goal.value), 2N = 8 actions, bands +-0.05 / 0.01 / 0.002 as in the paper.
 # The goal set is a 3-D surface that crosses the whole domain, so each refined level is a patch
-# of it chosen by a cost and capped (refine.choose_area; docs/method.md "More than two state
+# of it chosen by a cost and capped (area.choose_area; docs/method.md "More than two state
 # variables"). Single resolution at the finest spacing: ~7.7e8 states, counted, not trained.
 name: four_dof
 airfoil:

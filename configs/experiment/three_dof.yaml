@@ -2,7 +2,7 @@
 # Three morphing dimensions (thickness, camber, max-camber position) at alpha = 0,
 # goal c_l = 0.2 (goal.value), 2N = 6 actions, bands +-0.05 / 0.01 / 0.002 as in the paper.
 # The goal set is a surface across the domain: each refined level is a cost-chosen, capped patch
-# of it (refine.choose_area; docs/method.md "More than two state variables"). Single resolution
+# of it (area.choose_area; docs/method.md "More than two state variables"). Single resolution
 # at the finest spacing: ~1.0e7 states, counted, not trained.
 name: three_dof
 airfoil:

@@ -41,7 +41,7 @@ class LiftGrid(NamedTuple):
 
 
 def lift_grid(grid: GridLevel, cl: npt.ArrayLike) -> LiftGrid:
-    """`LiftGrid` of c_l float[S] given at `grid.vertices()` (flat C order)."""
+    """`LiftGrid` of c_l float[S] given at `GridLevel.vertices()` (flat C order)."""
     cl = np.asarray(cl, np.float64)
     if cl.shape != (grid.n_vertices,):
         raise ConfigError(f"cl must have shape ({grid.n_vertices},) like the grid, got {cl.shape}")

@@ -184,7 +184,7 @@ def train_levels(cfg: schema.Config, run_dir: Path, fingerprint: str, seeds: Seq
 
 def initial_q(cfg: schema.Config, j: int, tables: Sequence[LevelTables],
               results: Sequence[LevelResult], maps: LevelMaps) -> jax.Array | None:
-    """Level j's initial table (`params.initial_q`), given the levels before it in `results`."""
+    """Level j's initial table (`adapter.initial_q`), given the levels before it in `results`."""
     coarse = results[j - 1].q_final if j else None
     return adapter.initial_q(tables[j], cfg, coarse, maps.down[j])
 

@@ -7,7 +7,7 @@ hierarchy per distinct goal (in sequence: levels 2..M have goal-dependent boxes,
 tables do not stack into one vmapped batch), then flies a batch of starts through the whole
 sequence. Segment k flies goal k's composite agent for `dwell_s[k]` seconds from where
 segment k-1 left each airfoil (shape and actuator state); its shape is mapped to the level
-and vertex it belongs to (`maps.locate`, `flight.locate_starts`), which the actuator
+and vertex it belongs to (`crosslevel.locate`, `flight.locate_starts`), which the actuator
 first settles onto. Reported: per-segment settling (the final band around that segment's
 goal), and the success of the whole sequence (settled at the end of every segment).
 """

@@ -43,7 +43,8 @@ def _stack_q(qs: Sequence[jax.Array], size: int) -> jax.Array:
 
 
 def _check_maps(levels, up, down) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """M-1 up maps and M-1 down maps (M each, as `crosslevel.LevelMaps` holds them, are accepted)."""
+    """M-1 up maps and M-1 down maps (M each, as `crosslevel.LevelMaps` holds them, are
+    accepted)."""
     num_levels = len(levels)
     up = [np.asarray(u) for u in up][: num_levels - 1]
     down = [np.asarray(d) for d in down][-(num_levels - 1):] if num_levels > 1 else []

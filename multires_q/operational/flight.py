@@ -5,7 +5,7 @@ The learning stage moves the airfoil vertex to vertex; here the same composite a
 actuator model (`operational.dynamics`) moves the continuous shape toward each command:
 - a run starts at rest on a start vertex of level 1 (the Monte Carlo's start rule, drawn by
   `evaluate.run_streams`, so run r here is run r of the Monte Carlo with the same keys), or
-  at any continuous shape, mapped by `maps.locate` to the finest level covering it;
+  at any continuous shape, mapped by `crosslevel.locate` to the finest level covering it;
 - at each decision the agent takes one greedy composite step (epsilon = 0, ties broken by
   the run's own draws) from its level and vertex, hand-offs included, and commands the
   coordinates of the vertex it moves to; a step out of the domain or the step cap ends the
@@ -121,7 +121,7 @@ class History(NamedTuple):
 
 
 def flight_tables(levels: Sequence[Level], maps: LevelMaps) -> FlightTables:
-    """Stack a hierarchy (`multires.Level` list) and its maps for `fly`."""
+    """Stack a hierarchy (`hierarchy.Level` list) and its maps for `fly`."""
     tables = [level_tables(lv) for lv in levels]
     hierarchy = evaluate.stack_hierarchy(tables, maps.up[:-1], maps.down[1:])
     size = hierarchy.goal.shape[1]
@@ -376,7 +376,7 @@ def fly_batch(ft: FlightTables, q: jax.Array, keys: jax.Array, state: FlightStat
 
 def locate_starts(levels: Sequence[Level], ft: FlightTables,
                   points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(level, vertex) a continuous shape belongs to (`maps.locate`), promoted through goals.
+    """(level, vertex) a continuous shape belongs to (`crosslevel.locate`), promoted through goals.
 
     A located pseudo-goal of a non-final level hands off up at once (the composite rule), so
     a run never acts from a coarser level's goal.

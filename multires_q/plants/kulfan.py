@@ -75,7 +75,8 @@ def naca_coordinates(thickness: np.ndarray, camber: np.ndarray, position: np.nda
 
 
 def normalize(coords: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """LE (the point farthest from the TE midpoint) at 0, TE at (1, 0): `aerosandbox.Airfoil.normalize`."""
+    """LE (the point farthest from the TE midpoint) at 0, TE at (1, 0), as
+    `aerosandbox.Airfoil.normalize` does."""
     rows = np.arange(len(coords))
     te = (coords[:, 0] + coords[:, -1]) / 2
     dist = np.linalg.norm(coords - te[:, None], axis=2)

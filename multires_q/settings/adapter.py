@@ -17,7 +17,6 @@ from multires_q.core.errors import ConfigError, SizeLimitError
 from multires_q.discretization import hierarchy
 from multires_q.discretization.area import COSTS, make_cost
 from multires_q.discretization.grid import GridLevel, single_resolution_counts
-from multires_q.drivers import training
 from multires_q.learning import level_env, qlearning
 from multires_q.plants.base import PlantError
 from multires_q.settings import schema
@@ -29,6 +28,7 @@ if TYPE_CHECKING:
     from jax.typing import ArrayLike
 
     from multires_q.discretization.hierarchy import LevelSize
+    from multires_q.drivers import training
     from multires_q.operational.flight import FlightConfig, FlightParams
 
 
@@ -102,12 +102,16 @@ def goal_reward(cfg: schema.Config) -> float:
 def env_params(grid: GridLevel, cfg: schema.Config) -> level_env.EnvParams:
     """The environment parameters of one grid: goal (Eq. 13), boundary penalty, step cap."""
     return level_env.EnvParams(goal=cfg.goal.value, boundary_penalty=cfg.env.boundary_penalty,
-                         max_steps=level_env.step_cap(grid.shape, cfg.env.step_cap_factor),
-                         goal_reward=goal_reward(cfg))
+                               max_steps=level_env.step_cap(grid.shape, cfg.env.step_cap_factor),
+                               goal_reward=goal_reward(cfg))
 
 
 def eval_settings(cfg: schema.Config) -> training.EvalSettings:
     """The Monte Carlo test of every snapshot (runs, random actions)."""
+    # Imported here: the environments read this module for the schedule, and importing them
+    # loads no driver (tests/test_import_effects.py).
+    from multires_q.drivers import training
+
     return training.EvalSettings(cfg.evaluation.runs, cfg.evaluation.random_action_prob)
 
 
@@ -186,7 +190,7 @@ def area_cost(cfg: schema.Config, table=None) -> Callable[[np.ndarray], np.ndarr
 
 
 def _hierarchy(cfg, cl_fn, h1, M, bands, check_size=None, area=False) -> list[hierarchy.Level]:
-    """`multires.build_hierarchy` on the configured domain, errors naming the config settings.
+    """`hierarchy.build_hierarchy` on the configured domain, errors naming the config settings.
 
     `area`: refine by the cost-chosen area of interest (`discretization.area_*`).
     """

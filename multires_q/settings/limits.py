@@ -4,7 +4,7 @@
   1. float64 resolution: every level's spacing h^j = h^1 g_f^(j-1) must be one that float64
      lattice indexing resolves on the domain (`grid.min_spacing`); M = 100 fails here;
   2. states: every level's count against `limits.max_states_per_level`, exact where its region
-     is known and otherwise Eqs. 2-11 over its parent's box (`multires.LevelSize`), and the
+     is known and otherwise Eqs. 2-11 over its parent's box (`hierarchy.LevelSize`), and the
      trained baseline's grid;
   3. memory: the estimate of what the run will hold (`estimate_memory`) against
      `limits.max_memory_gib`, by default `limits.memory_fraction` of the memory available when
@@ -226,7 +226,7 @@ def _finest_spacing(cfg: schema.Config) -> tuple[float, ...]:
 
 
 def _trained_baseline_states(cfg: schema.Config) -> int | None:
-    """States of the baseline's grid when it will be trained (as `baseline.trainable` decides)."""
+    """States of the baseline's grid when it will be trained (`single_resolution.trainable`)."""
     if not cfg.baseline.enabled:
         return None
     a = cfg.airfoil
@@ -257,7 +257,7 @@ def check_resolution(cfg: schema.Config) -> None:
 def check_start(cfg: schema.Config, available_gib: float | None = None) -> SizeGuard:
     """The checks possible before any work: resolution, level 1 exact, level 2's bound, baseline.
 
-    Returns the guard that `params.build_levels` hands to the hierarchy builder.
+    Returns the guard that `adapter.build_levels` hands to the hierarchy builder.
     """
     check_resolution(cfg)
     guard = SizeGuard(cfg, available_gib)

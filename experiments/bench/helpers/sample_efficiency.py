@@ -39,19 +39,18 @@ def sample_efficiency(config, agent, num_seeds: int) -> list[dict]:
     import numpy as np
 
     from multires_q.core import rng
-    from multires_q.learning import evaluate, qlearning
-    from multires_q.learning import level_env as env
-    from multires_q.reporting import run_summary as summary
-    from multires_q.settings import adapter as params_mod
+    from multires_q.learning import evaluate, level_env, qlearning
+    from multires_q.reporting import run_summary
+    from multires_q.settings import adapter
     from multires_q.settings.plant_table import goal_table
 
     cfg = config
     if not Path(cfg.panel.cache_dir).is_absolute():
         cfg = dataclasses.replace(cfg, panel=dataclasses.replace(
             cfg.panel, cache_dir=str(common.ROOT / cfg.panel.cache_dir)))
-    level = params_mod.build_levels(cfg, goal_table(cfg))[-1]
-    tables = env.level_tables(level)
-    params = params_mod.env_params(level.grid, cfg)
+    level = adapter.build_levels(cfg, goal_table(cfg))[-1]
+    tables = level_env.level_tables(level)
+    params = adapter.env_params(level.grid, cfg)
     ev = cfg.evaluation
     efficiency = []
     for n_envs, budget in EPISODES.items():
@@ -67,8 +66,8 @@ def sample_efficiency(config, agent, num_seeds: int) -> list[dict]:
         success = np.asarray(evaluate.success_rate(
             rng.seed_keys(range(1000, 1000 + num_seeds)), tables, q[:, picked], params,
             runs=ev.runs, random_action_prob=ev.random_action_prob))
-        curve = summary.success_curve((picked + 1) * lcfg.record_every, success)
-        to98 = summary.episodes_to_target(curve)
+        curve = run_summary.success_curve((picked + 1) * lcfg.record_every, success)
+        to98 = run_summary.episodes_to_target(curve)
         # Transitions matter too: a streaming snapshot also holds the in-flight episodes'.
         cum_steps = np.cumsum(np.concatenate([np.asarray(o.stats.steps, np.int64) for o in outs],
                                              axis=1), axis=1).mean(axis=0)

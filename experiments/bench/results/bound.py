@@ -45,13 +45,13 @@ class Chains:
         from multires_q.discretization import crosslevel
         from multires_q.learning import bounds, evaluate
         from multires_q.learning.level_env import level_tables
-        from multires_q.settings import adapter as params
+        from multires_q.settings import adapter
 
         self.cfg = cfg = common.typed_config([f"experiment={name}", f"panel.cache_dir={cache}"])
-        self.levels = params.build_levels(cfg)
+        self.levels = adapter.build_levels(cfg)
         maps = crosslevel.level_maps(self.levels)
         self.tables = [level_tables(lv) for lv in self.levels]
-        self.env = [params.env_params(lv.grid, cfg) for lv in self.levels]
+        self.env = [adapter.env_params(lv.grid, cfg) for lv in self.levels]
         self.caps = [int(p.max_steps) for p in self.env]
         self.eps = float(cfg.evaluation.random_action_prob)
         self.model = bounds.failure_model(

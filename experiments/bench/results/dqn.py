@@ -140,22 +140,22 @@ def bench_dqn(cfg, summary_path: str | None, out_dir: Path = common.OUT) -> dict
     """Sweep, final run, comparison; writes `out_dir/dqn.png` and returns the JSON document."""
     import jax
 
-    from multires_q.experiment import function_approximation as dqn_experiment
-    from multires_q.settings import adapter as params
+    from multires_q.experiment import function_approximation
+    from multires_q.settings import adapter
 
     t0 = time.perf_counter()
-    rows = dqn_experiment.sweep(cfg)
+    rows = function_approximation.sweep(cfg)
     sweep_s = time.perf_counter() - t0
     best = rows[0]
     print(f"sweep ({len(rows)} settings, {sweep_s:.0f} s): best {best}")
     chosen = {k: best[k] for k in ("hidden", "train_every", "learning_rate", "reward_scale",
                                    "gamma")}
-    env, env_params = dqn_experiment.build_env(cfg)
-    tc, p = dqn_experiment.settings(cfg.dqn, **chosen)
-    seeds = params.seeds(cfg)
-    res = dqn_experiment.train_and_test(env, env_params, tc, p, seeds, cfg.evaluation.runs,
-                                        cfg.evaluation.random_action_prob)
-    dqn_doc = dqn_experiment.result_fields(res, tc, seeds)
+    env, env_params = function_approximation.build_env(cfg)
+    tc, p = function_approximation.settings(cfg.dqn, **chosen)
+    seeds = adapter.seeds(cfg)
+    res = function_approximation.train_and_test(env, env_params, tc, p, seeds, cfg.evaluation.runs,
+                                                cfg.evaluation.random_action_prob)
+    dqn_doc = function_approximation.result_fields(res, tc, seeds)
     if summary_path:
         summary, source = json.loads(Path(summary_path).read_text()), summary_path
     else:

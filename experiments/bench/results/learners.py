@@ -40,13 +40,13 @@ def learner_ceilings(gammas, overrides) -> dict:
     from multires_q.discretization import crosslevel
     from multires_q.drivers import ceiling
     from multires_q.learning.level_env import level_tables
-    from multires_q.settings import adapter as params
+    from multires_q.settings import adapter
 
     cfg = common.typed_config(overrides)
-    levels = params.build_levels(cfg)
+    levels = adapter.build_levels(cfg)
     maps = crosslevel.level_maps(levels)
     tables = [level_tables(lv) for lv in levels]
-    env = [params.env_params(lv.grid, cfg) for lv in levels]
+    env = [adapter.env_params(lv.grid, cfg) for lv in levels]
     ev = cfg.evaluation
     return {str(g): ceiling.learner_ceilings(
                 tables, env, maps, gamma=g, q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,

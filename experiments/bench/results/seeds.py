@@ -22,13 +22,13 @@ WITHIN = 2500  # episodes to 98 %: the target a group of seeds is held to
 
 def level_rows(summary: dict, per_level, num_seeds: int, group: int) -> list[dict]:
     """Per level: all seeds' episodes to 98 %, and each group of `group` seeds'."""
-    from multires_q.reporting import run_summary as summary_mod
+    from multires_q.reporting import run_summary
 
     levels = []
     for lv, (episodes, success) in zip(summary["levels"], per_level, strict=True):
         # The run's own rule (summary.episodes_to_target on the mean over seeds), per group.
-        groups = [summary_mod.episodes_to_target(
-                      summary_mod.success_curve(episodes, success[i:i + group]))
+        groups = [run_summary.episodes_to_target(
+                      run_summary.success_curve(episodes, success[i:i + group]))
                   for i in range(0, num_seeds - group + 1, group)]
         reached = [g for g in groups if g is not None]
         levels.append({

@@ -33,7 +33,7 @@ def synthetic_level(shape, lower, upper, band):
     import numpy as np
 
     from multires_q.discretization.grid import GridLevel
-    from multires_q.learning import level_env as env
+    from multires_q.learning import level_env
 
     h = tuple((u - lo) / (n - 1) for lo, u, n in zip(lower, upper, shape, strict=True))
     grid = GridLevel(lower, upper, h)
@@ -42,7 +42,7 @@ def synthetic_level(shape, lower, upper, band):
     goal = np.abs(cl - 0.2) <= band
     region = np.ones(grid.n_vertices, bool)
     nb = grid.neighbors(region, (10.0, 0.0), (18.0, 5.0))
-    return grid, env.make_tables(cl, goal, region, nb)
+    return grid, level_env.make_tables(cl, goal, region, nb)
 
 
 def numpy_row(name, grid, tables, params, agent) -> dict:
@@ -92,14 +92,13 @@ def jax_row(name, grid, cfg, num_seeds, outs, ends, numpy_rate) -> dict:
 def throughput(agent, num_seeds: int) -> tuple[list[dict], dict]:
     """(rows, profile): every grid of `LEVELS` by the NumPy loop and at every num_envs."""
     from multires_q.core import rng
-    from multires_q.learning import level_env as env
-    from multires_q.learning import qlearning
+    from multires_q.learning import level_env, qlearning
 
     rows, profile = [], {}
     for name, spec in LEVELS.items():
         grid, tables = synthetic_level(*spec)
-        params = env.EnvParams(goal=0.2, boundary_penalty=0.0,
-                               max_steps=env.step_cap(grid.shape, 3.0))
+        params = level_env.EnvParams(goal=0.2, boundary_penalty=0.0,
+                                     max_steps=level_env.step_cap(grid.shape, 3.0))
         anchor = numpy_row(name, grid, tables, params, agent)
         rows.append(anchor)
         for n_envs in ENVS:
@@ -142,11 +141,11 @@ def report(rows: list[dict], profile: dict) -> tuple[float, float]:
 
 def bench_learning(num_seeds: int = 5) -> dict:
     """Throughput rows with their profile, the goal, and the sample efficiency (module doc)."""
-    from multires_q.settings import adapter as params_mod
+    from multires_q.settings import adapter
     from multires_q.settings.schema import Config
 
     config = Config()
-    agent = params_mod.learner_settings(config).agent  # the paper's Eq. 1 parameters
+    agent = adapter.learner_settings(config).agent  # the paper's Eq. 1 parameters
     rows, profile = throughput(agent, num_seeds)
     best, best_steady = report(rows, profile)
     efficiency = sample_efficiency.sample_efficiency(config, agent, num_seeds)
