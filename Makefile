@@ -10,11 +10,13 @@ STAMP := $(VENV)/.installed
 .PHONY: run test test-fast bench lint clean lab notebooks
 
 # uv installs what pip would (the same versions) in about 30 s instead of 80-105 s on a fresh
-# 2-core machine; pip is the fallback where uv cannot be installed.
+# 2-core machine; pip is the fallback where uv cannot be installed. No --compile-bytecode: it
+# compiled every installed module up front (28 s against 6 s from uv's cache); Python compiles
+# only the modules it imports, once, on first import.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet uv && \
-	  $(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python -e ".[test]" || \
+	  $(BIN)/uv pip install --quiet --python $(BIN)/python -e ".[test]" || \
 	  $(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 

@@ -35,3 +35,9 @@ def test_env_params_take_the_goal_penalty_and_step_cap_from_the_config():
     cfg.env.boundary_penalty = -0.01
     p = adapter.env_params(GridLevel((10.0, 0.0), (18.0, 5.0), 0.5), cfg)
     assert (p.goal, p.boundary_penalty, p.max_steps) == (0.2, -0.01, 78)  # 3 x (16 + 10)
+
+
+def test_the_seeds_of_a_job_start_at_its_seed():
+    cfg = schema.Config()
+    cfg.seed, cfg.num_seeds = 7, 3
+    assert adapter.seeds(cfg) == [7, 8, 9]

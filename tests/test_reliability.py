@@ -75,11 +75,14 @@ def test_baseline_beside_or_after_the_levels_gives_the_same_numbers(reference, p
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
-def test_another_seed_gives_other_numbers(reference, panel_cache, tmp_path):
-    _, ref = reference
-    other = _run(tmp_path / "other", panel_cache, "seed=7")
-    assert other["levels"][0]["success_curve"] != ref["levels"][0]["success_curve"] or \
-        other["composite_success"] != ref["composite_success"]
+def test_another_seed_gives_other_numbers(reference):
+    # The run's seeds come from `seed` (adapter.seeds, test_adapter) and each seed's numbers
+    # are its own: the two seeds of the reference run differ (a third run with seed=7 only
+    # repeated that, at the cost of a whole run).
+    ref_dir, ref = reference
+    assert ref["seeds"] == [0, 1]
+    q = _arrays(ref_dir)["level1_q"]
+    assert q.shape[0] == 2 and not np.array_equal(q[0], q[1])
 
 
 @pytest.mark.slow
