@@ -117,6 +117,26 @@ def test_a_level_over_the_states_limit_names_the_level_the_count_and_the_overrid
         assert part in msg, part
 
 
+def test_a_refined_level_over_the_limit_names_area_cap_when_its_goal_set_crosses_the_box():
+    cfg = schema.Config()
+    cfg.limits.max_states_per_level = 1000
+    guard = limits.SizeGuard(cfg, available_gib=20.0)
+    guard(hierarchy.LevelSize(1, (0.5, 0.5), 187, True, (10.0, 0.0), (18.0, 5.0)))
+    with pytest.raises(SizeLimitError, match="level 1's goal set may cross its box") as err:
+        guard(hierarchy.LevelSize(2, (0.1, 0.1), 4131, False, (10.0, 0.0), (18.0, 5.0)))
+    assert "discretization.area_cap=N" in str(err.value)
+    with pytest.raises(SizeLimitError, match="level 1's goal set crosses its box"):
+        guard(hierarchy.LevelSize(2, (0.1, 0.1), 4131, True, (10.0, 0.0), (18.0, 5.0)))
+    with pytest.raises(SizeLimitError) as err:  # a patch of the box: the band shrank it
+        guard(hierarchy.LevelSize(2, (0.01, 0.01), 10_201, True, (12.0, 1.0), (13.0, 2.0)))
+    assert "area_cap" not in str(err.value)
+    cfg.discretization.area_cap = 900  # capped already: the cap is not the advice
+    with pytest.raises(SizeLimitError) as err:
+        limits.SizeGuard(cfg, available_gib=20.0)(
+            hierarchy.LevelSize(2, (0.1, 0.1), 4131, False, (10.0, 0.0), (18.0, 5.0)))
+    assert "area_cap" not in str(err.value)
+
+
 def test_skipped_baseline_and_ceiling_say_why_with_their_size_and_limit(monkeypatch):
     cfg = schema.Config()
     cfg.baseline.max_states = 100_000

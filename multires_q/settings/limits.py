@@ -190,10 +190,33 @@ class SizeGuard:
                 f"(h = {fmt_numbers(size.spacing)}): {what}, estimated memory {_fmt_memory(est)}")
         if size.states > self.max_states:
             raise SizeLimitError(
-                f"{head}: over limits.max_states_per_level={self.max_states:,}; raise it with "
-                f"limits.max_states_per_level=N (memory limit {self.memory.gib:.3g} GiB: "
-                f"limits.max_memory_gib), or coarsen discretization.h/g_f/M")
-        self._check_memory(est, head)
+                f"{head}: over limits.max_states_per_level={self.max_states:,}; "
+                f"{self._cap_advice(size)}raise the limit with limits.max_states_per_level=N "
+                f"(memory limit {self.memory.gib:.3g} GiB: limits.max_memory_gib), or coarsen "
+                f"discretization.h/g_f/M")
+        self._check_memory(est, head, size)
+
+    def _cap_advice(self, size: LevelSize) -> str:
+        """How to cap a refined level whose goal set crosses its parent's box ('' otherwise).
+
+        Without `discretization.area_cap` a refined level's box is the bounding box of its
+        parent's pseudo-goals (`refine`); a goal set that runs from side to side of the parent's
+        box (a bound over that box assumes it does) keeps all of it at the finer spacing, so
+        only the cap shrinks the level.
+        """
+        if size.level < 2 or self.cfg.discretization.area_cap is not None:
+            return ""
+        parent = self.sizes.get(size.level - 1)
+        crosses = not size.exact or parent is None or all(
+            lo - plo <= h and phi - hi <= h for lo, hi, plo, phi, h in zip(
+                size.lower, size.upper, parent.lower, parent.upper, size.spacing, strict=True))
+        if not crosses:
+            return ""
+        how = "crosses its box" if size.exact else "may cross its box (the bound assumes so)"
+        return (f"level {size.level - 1}'s goal set {how}, so cap each refined level with "
+                f"discretization.area_cap=N (a patch of at most N states where "
+                f"discretization.area_cost={self.cfg.discretization.area_cost} ranks the goals "
+                f"cheapest); or ")
 
     def check_baseline(self) -> None:
         """The trained baseline's grid against the per-level states limit, and memory."""
@@ -206,12 +229,13 @@ class SizeGuard:
                 f"limits.max_states_per_level=N, or lower baseline.max_states (it is "
                 f"{self.cfg.baseline.max_states:,}) to count the baseline without training it")
 
-    def _check_memory(self, est, head: str) -> None:
+    def _check_memory(self, est, head: str, size: LevelSize | None = None) -> None:
         if est["total"] > self.memory.gib:
+            advice = "" if size is None else self._cap_advice(size)
             raise SizeLimitError(
                 f"{head}: over the memory limit {self.memory.gib:.4g} GiB "
-                f"({self.memory.source}); raise it with limits.max_memory_gib=GIB, or coarsen "
-                f"discretization.h/g_f/M")
+                f"({self.memory.source}); {advice}raise the limit with "
+                f"limits.max_memory_gib=GIB, or coarsen discretization.h/g_f/M")
 
     def report(self) -> dict:
         """The limits and the final estimate, for summary.json (full precision)."""
