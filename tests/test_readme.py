@@ -87,10 +87,11 @@ def test_the_bring_your_own_system_example_learns_its_toy_plant(capsys, tmp_path
     ns = {}
     exec(compile(block, "README block", "exec"), ns)
     result = ns["result"]
-    assert result.success >= 0.97 and result.ceiling >= 0.97
+    assert result.success >= 0.97 and result.optimal_policy_success >= 0.97
+    assert result.success <= result.max_success and result.converged == (True, True)
     assert [lv.n_states for lv in result.levels] == [1331, 1331]
     assert (result.run_dir / "summary.json").is_file()
-    assert capsys.readouterr().out.startswith(f"success {result.success:.3f} (Q* ceiling")
+    assert capsys.readouterr().out.startswith(f"success {result.success:.3f} (Q* ")
 
 
 def test_the_library_example_runs(monkeypatch, capsys):

@@ -4,7 +4,8 @@ Q-learning converges to Q* (`planning.optimal_q`), so the same test on Q* (rando
 `random_action_prob` random actions, step caps), per level and for the composite agent, is
 where the learned success curves go with more episodes: a ceiling set by the random actions
 and the boundaries, not by learning. It is a limit, not a strict bound (a partly learned
-table can happen to be safer than Q*).
+table can happen to be safer than Q*). The bound is `max_success_bounds`: the most any policy
+can score under the test, by value iteration over the steps left (`bounds.max_success`).
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ log = logging.getLogger("multires_q")
 
 # Levels above this size get no ceiling (value iteration runs in NumPy on the host).
 CEILING_MAX_STATES = 250_000
+# The exact bound (`max_success_bounds`) is skipped past this many (state, action, step)
+# updates of its value iteration, summed over the levels and the composite test: it runs in
+# NumPy on the host, about 1e8 of them a second.
+MAX_SUCCESS_MAX_WORK = 3_000_000_000
 PROGRESS_DELAY_S = 3.0  # the bar appears once the ceiling has run this long
 
 
@@ -142,12 +147,37 @@ def learner_ceilings(tables: Sequence[LevelTables], params: Sequence[EnvParams],
         mc["exact_composite"] = bounds.policy_success(composite_model, stacked, starts[0], eps,
                                                       sum(caps))
         out[name] = mc
-    out["max_success"] = {
-        "levels": [bounds.max_success(m, s, eps, c)
-                   for m, s, c in zip(level_models, starts, caps, strict=True)],
-        "composite": bounds.max_success(composite_model, starts[0], eps, sum(caps)),
-    }
+    out["max_success"] = max_success_bounds(tables, params, maps, eps, max_work=None)
     log.info("best success of any policy under the test: levels %s, composite %.4f",
              ", ".join(f"{x:.4f}" for x in out["max_success"]["levels"]),
              out["max_success"]["composite"])
     return out
+
+
+def max_success_bounds(tables: Sequence[LevelTables], params: Sequence[EnvParams],
+                       maps: LevelMaps, epsilon: float, *,
+                       max_work: int | None = MAX_SUCCESS_MAX_WORK) -> dict:
+    """The most any policy can score under the test (`bounds.max_success`), exactly.
+
+    An upper bound on every learned table's success, the Q* policy's included (whose Monte
+    Carlo score is `optimal_policy_success`, a limit of Q-learning, not a bound).
+
+    Returns:
+      {"levels": [bound per level], "composite": the composite test's bound}, or
+      {"skipped": {reason, work, limit}} past `max_work` updates of the value iteration.
+    """
+    caps = [int(p.max_steps) for p in params]
+    size, actions = max(t.goal.shape[0] for t in tables), tables[0].neighbors.shape[1]
+    work = actions * (sum(t.goal.shape[0] * c for t, c in zip(tables, caps, strict=True))
+                      + len(tables) * size * sum(caps))
+    if max_work is not None and work > max_work:
+        log.warning("exact success bound skipped: %s value-iteration updates > %s", f"{work:,}",
+                    f"{max_work:,}")
+        return {"skipped": {"reason": "its value iteration (on the host) would take too long",
+                            "work": work, "limit": max_work}}
+    starts = [np.asarray(t.start) for t in tables]
+    levels = [bounds.max_success(bounds.failure_model(evaluate.stack_hierarchy([t], [], [])), s,
+                                 epsilon, c) for t, s, c in zip(tables, starts, caps, strict=True)]
+    whole = bounds.failure_model(evaluate.stack_hierarchy(tables, maps.up[:-1], maps.down[1:]))
+    return {"levels": levels, "composite": bounds.max_success(whole, starts[0], epsilon,
+                                                              sum(caps))}

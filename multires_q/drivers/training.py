@@ -59,6 +59,9 @@ class LevelResult:
     learn_s: float
     eval_s: float
     chunk_steps: np.ndarray  # [seeds, R] environment transitions of each learner per chunk
+    # Loaded from a checkpoint: learn_s and eval_s are then the seconds of the process that
+    # trained it, not of this one (`run_summary.timings` keeps the two apart).
+    resumed: bool = False
 
     def arrays(self) -> dict:
         """The result as named arrays (what a checkpoint stores)."""
@@ -71,12 +74,12 @@ class LevelResult:
         return out
 
     @classmethod
-    def from_arrays(cls, d: Mapping[str, np.ndarray]) -> LevelResult:
+    def from_arrays(cls, d: Mapping[str, np.ndarray], resumed: bool = False) -> LevelResult:
         """Inverse of `arrays`."""
         return cls(q_final=d["q_final"], snapshots=d["snapshots"] if "snapshots" in d else None,
                    episodes=d["episodes"], success=d["success"], env_steps=int(d["env_steps"]),
                    learn_s=float(d["learn_s"]), eval_s=float(d["eval_s"]),
-                   chunk_steps=d["chunk_steps"])
+                   chunk_steps=d["chunk_steps"], resumed=resumed)
 
 
 class EvalSettings(NamedTuple):
@@ -330,7 +333,7 @@ def load_checkpoint(path: Path, fingerprint: str) -> LevelResult | None:
         with open(path, "rb") as f, np.load(f, allow_pickle=False) as d:
             if str(d["fingerprint"]) != fingerprint:
                 raise ConfigError(f"checkpoint {path} was made with a different config")
-            return LevelResult.from_arrays({k: d[k] for k in d.files})
+            return LevelResult.from_arrays({k: d[k] for k in d.files}, resumed=True)
     except ConfigError:
         raise
     except Exception as err:  # truncated/corrupt: recompute, never use

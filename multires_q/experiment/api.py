@@ -4,8 +4,9 @@
 runs the same pipeline as `experiments/run.py` (`pipeline.run_experiment`) on the given plant,
 in float64 inside a scope (`multires_q.float64`) that leaves the caller's JAX settings as they
 were. It returns a `LearnResult`: the levels, the learned Q tables, the composite agent's
-Monte Carlo success with the optimal-policy ceiling beside it, and the run directory holding
-summary.json, the checkpoints and (with ``figures=True``) the figures.
+Monte Carlo success with the Q* policy's score and the exact bound beside it, whether each
+level converged, and the run directory holding summary.json, the checkpoints and (with
+``figures=True``) the figures.
 """
 
 from __future__ import annotations
@@ -29,20 +30,43 @@ class LearnResult(NamedTuple):
 
     Attributes:
       success: the composite agent's mean Monte Carlo success over seeds (the paper's test).
-      ceiling: the same test of the levels' optimal policies (Q*), the most this hierarchy's
-        tabular agent can score; None when `evaluation.ceiling_runs=0`.
+      optimal_policy_success: the same test of the levels' optimal policies (Q*): where the
+        learned success goes with more episodes, a limit of Q-learning, not a bound (the
+        agent may score above it); None when `evaluation.ceiling_runs=0` or a level is too
+        large for value iteration.
       levels: the hierarchy (`discretization.hierarchy.Level`: states, goal output, goals).
       q_tables: each level's learned Q, float[seeds, S_j, 2N].
       summary: summary.json as a dict (per-seed rates, intervals, state counts, timings).
       run_dir: the run's directory (summary.json, checkpoints, tables, figures).
+      max_success: the most any policy can score under the test, exactly
+        (`learning.bounds.max_success`): an upper bound on `success`; None when skipped.
+      converged: per level, whether its final success is within `reporting.convergence`'s
+        margin of its Q* score (True/False; None: no verdict); summary['convergence'] has
+        the numbers. An unconverged level also logs one warning naming the setting to raise.
+      optimum: summary['optimum'] with `evaluation.optimum` (the agent's end points against
+        the goal set's minimum), else None.
     """
 
     success: float
-    ceiling: float | None
+    optimal_policy_success: float | None
     levels: list
     q_tables: list
     summary: dict
     run_dir: Path
+    max_success: float | None = None
+    converged: tuple[bool | None, ...] = ()
+    optimum: dict | None = None
+
+    @property
+    def ceiling(self) -> float | None:
+        """Deprecated name of `optimal_policy_success` (Q*'s score, not an upper bound:
+        that is `max_success`)."""
+        import warnings
+
+        warnings.warn("LearnResult.ceiling is the Q* policy's score, not an upper bound; use "
+                      "optimal_policy_success (or max_success for the bound)",
+                      DeprecationWarning, stacklevel=2)
+        return self.optimal_policy_success
 
 
 def _setting(overrides: Mapping[str, Any], cfg: schema.Config) -> schema.Config:
@@ -183,7 +207,10 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
                    else run_dir)
     with float64():
         doc, levels, q_tables = pipeline.run(cfg, run_dir, plant)
-    ceiling = ((doc.get("optimal_policy") or {}).get("composite") or {}).get("mean")
+    optimal = ((doc.get("optimal_policy") or {}).get("composite") or {}).get("mean")
+    bound = (doc.get("max_success") or {}).get("composite")
+    verdicts = doc.get("convergence") or {"levels": []}
     return LearnResult(float(doc["composite_success"]["mean"]),
-                       None if ceiling is None else float(ceiling), levels, q_tables, doc,
-                       run_dir)
+                       None if optimal is None else float(optimal), levels, q_tables, doc,
+                       run_dir, None if bound is None else float(bound),
+                       tuple(v["converged"] for v in verdicts["levels"]), doc.get("optimum"))

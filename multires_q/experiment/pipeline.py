@@ -2,11 +2,13 @@
 
 `run_experiment(cfg, run_dir)` is what `experiments/run.py` calls: validate the config, build
 the hierarchy (Sections III-IV), train every level by Q-learning (Eq. 1, Sec. VI) with the
-single-resolution baseline beside them, measure the composite agent and the optimal-policy
-ceiling, then write the summary, figures and tables. Each level's result is checkpointed
-(atomically) as soon as it is finished, so a rerun in the same directory (or with
+single-resolution baseline beside them, measure the composite agent, the optimal policies'
+score and the exact bound on success, say whether each level converged (one warning line per
+level that did not), then write the summary, figures and tables. Each level's result is
+checkpointed (atomically) as soon as it is finished, so a rerun in the same directory (or with
 `resume=<dir>`) continues from the last finished level; since every random key is derived
-from (seed, purpose, level), the resumed run is bit-identical to an uninterrupted one.
+from (seed, purpose, level), the resumed run is bit-identical to an uninterrupted one (its
+`timings_s` are its own: the checkpointed levels' seconds are in `timings_s_resumed`).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from multires_q.experiment.provenance import (
 )
 from multires_q.learning import composite
 from multires_q.learning.level_env import level_tables
-from multires_q.reporting import outputs, run_summary
+from multires_q.reporting import convergence, outputs, run_summary
 from multires_q.settings import adapter, limits, schema
 from multires_q.settings.plant_table import goal_fn, plant_table
 from multires_q.settings.validation import validate
@@ -108,6 +110,11 @@ def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
                     q_dtype=cfg.agent.q_dtype, runs=ev.ceiling_runs,
                     random_action_prob=ev.random_action_prob, seed=cfg.seed,
                     progress=cfg.progress)
+        bound = None
+        if results:  # exact, and an upper bound on every table's success (Q*'s included)
+            with interrupt.phase("the exact bound on success"):
+                bound = ceiling.max_success_bounds(tables, env_params, maps,
+                                                   cfg.evaluation.random_action_prob)
         best = None
         if results and cfg.evaluation.optimum:
             with interrupt.phase("the optimum of the goal set"):
@@ -134,7 +141,10 @@ def run(cfg: schema.Config, run_dir: Path, plant: Plant | None = None
         results=results, base=base,
         base_learner=adapter.learner_settings(cfg, baseline=True).config,
         composite=comp, optimal=optimal, provenance=provenance(), resources=guard.report(),
-        timings_s=run_summary.timings(table.seconds, results, base, other_eval_s))
+        timings_s=run_summary.timings(table.seconds, results, base, other_eval_s),
+        max_success=bound)
+    for line in convergence.warning_lines(doc["convergence"]) if doc["convergence"] else []:
+        log.warning(line)
     with interrupt.phase("the figures and tables"):
         outputs.write_outputs(run_dir, doc, levels, results, base, maps, cfg.figures)
     if flight is not None:

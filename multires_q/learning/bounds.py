@@ -125,7 +125,10 @@ def max_success(model: FailureModel, start: np.ndarray, epsilon: float, cap: int
     v = np.zeros(model.next_state.shape[0])
     for _ in range(int(cap)):
         w = np.where(model.success, 1.0, np.where(model.fail, 0.0, v[model.next_state]))
-        v = (1 - epsilon) * w.max(axis=1) + epsilon * w.mean(axis=1)
+        new = (1 - epsilon) * w.max(axis=1) + epsilon * w.mean(axis=1)
+        if np.array_equal(new, v):  # a fixed point: every later sweep returns it again
+            break
+        v = new
     return float(v[_starts(start)].mean())
 
 

@@ -16,6 +16,7 @@ from multires_q.discretization import hierarchy
 from multires_q.discretization.grid import StateCounts, single_resolution_counts
 from multires_q.drivers.training import LevelResult
 from multires_q.learning.level_env import EnvParams
+from multires_q.reporting import convergence
 from multires_q.settings import adapter, schema
 
 if TYPE_CHECKING:
@@ -144,13 +145,32 @@ def resolution_fields(levels: Sequence[hierarchy.Level], base: LevelResult | Non
 
 def timings(panel_s: float, results: Sequence[LevelResult], base: LevelResult | None,
             other_eval_s: float) -> dict:
-    """Seconds per part (they overlap when the baseline trains beside the levels)."""
-    trained = [*results, *([base] if base is not None else [])]
+    """Seconds per part spent by this process (they overlap when the baseline trains beside
+    the levels). A level or baseline loaded from its checkpoint was trained by an earlier
+    process: its entries here are None and its seconds are in `resumed_timings`."""
+    trained = [r for r in [*results, *([base] if base is not None else [])] if not r.resumed]
     out = {"panel": panel_s, "learning": sum(r.learn_s for r in trained),
            "evaluation": other_eval_s + sum(r.eval_s for r in trained),
-           "levels_learning": [r.learn_s for r in results],
-           "levels_evaluation": [r.eval_s for r in results]}
+           "levels_learning": [None if r.resumed else r.learn_s for r in results],
+           "levels_evaluation": [None if r.resumed else r.eval_s for r in results]}
     if base is not None:
+        out["single_resolution_learning"] = None if base.resumed else base.learn_s
+    return out
+
+
+def resumed_timings(results: Sequence[LevelResult], base: LevelResult | None) -> dict | None:
+    """The seconds of what this process loaded from checkpoints, as the process that trained
+    it measured them (summary.json's `timings_s_resumed`); None when nothing was loaded."""
+    loaded = [r for r in [*results, *([base] if base is not None else [])] if r.resumed]
+    if not loaded:
+        return None
+    out = {"from_checkpoint": [f"level_{j + 1}" for j, r in enumerate(results) if r.resumed],
+           "learning": sum(r.learn_s for r in loaded),
+           "evaluation": sum(r.eval_s for r in loaded),
+           "levels_learning": [r.learn_s if r.resumed else None for r in results],
+           "levels_evaluation": [r.eval_s if r.resumed else None for r in results]}
+    if base is not None and base.resumed:
+        out["from_checkpoint"].append("single_resolution")
         out["single_resolution_learning"] = base.learn_s
     return out
 
@@ -159,24 +179,36 @@ def build_summary(cfg: schema.Config, *, fingerprint: str, seeds: Sequence[int],
                   levels: Sequence[hierarchy.Level], level_params: Sequence[EnvParams],
                   results: Sequence[LevelResult], base: LevelResult | None,
                   base_learner: LearnerConfig, composite: dict | None, optimal: dict | None,
-                  timings_s: dict, provenance: dict, resources: dict | None = None) -> dict:
-    """The whole `summary.json` document (`complete` is set by the writer, last)."""
+                  timings_s: dict, provenance: dict, resources: dict | None = None,
+                  max_success: dict | None = None) -> dict:
+    """The whole `summary.json` document (`complete` is set by the writer, last).
+
+    `max_success`: the exact bounds on success (`drivers.ceiling.max_success_bounds`).
+    """
     rows = [level_row(lv, p, results[j] if results else None, cfg.agent.episodes_per_level,
                       optimal["levels"][j] if optimal and "levels" in optimal else None)
             for j, (lv, p) in enumerate(zip(levels, level_params, strict=True))]
+    verdicts = convergence.assess(rows, composite, optimal, max_success,
+                                  cfg.agent.episodes_per_level) if results else None
+    for row, v in zip(rows, verdicts["levels"] if verdicts else [], strict=False):
+        row["converged"] = v["converged"]
     multi, single = resolution_fields(levels, base, base_learner,
                                       adapter.baseline_skip_reason(cfg, levels))
-    env_steps = sum(r.env_steps for r in [*results, *([base] if base is not None else [])])
+    trained = [*results, *([base] if base is not None else [])]
+    env_steps = sum(r.env_steps for r in trained)
+    steps_here = sum(r.env_steps for r in trained if not r.resumed)  # what `learning` timed
     return {
         "complete": False, "config_fingerprint": fingerprint, "name": cfg.name,
         "goal": cfg.goal.value, "final_goal_band": levels[-1].goal_band, "levels": rows,
-        "composite_success": composite, "optimal_policy": optimal,
+        "composite_success": composite, "optimal_policy": optimal, "max_success": max_success,
+        "convergence": verdicts,
         "multiresolution": multi, "single_resolution": single, "timings_s": timings_s,
+        "timings_s_resumed": resumed_timings(results, base),
         # With the baseline beside the levels their timings overlap (total is the wall time).
         "baseline_concurrent": bool(base is not None and cfg.baseline.concurrent
                                     and cfg.learner == "hierarchy"),
         "throughput": {"env_steps": env_steps, "env_steps_per_s": (
-            env_steps / timings_s["learning"] if timings_s["learning"] else None)},
+            steps_here / timings_s["learning"] if timings_s["learning"] else None)},
         "seeds": list(seeds), "config": schema.to_dict(cfg), "provenance": provenance,
         # The size limits and the memory estimate they were checked against (settings.limits).
         "resources": resources,
