@@ -1,5 +1,6 @@
-"""What a result says about itself: the convergence verdict against Q*, the exact bound, and
-timings that belong to the process that spent them (a resume)."""
+"""What a result says about itself: the convergence verdict against Q*, the exact bound, where
+the agent ends against the refined optimum of the goal set, and timings that belong to the
+process that spent them (a resume)."""
 
 from __future__ import annotations
 
@@ -128,6 +129,35 @@ def test_a_converged_run_says_so_and_its_scores_sit_under_the_exact_bound(circle
     assert r.optimal_policy_success == r.summary["optimal_policy"]["composite"]["mean"]
     with pytest.warns(DeprecationWarning, match="optimal_policy_success"):
         assert r.ceiling == r.optimal_policy_success
+
+
+# ---- where the agent ends ---------------------------------------------------------------------
+@pytest.mark.slow
+def test_the_optimum_is_refined_on_the_goal_set_to_the_analytic_minimum(circle_run):
+    opt = circle_run.optimum
+    assert opt == circle_run.summary["optimum"] and opt["goal_output"] == "r2"
+    refined, lattice = opt["refined"], opt["reference"]
+    assert refined["accepted"] is True
+    assert refined["minimum"] == pytest.approx((math.sqrt(5) - 1) ** 2, abs=1e-7)
+    assert [refined["at"]["x"], refined["at"]["y"]] == pytest.approx(
+        [2 / math.sqrt(5), 1 / math.sqrt(5)], abs=1e-5)
+    assert abs(refined["goal_output"] - 1.0) <= 1e-3 * opt["goal_band"]
+    m = np.array([lattice["at"]["x"], lattice["at"]["y"]])
+    best = np.array([refined["at"]["x"], refined["at"]["y"]])
+    for row in opt["seeds"]:
+        ends = row["ends"]
+        assert sum(e["count"] for e in ends) <= round(row["ended_at_goal"] * row["runs"])
+        assert row["distinct_ends"] >= len(ends) > 0
+        assert [e["count"] for e in ends] == sorted((e["count"] for e in ends), reverse=True)
+        for e in ends:
+            p = np.array([e["at"]["x"], e["at"]["y"]])
+            r2, cost = circle(p[None])[0]
+            assert (e["goal_output"], e["cost"]) == (r2, cost)
+            assert abs(r2 - 1.0) <= opt["goal_band"]
+            assert e["distance_to_lattice_minimum"] == float(np.linalg.norm(p - m))
+            assert e["distance_to_refined_optimum"] == float(np.linalg.norm(p - best))
+        assert row["mean_excess_refined"] == row["mean"] / refined["minimum"] - 1
+        assert row["max_excess"] == row["max"] / lattice["minimum"] - 1
 
 
 # ---- timings after a resume ---------------------------------------------------------------------

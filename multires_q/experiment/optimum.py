@@ -14,8 +14,18 @@ goal. `evaluate` measures it (`evaluation.optimum=true`):
   default the finest level's spacing h^M, on which every final-level vertex lies), by brute
   force on the same plant.
 
-Reported per seed: runs ended at a goal, the cost at the end (mean, max), and their relative
-excess over the minimum; with where the minimum lies (on a face of the box or inside it).
+- **The refined optimum.** The lattice minimum is only as good as the lattice: where no
+  lattice point near the true optimum lies in the band it can sit percents above it. From the
+  cheapest end point (and from the lattice minimum) SLSQP minimises the cost on the goal set
+  itself, ``goal output = g`` as an equality constraint, inside the box, with central-difference
+  gradients (`refine_minimum`). That needs a smooth plant: a refinement that fails or leaves
+  the goal set is reported as not `accepted`, and no excess is taken against it. (The band
+  admits points off the goal set, so the lattice minimum may lie below the refined one.)
+
+Reported per seed: runs ended at a goal, the cost at the end (mean, max), their relative
+excess over the lattice minimum and over the refined optimum, and the distinct end points
+(the `END_POINTS` most frequent, with their counts, cost, goal output and distances to both
+minima); with where the minimum lies (on a face of the box or inside it).
 """
 
 from __future__ import annotations
@@ -31,6 +41,14 @@ from multires_q.settings import schema
 
 log = logging.getLogger("multires_q")
 CHUNK = 200_000  # lattice points per plant call of the brute force
+END_POINTS = 10  # distinct end points listed per seed, most frequent first
+# Central differences of the refinement step this fraction of each axis's width: truncation
+# (step^2) and rounding (1e-16 / step) errors both stay near 1e-12 of the plant's scale.
+FD_STEP = 1e-6
+# A refined point is on the goal set when |goal output - g| is within this fraction of the
+# final band delta^M (the scale the goal is judged at).
+FEASIBLE = 1e-3
+REFINE_ITERATIONS = 100
 
 
 def greedy_ends(levels: Sequence, tables: Sequence, q: Sequence[np.ndarray],
@@ -141,6 +159,116 @@ def brute_force_minimum(cfg: schema.Config, table: PlantTable, cost: str, band: 
                 on_faces=on_face)
 
 
+def refine_minimum(cfg: schema.Config, table: PlantTable, cost: str, band: float,
+                   starts: Sequence[np.ndarray]) -> dict:
+    """The minimum of output `cost` on the goal set ``goal output = g`` in the box, by SLSQP.
+
+    Each of `starts` (state points [N]) is refined; the lowest feasible result is kept. Every
+    plant call is one batch: the point and its 2N central-difference neighbours (one-sided at
+    a face of the box), so a step costs one call.
+
+    Returns:
+      {"minimum", "at", "goal_output", "accepted", "success", "message", "plant_calls"}, with
+      `accepted` true when SLSQP converged on the goal set (within FEASIBLE delta^M). The band
+      admits points off the goal set, so the lattice minimum may lie below it.
+    """
+    from scipy.optimize import minimize
+
+    a = cfg.airfoil
+    lo, hi = np.asarray(a.lower, np.float64), np.asarray(a.upper, np.float64)
+    step = FD_STEP * (hi - lo)
+    names, g = (cfg.goal.output, cost), cfg.goal.value
+    memo: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def at(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(values [2], gradients [2, N]) of (goal output, cost) at x."""
+        x = np.clip(np.asarray(x, np.float64), lo, hi)
+        if x.tobytes() not in memo:
+            plus = np.minimum(x + np.diag(step), hi)
+            minus = np.maximum(x - np.diag(step), lo)
+            v = table.evaluate(np.vstack([x[None], plus, minus]), names)
+            n = len(x)
+            grad = (v[1:n + 1] - v[n + 1:]).T / (plus - minus).diagonal()
+            memo[x.tobytes()] = (v[0], grad)
+        return memo[x.tobytes()]
+
+    best = None
+    for x0 in starts:
+        res = minimize(lambda x: at(x)[0][1], np.asarray(x0, np.float64),
+                       jac=lambda x: at(x)[1][1], method="SLSQP",
+                       bounds=list(zip(lo, hi, strict=True)),
+                       constraints=[{"type": "eq", "fun": lambda x: at(x)[0][0] - g,
+                                     "jac": lambda x: at(x)[1][0]}],
+                       options={"maxiter": REFINE_ITERATIONS, "ftol": 1e-14})
+        x = np.clip(res.x, lo, hi)
+        out, _ = at(x)
+        row = {"minimum": float(out[1]), "at": dict(zip(a.axes, map(float, x), strict=True)),
+               "goal_output": float(out[0]), "success": bool(res.success),
+               "message": str(res.message)}
+        feasible = abs(out[0] - g) <= FEASIBLE * band
+        row["accepted"] = bool(res.success and feasible)
+        if best is None or (row["accepted"], -row["minimum"]) > (best["accepted"],
+                                                                  -best["minimum"]):
+            best = row
+    return dict(best, plant_calls=len(memo))
+
+
+def end_points(cfg: schema.Config, table: PlantTable, pts: np.ndarray, values: np.ndarray,
+               minima: dict[str, np.ndarray | None]) -> dict:
+    """The distinct end points of one seed: how many, and the `END_POINTS` most frequent.
+
+    Args:
+      pts: [K, N] the runs' end points (repeats included); values: [K] the cost there;
+      minima: {"lattice_minimum" / "refined_optimum": its point [N] or None}.
+    """
+    if not len(pts):
+        return {"distinct_ends": 0, "ends": []}
+    uniq, first, count = np.unique(pts, axis=0, return_index=True, return_counts=True)
+    order = np.lexsort((values[first], -count))[:END_POINTS]
+    goal = table(uniq[order], (cfg.goal.output,))[:, 0]
+    ends = []
+    for k, i in enumerate(order):
+        row = {"at": dict(zip(cfg.airfoil.axes, map(float, uniq[i]), strict=True)),
+               "count": int(count[i]), "cost": float(values[first[i]]),
+               "goal_output": float(goal[k])}
+        for name, m in minima.items():
+            row[f"distance_to_{name}"] = None if m is None else float(
+                np.linalg.norm(uniq[i] - m))
+        ends.append(row)
+    out = {"distinct_ends": int(len(uniq)), "ends": ends}
+    for name, m in minima.items():
+        d = None if m is None else np.linalg.norm(pts - m, axis=1)
+        out[f"mean_distance_to_{name}"] = None if d is None else float(d.mean())
+        out[f"max_distance_to_{name}"] = None if d is None else float(d.max())
+    return out
+
+
+def against_refined(cfg: schema.Config, table: PlantTable, cost: str, band: float, ref: dict,
+                    seeds: list[dict], ends: list[tuple[np.ndarray, np.ndarray]]) -> dict | None:
+    """Refine the optimum from the cheapest end and the lattice minimum (`refine_minimum`), and
+    add each seed's end points and its excess over the refined optimum to its row of `seeds`.
+
+    Args:
+      ref: `brute_force_minimum`'s answer; ends: per seed (end points [K, N], cost there [K]).
+    Returns:
+      the refinement, or None when no run ended at a goal and the goal set is empty.
+    """
+    lattice_at = None if ref["at"] is None else np.array(list(ref["at"].values()))
+    cheapest = [(values.min(), pts[np.argmin(values)]) for pts, values in ends if len(values)]
+    starts = [min(cheapest, key=lambda c: c[0])[1]] if cheapest else []
+    starts += [lattice_at] if lattice_at is not None else []
+    refined = refine_minimum(cfg, table, cost, band, starts) if starts else None
+    refined_at = np.array(list(refined["at"].values())) if refined and refined["accepted"] \
+        else None
+    for row, (pts, values) in zip(seeds, ends, strict=True):
+        row.update(end_points(cfg, table, pts, values, {"lattice_minimum": lattice_at,
+                                                        "refined_optimum": refined_at}))
+        if len(values) and refined_at is not None and refined["minimum"]:
+            row.update(mean_excess_refined=float(values.mean() / refined["minimum"] - 1),
+                       max_excess_refined=float(values.max() / refined["minimum"] - 1))
+    return refined
+
+
 def evaluate(cfg: schema.Config, table: PlantTable, levels: Sequence, tables: Sequence,
              results: Sequence, maps, env_params: Sequence) -> dict:
     """summary.json's ``optimum``: the cost at the composite agent's ends vs the brute force."""
@@ -156,7 +284,7 @@ def evaluate(cfg: schema.Config, table: PlantTable, levels: Sequence, tables: Se
     spacing = cfg.evaluation.optimum_h or list(levels[-1].grid.h)
     ref = brute_force_minimum(cfg, table, cost, band, spacing)
     cap = int(sum(int(p.max_steps) for p in env_params))
-    seeds = []
+    seeds, ends = [], []
     final = levels[-1]
     for k in range(np.asarray(results[0].q_final).shape[0]):
         q = [np.asarray(r.q_final)[k] for r in results]
@@ -171,13 +299,18 @@ def evaluate(cfg: schema.Config, table: PlantTable, levels: Sequence, tables: Se
                 row.update(mean_excess=float(values.mean() / ref["minimum"] - 1),
                            max_excess=float(values.max() / ref["minimum"] - 1))
         seeds.append(row)
+        ends.append((pts, values))
     worst = max((r.get("mean_excess", np.inf) for r in seeds), default=None)
-    out = {"output": cost, "goal_band": band, "reference": ref, "seeds": seeds,
+    refined = against_refined(cfg, table, cost, band, ref, seeds, ends)
+    out = {"output": cost, "goal_output": cfg.goal.output, "goal_band": band,
+           "reference": ref, "refined": refined, "seeds": seeds,
            "worst_mean_excess": None if worst is None or not np.isfinite(worst) else worst,
            "seconds": time.perf_counter() - t0}
     log.info("optimum: %s at the composite agent's ends %s; minimum over the goal set %s at %s "
-             "(%s lattice points evaluated)", cost,
+             "(%s lattice points evaluated), refined %s", cost,
              ", ".join(f"{r['mean']:.5g}" for r in seeds if "mean" in r) or "-",
              None if ref["minimum"] is None else f"{ref['minimum']:.5g}", ref["at"],
-             f"{ref['evaluated']:,} of {ref['lattice_points']:,}")
+             f"{ref['evaluated']:,} of {ref['lattice_points']:,}",
+             "-" if refined is None else f"{refined['minimum']:.5g} at {refined['at']}"
+             + ("" if refined["accepted"] else " (not accepted)"))
     return out

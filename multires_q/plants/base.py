@@ -235,6 +235,15 @@ class PlantTable:
                      seconds)
         return values
 
+    def evaluate(self, points: npt.ArrayLike, names: Sequence[str]) -> np.ndarray:
+        """float64[K, len(names)] at state points [K, N], checked and timed like a table but
+        neither cached nor logged (an optimiser's many small batches: `experiment.optimum`)."""
+        t0 = time.perf_counter()
+        values = self._evaluate(self.plant_points(points), tuple(names), False)
+        with self._lock:
+            self._seconds += time.perf_counter() - t0
+        return values
+
     def output(self, name: str, *, direct: bool = False) -> OutputFn:
         """`fn(points[K, N]) -> float64[K]`: one output of the plant over the state box."""
         return OutputFn(self, name, direct)
