@@ -21,7 +21,12 @@ import numpy as np
 from multires_q.core.errors import ConfigError
 from multires_q.plants.base import Plant, check_plant
 from multires_q.settings import schema
-from multires_q.settings.validation import validate
+from multires_q.settings.validation import (
+    check_arguments,
+    setting_types,
+    typed_value,
+    validate,
+)
 
 
 class LearnResult(NamedTuple):
@@ -46,7 +51,8 @@ class LearnResult(NamedTuple):
 
 
 def _setting(overrides: Mapping[str, Any], cfg: schema.Config) -> schema.Config:
-    """`cfg` with dotted overrides (``{"agent.gamma": 0.99}``) set; unknown keys name themselves."""
+    """`cfg` with dotted overrides (``{"agent.gamma": 0.99}``) set; unknown keys and values of
+    the wrong type name themselves."""
     for key, value in overrides.items():
         *parents, leaf = key.split(".")
         node = cfg
@@ -57,7 +63,7 @@ def _setting(overrides: Mapping[str, Any], cfg: schema.Config) -> schema.Config:
         if not dataclasses.is_dataclass(node) or leaf not in {f.name for f in
                                                               dataclasses.fields(node)}:
             raise ConfigError(f"learn: unknown setting {key!r}")
-        setattr(node, leaf, value)
+        setattr(node, leaf, typed_value(key, value, setting_types(type(node))[leaf]))
     return cfg
 
 
@@ -70,6 +76,7 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
                 area_cap: int | None = None, figures: bool = False,
                 overrides: Mapping[str, Any] | None = None) -> schema.Config:
     """The `Config` that `learn` runs (see `learn` for the arguments), validated."""
+    arguments = dict(locals())
     from multires_q.plants import naca
 
     if not isinstance(plant, Plant):
@@ -77,6 +84,8 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
                           f"{type(plant).__name__}; wrap a function in FunctionPlant(fn, axes, "
                           f"outputs)")
     check_plant(plant)
+    del arguments["plant"]
+    check_arguments("learn", make_config, arguments)  # every type, before any value
     if (band is None) == (bands is None):
         raise ConfigError("learn: give the goal band as band= (the first level's; each finer "
                           "level's is g_f times smaller) or bands= (one per level), not both")
@@ -90,7 +99,7 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
     upper = [decl[a].upper for a in axes] if upper is None else [float(v) for v in upper]
     if h is None:  # ten intervals per axis
         h = [(hi - lo) / 10 for lo, hi in zip(lower, upper, strict=False)]
-    h = list(np.broadcast_to(np.asarray(h, np.float64), (len(axes),)).tolist())
+    h = [float(h)] * len(axes) if np.ndim(h) == 0 else [float(v) for v in h]
     if isinstance(seeds, int | np.integer):
         first, count = 0, int(seeds)
     else:
@@ -169,12 +178,15 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
         directory; ``**{"panel.use_cache": False}`` turns the cache off).
       **overrides: any other setting by its dotted name, e.g. ``**{"agent.gamma": 0.99}``.
 
-    Every setting is checked before any table is computed; a bad one raises `ConfigError`
-    naming it and its value.
+    Every argument and setting is checked before any table is computed; a value of the wrong
+    type or a bad value raises `ConfigError` naming the setting, the value and what it needs.
     """
+    arguments = dict(locals())
     from multires_q.core.precision import float64
     from multires_q.experiment import pipeline
 
+    check_arguments("learn", learn, {k: v for k, v in arguments.items()
+                                     if k not in ("plant", "overrides")})
     cfg = make_config(plant, goal=goal, band=band, bands=bands, output=output, axes=axes,
                       lower=lower, upper=upper, h=h, g_f=g_f, M=M, seeds=seeds, fixed=fixed,
                       area_cost=area_cost, area_cap=area_cap, figures=figures,

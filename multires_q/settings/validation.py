@@ -8,10 +8,17 @@ both need is defined once, in the library, and called here with the config's set
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import importlib.util
 import itertools
 import math
-from typing import TYPE_CHECKING
+import reprlib
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from omegaconf import OmegaConf
@@ -43,6 +50,8 @@ from multires_q.settings.schema import (
 )
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from omegaconf import DictConfig
 
 TRACKER_PACKAGES = {"none": None, "mlflow": "mlflow", "tensorboard": "tensorboard"}
@@ -78,6 +87,7 @@ def validate(cfg: Config) -> None:
     library layers keep only type and shape guards, and a check that both need is defined
     once, in the library, and called here with the config's setting name.
     """
+    check_types(cfg)
     _validate_plant(cfg.plant)
     _validate_state(cfg.airfoil, cfg.discretization, naca=cfg.plant.kind != "function")
     _validate_discretization(cfg)
@@ -94,6 +104,117 @@ def validate(cfg: Config) -> None:
         raise ConfigError(f"operational.goals (a goal sequence) needs learner=hierarchy, got "
                           f"learner={cfg.learner!r}")
     _validate_tracker(cfg.tracker)
+
+
+@functools.cache
+def setting_types(cls: type) -> dict[str, Any]:
+    """{setting: its declared type} of a config dataclass (`schema.AgentConfig`, ...)."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in dataclasses.fields(cls)}
+
+
+def check_types(node: Any, prefix: str = "") -> None:
+    """Every setting of the config tree `node` holds a value of its declared type."""
+    for name, kind in setting_types(type(node)).items():
+        value = getattr(node, name)
+        typed_value(f"{prefix}{name}", value, kind)
+        if dataclasses.is_dataclass(value):
+            check_types(value, f"{prefix}{name}.")
+
+
+def check_arguments(where: str, fn: Callable, arguments: Mapping[str, Any]) -> None:
+    """`arguments` of `fn` against its annotations: a ConfigError naming the first that fails."""
+    hints = typing.get_type_hints(fn)
+    for name, value in arguments.items():
+        typed_value(f"{where}: {name}", value, hints[name])
+
+
+def typed_value(name: str, value: Any, kind: Any) -> Any:
+    """`value` as the setting `name` of type `kind` holds it, or a ConfigError naming the
+    setting, the value and the type expected.
+
+    Integers (NumPy's too) pass where a number is expected and become floats; a float is never
+    an integer (2.5 is not truncated) and a bool is neither; tuples and arrays pass as lists.
+    """
+    if not _conforms(value, kind):
+        hint = ""
+        if dataclasses.is_dataclass(kind):  # a whole group, most likely meant as one setting
+            hint = (f"; set its settings by their dotted names, such as "
+                    f"{name}.{dataclasses.fields(kind)[0].name}")
+        raise ConfigError(f"{name} must be {_describe(kind)}, got {reprlib.repr(value)} "
+                          f"({type(value).__name__}){hint}")
+    return _normalized(value, kind)
+
+
+_SCALARS = {  # type: (a value of it, values of it)
+    bool: ("true or false", "true/false values"), int: ("an integer", "integers"),
+    float: ("a number", "numbers"), str: ("a string", "strings"), Path: ("a path", "paths"),
+    Any: ("anything", "anything")}
+
+
+def _members(kind: Any) -> tuple | None:
+    """The alternatives of a union type (``int | None``), None for any other type."""
+    is_union = isinstance(kind, types.UnionType) or typing.get_origin(kind) is typing.Union
+    return typing.get_args(kind) if is_union else None
+
+
+def _conforms(value: Any, kind: Any) -> bool:
+    """True if `value` is a `kind` (the config's types: scalars, lists, dicts, groups, unions)."""
+    members, origin, args = _members(kind), typing.get_origin(kind), typing.get_args(kind)
+    is_bool = isinstance(value, bool | np.bool_)
+    if kind is Any:
+        return True
+    if members is not None:
+        return any(_conforms(value, m) for m in members)
+    if kind is type(None):
+        return value is None
+    if kind is bool:
+        return is_bool
+    if kind is int:
+        return isinstance(value, int | np.integer) and not is_bool
+    if kind is float:
+        return isinstance(value, int | float | np.integer | np.floating) and not is_bool
+    if origin in (list, Sequence):
+        sequence = isinstance(value, list | tuple) or (isinstance(value, np.ndarray)
+                                                        and value.ndim > 0)
+        return sequence and all(_conforms(v, args[0]) for v in value)
+    if origin in (dict, Mapping):
+        return isinstance(value, Mapping) and all(
+            _conforms(k, args[0]) and _conforms(v, args[1]) for k, v in value.items())
+    return isinstance(value, typing.get_origin(kind) or kind)
+
+
+def _normalized(value: Any, kind: Any) -> Any:
+    """A conforming `value` as plain Python: int, float, list, dict (the group itself)."""
+    members, origin, args = _members(kind), typing.get_origin(kind), typing.get_args(kind)
+    if members is not None:
+        return _normalized(value, next(m for m in members if _conforms(value, m)))
+    if kind in (bool, int, float):
+        return kind(value)
+    if origin in (list, Sequence):
+        return [_normalized(v, args[0]) for v in value]
+    if origin in (dict, Mapping):
+        return {_normalized(k, args[0]): _normalized(v, args[1]) for k, v in value.items()}
+    return value
+
+
+def _describe(kind: Any, plural: bool = False) -> str:
+    """`kind` in words: ``list[float] | None`` -> "a list of numbers or null"."""
+    members, origin, args = _members(kind), typing.get_origin(kind), typing.get_args(kind)
+    if members is not None:
+        words = [_describe(m, plural) for m in members if m is not type(None)]
+        return " or ".join(words + (["null"] if type(None) in members else []))
+    if origin in (list, Sequence):
+        return f"{'lists' if plural else 'a list'} of {_describe(args[0], True)}"
+    if origin in (dict, Mapping):
+        return (f"{'mappings' if plural else 'a mapping'} of {_describe(args[0], True)} to "
+                f"{_describe(args[1], True)}")
+    if kind in _SCALARS:
+        return _SCALARS[kind][plural]
+    name = getattr(kind, "__name__", str(kind))
+    if dataclasses.is_dataclass(kind):
+        name = f"group of settings ({name})"
+    return f"{name}s" if plural else f"a {name}"
 
 
 def _validate_limits(lim: LimitsConfig) -> None:
