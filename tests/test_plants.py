@@ -123,6 +123,19 @@ def test_learn_checks_its_arguments_before_any_table():
         multires_q.learn(plant, goal=1.0, band=0.1, seeds=[0, 2])
 
 
+def test_learn_shows_the_command_lines_progress_bars_when_asked(capsys, tmp_path):
+    import multires_q
+
+    tiny = dict(goal=1.0, band=0.1, h=0.25, g_f=0.5, M=2, seeds=1,
+                **{"agent.episodes_per_level": 200, "evaluation.runs": 10,
+                   "evaluation.ceiling_runs": 10, "panel.use_cache": False})
+    multires_q.learn(toys.UNIT_SQUARE, run_dir=tmp_path / "quiet", **tiny)
+    assert "level 1/2" not in capsys.readouterr().err  # a library is silent by default
+    multires_q.learn(toys.UNIT_SQUARE, run_dir=tmp_path / "bars", progress=True, **tiny)
+    err = capsys.readouterr().err
+    assert "level 1/2: 100%" in err and "level 2/2: 100%" in err  # (the ceiling's: after 3 s)
+
+
 def test_the_min_drag_experiment_at_a_tiny_size_ends_near_its_brute_force_minimum(
         tmp_path, panel_cache, monkeypatch):
     from hydra import compose, initialize_config_dir

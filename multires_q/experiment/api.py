@@ -73,7 +73,7 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
                 upper: Sequence[float] | None = None, h: float | Sequence[float] | None = None,
                 g_f: float = 0.2, M: int = 3, seeds: int | Sequence[int] = 5,
                 fixed: Mapping[str, float] | None = None, area_cost: str | None = None,
-                area_cap: int | None = None, figures: bool = False,
+                area_cap: int | None = None, figures: bool = False, progress: bool = False,
                 overrides: Mapping[str, Any] | None = None) -> schema.Config:
     """The `Config` that `learn` runs (see `learn` for the arguments), validated."""
     arguments = dict(locals())
@@ -138,7 +138,7 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
         d.area_cost = area_cost
     d.area_cap = area_cap
     cfg.seed, cfg.num_seeds = first, count
-    cfg.figures, cfg.progress = bool(figures), False
+    cfg.figures, cfg.progress = bool(figures), bool(progress)
     cfg.operational.enabled = False
     cfg.baseline.enabled = False
     _setting(dict(overrides or {}), cfg)
@@ -152,7 +152,7 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
           upper: Sequence[float] | None = None, h: float | Sequence[float] | None = None,
           g_f: float = 0.2, M: int = 3, seeds: int | Sequence[int] = 5,
           fixed: Mapping[str, float] | None = None, area_cost: str | None = None,
-          area_cap: int | None = None, figures: bool = False,
+          area_cap: int | None = None, figures: bool = False, progress: bool = False,
           run_dir: str | Path | None = None, **overrides: Any) -> LearnResult:
     """Learn to drive `plant`'s `output` to `goal` on progressively finer grids (the paper).
 
@@ -172,6 +172,10 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
         level then sits where the goal set is cheapest (a capped run rewards reaching a goal:
         `env.goal_reward` defaults to 1 under a cap, `settings.adapter.goal_reward`).
       figures: also draw the run's figures into run_dir.
+      progress: the command line's progress bars on stderr (each level's episodes, the
+        ceiling; a `PanelPlant(progress=True)` adds its long tables'). The log lines (tables,
+        levels, the result) go to the ``multires_q`` logger, shown once logging is configured
+        (``logging.basicConfig(level=logging.INFO)``).
       run_dir: where summary.json, checkpoints and figures go (default: a new temporary
         directory, kept); a rerun in the same directory resumes from its checkpoints. Plant
         tables are cached in `panel.cache_dir` (default ``.cache/panel`` under the working
@@ -190,7 +194,7 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
     cfg = make_config(plant, goal=goal, band=band, bands=bands, output=output, axes=axes,
                       lower=lower, upper=upper, h=h, g_f=g_f, M=M, seeds=seeds, fixed=fixed,
                       area_cost=area_cost, area_cap=area_cap, figures=figures,
-                      overrides=overrides)
+                      progress=progress, overrides=overrides)
     run_dir = Path(tempfile.mkdtemp(prefix="multires_q-learn-") if run_dir is None
                    else run_dir)
     with float64():
