@@ -99,7 +99,8 @@ def test_a_plant_table_checks_caches_and_fixes_the_axes_outside_the_state(tmp_pa
         table.output("nope")
     with pytest.raises(ConfigError, match=r"axes \['b'\] are neither state axes"):
         PlantTable(plant, ["c", "a"])
-    with pytest.raises(ConfigError, match=r"axis 'c' spans \[0, 3\], outside plant 'cube'"):
+    with pytest.raises(ConfigError, match=r"axis 'c' spans \[0, 3\], outside the bounds plant "
+                                         r"'cube'"):
         table.check_box([0, 0], [3, 1])
     bad = FunctionPlant(lambda p: np.full(len(p), np.inf), [("a", 0, 1)], ["y"], name="inf")
     with pytest.raises(PlantError, match=r"plant 'inf' returned inf for output 'y' at "
@@ -121,6 +122,24 @@ def test_learn_checks_its_arguments_before_any_table():
         multires_q.learn(toys.plane, goal=1.0, band=0.1)
     with pytest.raises(ConfigError, match="seeds must be a count or consecutive integers"):
         multires_q.learn(plant, goal=1.0, band=0.1, seeds=[0, 2])
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"lower": [1, 0]}, "learn: lower/upper for x: need lower < upper, got [1.0, 1.0]"),
+    ({"upper": [2, 1]}, "learn: lower/upper: axis 'x' spans [0, 2], outside the bounds plant "
+                        "'unit_square' declares, [0, 1]"),
+    ({"h": [0.1, 0.1, 0.1]}, "learn: h needs one value per axis ['x', 'y'], got [0.1, 0.1, 0.1]"),
+    ({"axes": ["x"]}, "learn: plant 'unit_square': axes ['y'] are neither state axes (axes=) "
+                      "nor given a value (fixed=)"),
+    ({"axes": ["x"], "fixed": {"y": 2}}, "learn: fixed={'y': 2} is outside the bounds plant "
+                                         "'unit_square' declares, [0, 1]"),
+])
+def test_learn_names_its_own_arguments_and_the_plants_axes(kwargs, message):
+    from multires_q.experiment.api import make_config
+
+    with pytest.raises(ConfigError) as info:
+        make_config(toys.UNIT_SQUARE, goal=1.0, band=0.1, **kwargs)
+    assert str(info.value) == message
 
 
 def test_learn_shows_the_command_lines_progress_bars_when_asked(capsys, tmp_path):

@@ -317,8 +317,8 @@ BAD_INPUT = [
     ("goal.output=c_d", "goal.output must be an output of plant=panel ['c_l', 'c_m'], got 'c_d'"),
     (f"{FN}.UNIT_SQUARE airfoil.axes=[x,y] airfoil.lower=[0,0] airfoil.upper=[2,1] "
      "discretization.h=[0.5,0.5] goal.output=s goal.value=1",
-     "airfoil.lower/upper: axis 'x' spans [0, 2], outside plant 'unit_square''s declared "
-     "bounds [0, 1]"),
+     "airfoil.lower/upper: axis 'x' spans [0, 2], outside the bounds plant 'unit_square' "
+     "declares, [0, 1]"),
 ]
 
 

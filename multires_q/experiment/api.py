@@ -19,10 +19,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from multires_q.core.errors import ConfigError
-from multires_q.plants.base import Plant, check_plant
+from multires_q.plants.base import Plant, check_domain, check_plant
 from multires_q.settings import schema
 from multires_q.settings.validation import (
     check_arguments,
+    check_state_box,
     setting_types,
     typed_value,
     validate,
@@ -100,6 +101,11 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
     if h is None:  # ten intervals per axis
         h = [(hi - lo) / 10 for lo, hi in zip(lower, upper, strict=False)]
     h = [float(h)] * len(axes) if np.ndim(h) == 0 else [float(v) for v in h]
+    try:  # by learn's own names (the config's are airfoil.lower/upper, discretization.h)
+        check_state_box(axes, lower, upper, h, box="", spacing="h")
+        check_domain(plant, axes, lower, upper, "")
+    except ConfigError as err:
+        raise ConfigError(f"learn: {err}") from None
     if isinstance(seeds, int | np.integer):
         first, count = 0, int(seeds)
     else:
@@ -126,6 +132,14 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
         else:
             raise ConfigError(f"learn: fixed={{{name!r}: ...}} is not an axis of plant "
                               f"{plant.name!r} ({list(decl)})")
+        if not decl[name].lower <= value <= decl[name].upper:
+            raise ConfigError(f"learn: fixed={{{name!r}: {value}}} is outside the bounds plant "
+                              f"{plant.name!r} declares, [{decl[name].lower:g}, "
+                              f"{decl[name].upper:g}]")
+    missing = [n for n in decl if n not in axes and n not in cfg.plant.fixed]
+    if not is_naca and missing:
+        raise ConfigError(f"learn: plant {plant.name!r}: axes {missing} are neither state axes "
+                          f"(axes=) nor given a value (fixed=)")
     cfg.goal.value = float(goal)
     cfg.goal.output = output if output is not None else plant.output_names[0]
     if band is not None:

@@ -70,9 +70,9 @@ def check_goals_reachable(cfg: schema.Config,
     for k, g in enumerate(cfg.operational.goals):
         if not lo <= g <= hi:
             raise ConfigError(
-                f"operational.goals[{k}]={g} is outside the c_l range [{lo:.4g}, {hi:.4g}] the "
-                f"domain reaches (level-1 vertices of thickness/camber box {list(a.lower)} to "
-                f"{list(a.upper)})")
+                f"operational.goals[{k}]={g} is outside the {cfg.goal.output} range "
+                f"[{lo:.4g}, {hi:.4g}] the domain reaches (level-1 vertices of the "
+                f"{'/'.join(a.axes)} box {list(a.lower)} to {list(a.upper)})")
     return lo, hi
 
 

@@ -127,17 +127,22 @@ def check_plant(plant: Plant) -> None:
 
 def check_domain(plant: Plant, axes: Sequence[str], lower: Sequence[float],
                  upper: Sequence[float], setting: str = "airfoil") -> None:
-    """The state box [lower, upper] over `axes` lies inside the plant's declared bounds."""
+    """The state box [lower, upper] over `axes` lies inside the plant's declared bounds.
+
+    `setting`: the group of the box's settings in messages (`airfoil.lower/upper`); "" names
+    the bare `axes`, `lower/upper` (`learn`'s arguments).
+    """
+    group = f"{setting}." if setting else ""
     for k, name in enumerate(axes):
         if name not in plant.axis_names:
-            raise ConfigError(f"{setting}.axes: plant {plant.name!r} has no axis {name!r}; its "
+            raise ConfigError(f"{group}axes: plant {plant.name!r} has no axis {name!r}; its "
                               f"axes are {list(plant.axis_names)}")
         ax = plant.axes[plant.axis_names.index(name)]
         lo, hi = float(lower[k]), float(upper[k])
         if lo < ax.lower or hi > ax.upper:
             raise ConfigError(
-                f"{setting}.lower/upper: axis {name!r} spans [{lo:g}, {hi:g}], outside plant "
-                f"{plant.name!r}'s declared bounds [{ax.lower:g}, {ax.upper:g}] {ax.unit}".rstrip())
+                f"{group}lower/upper: axis {name!r} spans [{lo:g}, {hi:g}], outside the bounds "
+                f"plant {plant.name!r} declares, [{ax.lower:g}, {ax.upper:g}] {ax.unit}".rstrip())
 
 
 def check_values(plant: Plant, points: np.ndarray, values: np.ndarray,
@@ -203,9 +208,9 @@ class PlantTable:
         check_domain(self.plant, self.state_axes, lower, upper, setting)
         for ax in self.plant.axes:
             if ax.name in self._fixed and not ax.lower <= self._fixed[ax.name] <= ax.upper:
-                raise ConfigError(f"{setting}.{ax.name}={self._fixed[ax.name]:g} is outside plant "
-                                  f"{self.plant.name!r}'s declared bounds [{ax.lower:g}, "
-                                  f"{ax.upper:g}]")
+                raise ConfigError(f"{setting}.{ax.name}={self._fixed[ax.name]:g} is outside "
+                                  f"the bounds plant {self.plant.name!r} declares, "
+                                  f"[{ax.lower:g}, {ax.upper:g}]")
 
     def __call__(self, points: npt.ArrayLike, names: Sequence[str], *,
                  direct: bool = False) -> np.ndarray:

@@ -13,6 +13,7 @@ import functools
 import importlib.util
 import itertools
 import math
+import os
 import reprlib
 import types
 import typing
@@ -134,7 +135,8 @@ def typed_value(name: str, value: Any, kind: Any) -> Any:
     setting, the value and the type expected.
 
     Integers (NumPy's too) pass where a number is expected and become floats; a float is never
-    an integer (2.5 is not truncated) and a bool is neither; tuples and arrays pass as lists.
+    an integer (2.5 is not truncated) and a bool is neither; tuples and arrays pass as lists,
+    paths as strings.
     """
     if not _conforms(value, kind):
         hint = ""
@@ -168,6 +170,8 @@ def _conforms(value: Any, kind: Any) -> bool:
         return any(_conforms(value, m) for m in members)
     if kind is type(None):
         return value is None
+    if kind is str:  # a folder's setting may be a pathlib.Path
+        return isinstance(value, str | os.PathLike)
     if kind is bool:
         return is_bool
     if kind is int:
@@ -189,7 +193,7 @@ def _normalized(value: Any, kind: Any) -> Any:
     members, origin, args = _members(kind), typing.get_origin(kind), typing.get_args(kind)
     if members is not None:
         return _normalized(value, next(m for m in members if _conforms(value, m)))
-    if kind in (bool, int, float):
+    if kind in (bool, int, float, str):
         return kind(value)
     if origin in (list, Sequence):
         return [_normalized(v, args[0]) for v in value]
@@ -248,18 +252,23 @@ def _validate_state(a: AirfoilConfig, d: DiscretizationConfig, naca: bool = True
             raise ConfigError(f"airfoil.axes: unknown axis {axis!r}; choose from {AXIS_NAMES}")
     if len(set(a.axes)) != n:
         raise ConfigError(f"airfoil.axes must not repeat an axis, got {a.axes}")
-    for key, seq in (("airfoil.lower", a.lower), ("airfoil.upper", a.upper),
-                     ("discretization.h", d.h)):
-        if len(seq) != n:
-            raise ConfigError(f"{key} needs one value per axis {a.axes}, got {list(seq)}")
-    for axis, lo, hi in zip(a.axes, a.lower, a.upper, strict=True):
+    check_state_box(a.axes, a.lower, a.upper, d.h)
+
+
+def check_state_box(axes: Sequence[str], lower: Sequence[float], upper: Sequence[float],
+                    h: Sequence[float], box: str = "airfoil.",
+                    spacing: str = "discretization.h") -> None:
+    """One finite lower < upper and one spacing h > 0 per state axis; the messages name the
+    settings `box` + lower/upper and `spacing` (`learn`'s arguments: "" and "h")."""
+    for key, seq in ((f"{box}lower", lower), (f"{box}upper", upper), (spacing, h)):
+        if len(seq) != len(axes):
+            raise ConfigError(f"{key} needs one value per axis {list(axes)}, got {list(seq)}")
+    for axis, lo, hi in zip(axes, lower, upper, strict=True):
         if not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
-            raise ConfigError(
-                f"airfoil.lower/upper for {axis}: need lower < upper, got [{lo}, {hi}]"
-            )
-    for axis, h in zip(a.axes, d.h, strict=True):
-        if not (h > 0 and math.isfinite(h)):
-            raise ConfigError(f"discretization.h for {axis} must be > 0, got {h}")
+            raise ConfigError(f"{box}lower/upper for {axis}: need lower < upper, got [{lo}, {hi}]")
+    for axis, step in zip(axes, h, strict=True):
+        if not (step > 0 and math.isfinite(step)):
+            raise ConfigError(f"{spacing} for {axis} must be > 0, got {step}")
 
 
 def _validate_discretization(cfg: Config) -> None:
