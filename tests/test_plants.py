@@ -129,6 +129,10 @@ def test_learn_checks_its_arguments_before_any_table():
     ({"upper": [2, 1]}, "learn: lower/upper: axis 'x' spans [0, 2], outside the bounds plant "
                         "'unit_square' declares, [0, 1]"),
     ({"h": [0.1, 0.1, 0.1]}, "learn: h needs one value per axis ['x', 'y'], got [0.1, 0.1, 0.1]"),
+    ({"axes": []}, "learn: axes must name at least one axis of plant 'unit_square' ['x', 'y'], "
+                   "each once, got []"),
+    ({"axes": ["x", "x"]}, "learn: axes must name at least one axis of plant 'unit_square' "
+                           "['x', 'y'], each once, got ['x', 'x']"),
     ({"axes": ["x"]}, "learn: plant 'unit_square': axes ['y'] are neither state axes (axes=) "
                       "nor given a value (fixed=)"),
     ({"axes": ["x"], "fixed": {"y": 2}}, "learn: fixed={'y': 2} is outside the bounds plant "

@@ -96,6 +96,9 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
     if unknown:
         raise ConfigError(f"learn: axes {unknown} are not axes of plant {plant.name!r} "
                           f"({list(decl)})")
+    if not axes or len(set(axes)) != len(axes):
+        raise ConfigError(f"learn: axes must name at least one axis of plant {plant.name!r} "
+                          f"{list(decl)}, each once, got {axes}")
     lower = [decl[a].lower for a in axes] if lower is None else [float(v) for v in lower]
     upper = [decl[a].upper for a in axes] if upper is None else [float(v) for v in upper]
     if h is None:  # ten intervals per axis
