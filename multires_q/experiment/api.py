@@ -20,9 +20,15 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from multires_q.core.errors import ConfigError
-from multires_q.plants.base import Plant, check_plant
+from multires_q.plants.base import Plant, check_domain, check_plant
 from multires_q.settings import schema
-from multires_q.settings.validation import validate
+from multires_q.settings.validation import (
+    check_arguments,
+    check_state_box,
+    setting_types,
+    typed_value,
+    validate,
+)
 
 
 class LearnResult(NamedTuple):
@@ -70,7 +76,8 @@ class LearnResult(NamedTuple):
 
 
 def _setting(overrides: Mapping[str, Any], cfg: schema.Config) -> schema.Config:
-    """`cfg` with dotted overrides (``{"agent.gamma": 0.99}``) set; unknown keys name themselves."""
+    """`cfg` with dotted overrides (``{"agent.gamma": 0.99}``) set; unknown keys and values of
+    the wrong type name themselves."""
     for key, value in overrides.items():
         *parents, leaf = key.split(".")
         node = cfg
@@ -81,7 +88,7 @@ def _setting(overrides: Mapping[str, Any], cfg: schema.Config) -> schema.Config:
         if not dataclasses.is_dataclass(node) or leaf not in {f.name for f in
                                                               dataclasses.fields(node)}:
             raise ConfigError(f"learn: unknown setting {key!r}")
-        setattr(node, leaf, value)
+        setattr(node, leaf, typed_value(key, value, setting_types(type(node))[leaf]))
     return cfg
 
 
@@ -91,9 +98,10 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
                 upper: Sequence[float] | None = None, h: float | Sequence[float] | None = None,
                 g_f: float = 0.2, M: int = 3, seeds: int | Sequence[int] = 5,
                 fixed: Mapping[str, float] | None = None, area_cost: str | None = None,
-                area_cap: int | None = None, figures: bool = False,
+                area_cap: int | None = None, figures: bool = False, progress: bool = False,
                 overrides: Mapping[str, Any] | None = None) -> schema.Config:
     """The `Config` that `learn` runs (see `learn` for the arguments), validated."""
+    arguments = dict(locals())
     from multires_q.plants import naca
 
     if not isinstance(plant, Plant):
@@ -101,6 +109,8 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
                           f"{type(plant).__name__}; wrap a function in FunctionPlant(fn, axes, "
                           f"outputs)")
     check_plant(plant)
+    del arguments["plant"]
+    check_arguments("learn", make_config, arguments)  # every type, before any value
     if (band is None) == (bands is None):
         raise ConfigError("learn: give the goal band as band= (the first level's; each finer "
                           "level's is g_f times smaller) or bands= (one per level), not both")
@@ -110,11 +120,19 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
     if unknown:
         raise ConfigError(f"learn: axes {unknown} are not axes of plant {plant.name!r} "
                           f"({list(decl)})")
+    if not axes or len(set(axes)) != len(axes):
+        raise ConfigError(f"learn: axes must name at least one axis of plant {plant.name!r} "
+                          f"{list(decl)}, each once, got {axes}")
     lower = [decl[a].lower for a in axes] if lower is None else [float(v) for v in lower]
     upper = [decl[a].upper for a in axes] if upper is None else [float(v) for v in upper]
     if h is None:  # ten intervals per axis
         h = [(hi - lo) / 10 for lo, hi in zip(lower, upper, strict=False)]
-    h = list(np.broadcast_to(np.asarray(h, np.float64), (len(axes),)).tolist())
+    h = [float(h)] * len(axes) if np.ndim(h) == 0 else [float(v) for v in h]
+    try:  # by learn's own names (the config's are airfoil.lower/upper, discretization.h)
+        check_state_box(axes, lower, upper, h, box="", spacing="h")
+        check_domain(plant, axes, lower, upper, "")
+    except ConfigError as err:
+        raise ConfigError(f"learn: {err}") from None
     if isinstance(seeds, int | np.integer):
         first, count = 0, int(seeds)
     else:
@@ -141,6 +159,14 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
         else:
             raise ConfigError(f"learn: fixed={{{name!r}: ...}} is not an axis of plant "
                               f"{plant.name!r} ({list(decl)})")
+        if not decl[name].lower <= value <= decl[name].upper:
+            raise ConfigError(f"learn: fixed={{{name!r}: {value}}} is outside the bounds plant "
+                              f"{plant.name!r} declares, [{decl[name].lower:g}, "
+                              f"{decl[name].upper:g}]")
+    missing = [n for n in decl if n not in axes and n not in cfg.plant.fixed]
+    if not is_naca and missing:
+        raise ConfigError(f"learn: plant {plant.name!r}: axes {missing} are neither state axes "
+                          f"(axes=) nor given a value (fixed=)")
     cfg.goal.value = float(goal)
     cfg.goal.output = output if output is not None else plant.output_names[0]
     if band is not None:
@@ -153,7 +179,7 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
         d.area_cost = area_cost
     d.area_cap = area_cap
     cfg.seed, cfg.num_seeds = first, count
-    cfg.figures, cfg.progress = bool(figures), False
+    cfg.figures, cfg.progress = bool(figures), bool(progress)
     cfg.operational.enabled = False
     cfg.baseline.enabled = False
     _setting(dict(overrides or {}), cfg)
@@ -167,7 +193,7 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
           upper: Sequence[float] | None = None, h: float | Sequence[float] | None = None,
           g_f: float = 0.2, M: int = 3, seeds: int | Sequence[int] = 5,
           fixed: Mapping[str, float] | None = None, area_cost: str | None = None,
-          area_cap: int | None = None, figures: bool = False,
+          area_cap: int | None = None, figures: bool = False, progress: bool = False,
           run_dir: str | Path | None = None, **overrides: Any) -> LearnResult:
     """Learn to drive `plant`'s `output` to `goal` on progressively finer grids (the paper).
 
@@ -187,22 +213,29 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
         level then sits where the goal set is cheapest (a capped run rewards reaching a goal:
         `env.goal_reward` defaults to 1 under a cap, `settings.adapter.goal_reward`).
       figures: also draw the run's figures into run_dir.
+      progress: the command line's progress bars on stderr (each level's episodes, the
+        ceiling; a `PanelPlant(progress=True)` adds its long tables'). The log lines (tables,
+        levels, the result) go to the ``multires_q`` logger, shown once logging is configured
+        (``logging.basicConfig(level=logging.INFO)``).
       run_dir: where summary.json, checkpoints and figures go (default: a new temporary
         directory, kept); a rerun in the same directory resumes from its checkpoints. Plant
         tables are cached in `panel.cache_dir` (default ``.cache/panel`` under the working
         directory; ``**{"panel.use_cache": False}`` turns the cache off).
       **overrides: any other setting by its dotted name, e.g. ``**{"agent.gamma": 0.99}``.
 
-    Every setting is checked before any table is computed; a bad one raises `ConfigError`
-    naming it and its value.
+    Every argument and setting is checked before any table is computed; a value of the wrong
+    type or a bad value raises `ConfigError` naming the setting, the value and what it needs.
     """
+    arguments = dict(locals())
     from multires_q.core.precision import float64
     from multires_q.experiment import pipeline
 
+    check_arguments("learn", learn, {k: v for k, v in arguments.items()
+                                     if k not in ("plant", "overrides")})
     cfg = make_config(plant, goal=goal, band=band, bands=bands, output=output, axes=axes,
                       lower=lower, upper=upper, h=h, g_f=g_f, M=M, seeds=seeds, fixed=fixed,
                       area_cost=area_cost, area_cap=area_cap, figures=figures,
-                      overrides=overrides)
+                      progress=progress, overrides=overrides)
     run_dir = Path(tempfile.mkdtemp(prefix="multires_q-learn-") if run_dir is None
                    else run_dir)
     with float64():
