@@ -107,6 +107,88 @@ def test_a_plant_table_checks_caches_and_fixes_the_axes_outside_the_state(tmp_pa
         PlantTable(bad, ["a"])(np.array([[0.25], [0.5]]), ["y"])
 
 
+SCALE = 1.0  # a global the function below reads
+
+
+def _scaled_sum(points):
+    return SCALE * points.sum(axis=1)
+
+
+def _plain_sum(points):
+    return points.sum(axis=1)
+
+
+HELPER = _plain_sum  # a helper the function below calls
+
+
+def _through_a_helper(points):
+    return HELPER(points)
+
+
+def _changed_function(case: str, tmp_path: Path, monkeypatch):
+    """(make, change): `make()` builds the function as a run would (its max over the unit
+    square 2.0); `change()` makes it 4.0 while every source text stays the same."""
+    if case == "global":
+        return (lambda: _scaled_sum), lambda: monkeypatch.setitem(globals(), "SCALE", 2.0)
+    if case == "helper":
+        return (lambda: _through_a_helper), lambda: monkeypatch.setitem(
+            globals(), "HELPER", lambda p: 2.0 * p.sum(axis=1))
+    if case == "closure":
+        setting = {"k": 1.0}
+
+        def make():
+            k = setting["k"]
+            return lambda p: k * (p[:, 0] + p[:, 1])  # one source text for every k
+
+        return make, lambda: setting.update(k=2.0)
+    data = tmp_path / "scale.txt"  # "file"
+    data.write_text("1.0\n")
+
+    def from_file(points):
+        return float(data.read_text()) * points.sum(axis=1)
+
+    return (lambda: from_file), lambda: data.write_text("2.0\n")
+
+
+@pytest.mark.parametrize("case", ["global", "closure", "helper", "file"])
+def test_a_function_plant_without_an_identity_is_never_served_an_old_table(
+        case, tmp_path, monkeypatch):
+    # Each run builds its plant again; without an identity nothing is kept on disk, so the
+    # second run's table holds the function's new values, not the first run's.
+    make, change = _changed_function(case, tmp_path, monkeypatch)
+    cache = tmp_path / "cache"
+    pts = np.stack(np.meshgrid(np.linspace(0, 1, 3), np.linspace(0, 1, 3)), -1).reshape(-1, 2)
+
+    def run():
+        plant = FunctionPlant(make(), [("x", 0, 1), ("y", 0, 1)], ["y"])
+        return PlantTable(plant, ["x", "y"], cache_dir=str(cache))(pts, ["y"]).max()
+
+    assert run() == 2.0
+    change()
+    assert run() == 4.0
+    assert not cache.exists()
+
+
+def test_a_function_plant_is_cached_under_the_identity_its_author_gives(tmp_path, monkeypatch):
+    calls = []
+
+    def scaled(points):
+        calls.append(len(points))
+        return SCALE * points.sum(axis=1)
+
+    pts = np.array([[1.0, 1.0], [0.0, 0.5]])
+
+    def table(identity):
+        plant = FunctionPlant(scaled, [("x", 0, 1), ("y", 0, 1)], ["y"], identity=identity)
+        return PlantTable(plant, ["x", "y"], cache_dir=str(tmp_path))(pts, ["y"]).max()
+
+    assert table("v1") == 2.0 and table("v1") == 2.0 and calls == [2]  # the second from disk
+    monkeypatch.setitem(globals(), "SCALE", 2.0)
+    assert table("v2") == 4.0 and calls == [2, 2]  # a new version string: a new table
+    with pytest.raises(ConfigError, match="identity= must be a non-empty version string"):
+        FunctionPlant(scaled, [("x", 0, 1)], ["y"], identity=True)
+
+
 def test_learn_checks_its_arguments_before_any_table():
     import multires_q
 

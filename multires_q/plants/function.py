@@ -4,12 +4,15 @@
 on whole tables; with ``vectorized=False`` it is called once per point, ``fn(point[N]) ->
 float | sequence``. `load_function` resolves a dotted path the way Hydra's ``_target_`` does
 (`hydra.utils.get_object`), so a config can name ``mypackage.module.function``.
+
+A function's tables are cached on disk only under an `identity` its author gives: nothing the
+package can see of a function (its source, its name) changes when a global it reads, a closure
+variable, a helper it calls or a data file it opens does, and a table served from a stale key
+is a silently wrong number. Without one, fn is evaluated again each run.
 """
 
 from __future__ import annotations
 
-import hashlib
-import inspect
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -65,30 +68,29 @@ class FunctionPlant(Plant):
       outputs: names, (name, unit) tuples, dicts or `Output`.
       name: what messages and the summary call it (default: the function's name).
       vectorized: False = fn takes one point [N] and returns a float or n_outputs floats.
-      identity: a string that fixes fn's numbers, for the on-disk cache (default: the
-        function's module, name and source text; None caches nothing: set it to a version
-        string when fn reads data the source does not show).
+      identity: a version string of fn's numbers, to cache its tables on disk: change it
+        whenever fn or anything it reads changes (a global, a closure variable, a helper, a
+        data file). None (the default): no disk cache, fn is evaluated again each run, so no
+        change can serve an old table.
     """
 
     def __init__(self, fn: Callable, axes: Sequence, outputs: Sequence = ("y",), *,
                  name: str | None = None, vectorized: bool = True,
-                 identity: str | None | bool = True):
+                 identity: str | None = None):
         if not callable(fn):
             raise ConfigError(f"FunctionPlant needs a callable, got {type(fn).__name__}")
+        if identity is not None and not (isinstance(identity, str) and identity):
+            raise ConfigError(f"FunctionPlant identity= must be a non-empty version string of "
+                              f"fn's numbers (or None: no disk cache), got {identity!r}")
         self.fn = fn
         self.axes = tuple(_axis(a) for a in axes)
         self.outputs = tuple(_output(o) for o in outputs)
-        qual = f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__qualname__', repr(fn))}"
         self.name = name or getattr(fn, "__name__", None) or "function"
         self.vectorized = bool(vectorized)
-        if identity is True:
-            try:
-                source = inspect.getsource(fn)
-            except (OSError, TypeError):
-                source = None  # a lambda typed at a prompt, a C function: no cache by default
-            identity = None if source is None else \
-                f"{qual}:{hashlib.sha256(source.encode()).hexdigest()[:16]}"
-        self._identity = identity or None
+        # The function's own name too: one version string given to two functions is two keys.
+        qual = (f"{getattr(fn, '__module__', type(fn).__module__)}."
+                f"{getattr(fn, '__qualname__', type(fn).__qualname__)}")
+        self._identity = None if identity is None else f"{qual}:{identity}"
 
     def evaluate(self, points: np.ndarray) -> np.ndarray:
         if self.vectorized:
