@@ -82,6 +82,8 @@ def test_the_bring_your_own_system_example_learns_its_toy_plant(capsys, tmp_path
     import tempfile
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # learn()'s run directory
+    monkeypatch.delenv("MULTIRES_Q_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))  # its caches: not the home
     (block,) = _section_blocks("Bring your own system")
     assert len(block.strip().splitlines()) <= 20
     ns = {}

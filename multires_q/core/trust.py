@@ -11,6 +11,9 @@ directory's parents are not checked: a parent others can write lets them put a d
 their own in its place, which is then refused as another user's, as is every file in it they
 wrote. The folders this package creates are made mode 0700. On a platform without POSIX owners
 (no `os.getuid`) nothing is refused.
+
+Where a library call keeps its caches is one folder per user, not the working directory
+(`user_cache_dir`); the command line keeps its own in `.cache/` beside its runs.
 """
 
 from __future__ import annotations
@@ -23,6 +26,23 @@ from pathlib import Path
 log = logging.getLogger("multires_q")
 
 _told: set[str] = set()  # the directories `log_once` has reported in this process
+
+CACHE_ENV = "MULTIRES_Q_CACHE_DIR"  # the folder of a library call's caches, if set
+
+
+def user_cache_dir() -> Path:
+    """The per-user folder of a library call's caches (plant tables, compiled programs).
+
+    ``$MULTIRES_Q_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/multires_q``, else
+    ``~/.cache/multires_q`` (the XDG base-directory rule: a relative ``XDG_CACHE_HOME`` is
+    ignored). Read at each call, so a change of the environment applies to the next one.
+    """
+    own = os.environ.get(CACHE_ENV)
+    if own:
+        return Path(own).expanduser().absolute()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg) if xdg and os.path.isabs(xdg) else Path.home() / ".cache"
+    return base / "multires_q"
 
 
 class UntrustedPathError(OSError):

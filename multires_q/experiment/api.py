@@ -10,7 +10,9 @@ summary.json, the checkpoints and (with ``figures=True``) the figures.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import os
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -18,6 +20,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from multires_q.core import trust
 from multires_q.core.errors import ConfigError
 from multires_q.plants.base import Plant, check_plant
 from multires_q.settings import schema
@@ -132,6 +135,8 @@ def make_config(plant: Plant, *, goal: float, band: float | None = None,
     cfg.figures, cfg.progress = bool(figures), False
     cfg.operational.enabled = False
     cfg.baseline.enabled = False
+    home = trust.user_cache_dir()  # a library call's caches: per user, not per working folder
+    cfg.panel.cache_dir, cfg.compile_cache_dir = str(home / "panel"), str(home / "jax")
     _setting(dict(overrides or {}), cfg)
     validate(cfg)
     return cfg
@@ -163,27 +168,51 @@ def learn(plant: Plant, *, goal: float, band: float | None = None,
         level then sits where the goal set is cheapest (a capped run rewards reaching a goal:
         `env.goal_reward` defaults to 1 under a cap, `settings.adapter.goal_reward`).
       figures: also draw the run's figures into run_dir.
-      run_dir: where summary.json, checkpoints and figures go (default: a new temporary
-        directory, kept); a rerun in the same directory resumes from its checkpoints. Plant
-        tables are cached in `panel.cache_dir` (default ``.cache/panel`` under the working
-        directory; ``**{"panel.use_cache": False}`` turns the cache off).
+      run_dir: where summary.json, checkpoints and figures go (default: a new directory
+        ``multires_q-learn-*`` in the system's temporary folder, Python's tempfile.gettempdir(),
+        kept after a success); a rerun in the same directory resumes from its checkpoints. A call
+        that fails before it has written a result removes the directory it made.
       **overrides: any other setting by its dotted name, e.g. ``**{"agent.gamma": 0.99}``.
+
+    Caches, per user (`core.trust.user_cache_dir`: ``$MULTIRES_Q_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/multires_q``, else ``~/.cache/multires_q``), never the working folder:
+    plant tables in its ``panel/`` (`panel.cache_dir`; ``**{"panel.use_cache": False}`` turns
+    it off; a `FunctionPlant` is cached only under an ``identity=``), and compiled programs in
+    its ``jax/`` (`compile_cache_dir`; None turns it off), switched on for this call only
+    (`xla.compile_cache.scope`), so a second process skips most compile time.
 
     Every setting is checked before any table is computed; a bad one raises `ConfigError`
     naming it and its value.
     """
     from multires_q.core.precision import float64
     from multires_q.experiment import pipeline
+    from multires_q.xla import compile_cache
 
     cfg = make_config(plant, goal=goal, band=band, bands=bands, output=output, axes=axes,
                       lower=lower, upper=upper, h=h, g_f=g_f, M=M, seeds=seeds, fixed=fixed,
                       area_cost=area_cost, area_cap=area_cap, figures=figures,
                       overrides=overrides)
+    made = run_dir is None or not Path(run_dir).exists()
     run_dir = Path(tempfile.mkdtemp(prefix="multires_q-learn-") if run_dir is None
                    else run_dir)
-    with float64():
-        doc, levels, q_tables = pipeline.run(cfg, run_dir, plant)
+    try:
+        with float64(), compile_cache.scope(cfg.compile_cache_dir):
+            doc, levels, q_tables = pipeline.run(cfg, run_dir, plant)
+    except BaseException:
+        if made:
+            _remove_if_empty(run_dir)
+        raise
     ceiling = ((doc.get("optimal_policy") or {}).get("composite") or {}).get("mean")
     return LearnResult(float(doc["composite_success"]["mean"]),
                        None if ceiling is None else float(ceiling), levels, q_tables, doc,
                        run_dir)
+
+
+def _remove_if_empty(run_dir: Path) -> None:
+    """Remove `run_dir` if it holds no file (its empty folders go with it): nothing is lost."""
+    tree = list(os.walk(run_dir, topdown=False))  # the deepest folders first
+    if any(files for _, _, files in tree):
+        return
+    for folder, _, _ in tree:
+        with contextlib.suppress(OSError):  # a file written meanwhile: that folder stays
+            os.rmdir(folder)

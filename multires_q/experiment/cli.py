@@ -267,33 +267,8 @@ def _is_complete(summary_path: Path, cfg) -> bool:
 
 def enable_compilation_cache(path: str | None) -> None:
     """Persist XLA executables across runs (a warm rerun then skips most compile time), and
-    the traced-and-compiled programs of `multires_q.xla.aot` in its `executables/` folder.
+    the traced-and-compiled programs of `multires_q.xla.aot` in its `executables/` folder, for
+    the rest of this process (`xla.compile_cache.enable`: private folders only)."""
+    from multires_q.xla import compile_cache
 
-    The folder is created mode 0700; one another user can write is not used (JAX runs what
-    it holds): the refusal is logged and the run goes on uncached.
-    """
-    if not path:
-        return
-    import os
-
-    import jax
-
-    from multires_q.core import trust
-
-    path = str(Path(path).resolve())
-    trust.private_dir(path)
-    reason = trust.untrusted_reason(path)
-    if reason is not None:
-        trust.log_once(path, f"not using the compilation cache {path}: {reason}; "
-                             "running uncached")
-        return
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", path)  # inherited by panel workers
-    jax.config.update("jax_compilation_cache_dir", path)
-    # Every program, however quick to compile: a warm run otherwise recompiles about a
-    # hundred small eager ops (pads, stacks, casts).
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    # And the big jitted programs before they are even traced (multires_q.xla.aot): a warm run
-    # otherwise spends about 4 s tracing and lowering programs to look them up here.
-    from multires_q.xla import aot
-
-    aot.enable(Path(path) / "executables")
+    compile_cache.enable(path)

@@ -2,7 +2,9 @@
 
 Data only (`allow_pickle=False`): a file someone else wrote can change numbers, and is checked
 (key, shape, finite) before use; a bad file is one log line and the table is recomputed. Out of
-space is one log line too, and the run goes on without keeping that table.
+space (or a folder that cannot be made) is one log line too, and the run goes on without
+keeping that table. The folder is `panel.cache_dir`: ``.cache/panel`` for the command line,
+the per-user `core.trust.user_cache_dir` for `multires_q.learn`.
 """
 
 from __future__ import annotations
@@ -45,9 +47,13 @@ def load(cache_dir: str | os.PathLike, key: str, points: np.ndarray, n_outputs: 
 
 
 def store(cache_dir: str | os.PathLike, key: str, points: np.ndarray, values: np.ndarray) -> None:
-    """Keep a table (atomically, in a private folder); out of space: one log line, no file."""
-    trust.private_dir(cache_dir)
+    """Keep a table (atomically, in a private folder); out of space or a folder that cannot be
+    made: one log line, no file."""
     try:
+        trust.private_dir(cache_dir)
         save_npz(path_of(cache_dir, key), key=np.array(key), points=points, values=values)
     except WriteError as err:
         log.warning("plant-table cache: %s; going on without caching this table", err.strerror)
+    except OSError as err:  # the per-user folder of a library call on a read-only home
+        log.warning("plant-table cache %s: %s; going on without caching this table",
+                    cache_dir, one_line(err))

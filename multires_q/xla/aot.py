@@ -17,13 +17,14 @@ earlier, keyed by what determines the program before tracing:
 
 A hit loads the serialized executable (`jax.experimental.serialize_executable`): the same
 compiled program the jit would have built, so the same bits. The cache is off until
-`enable(dir)` (the CLI turns it on beside the compilation cache, in its `executables/`
-folder); off, under a trace, under `jax.disable_jit`, or on several devices, `aot.jit` is
-exactly `jax.jit`. Files are written atomically; an unreadable one is ignored and rebuilt;
-`enable` keeps the `MAX_FILES` most recently used (each edit of the package makes a new set).
-The folder is a code cache (its files are unpickled and run): `enable` creates it mode 0700, and
-a file is loaded only if neither it nor the folder can be written by another user
-(`core.trust`); otherwise it is compiled, and the refusal logged once per folder.
+`enable(dir)` (`xla.compile_cache` turns it on beside the compilation cache, in its
+`executables/` folder: the CLI for its process, `learn` for its call); off, under a trace,
+under `jax.disable_jit`, or on several devices, `aot.jit` is exactly `jax.jit`. Files are
+written atomically; an unreadable one is ignored and rebuilt; `enable` keeps the `MAX_FILES`
+most recently used (each edit of the package makes a new set). The folder is a code cache (its
+files are unpickled and run): `enable` creates it mode 0700, and a file is loaded only if
+neither it nor the folder can be written by another user (`core.trust`); otherwise it is
+compiled, and the refusal logged once per folder.
 """
 
 from __future__ import annotations
@@ -108,6 +109,11 @@ def prune(folder: Path, keep: int = MAX_FILES) -> int:
 def enabled() -> bool:
     """Whether `aot.jit` functions read and write the on-disk cache."""
     return _state["dir"] is not None
+
+
+def directory() -> Path | None:
+    """The folder `enable` set (None: the cache is off), so a scope can put it back."""
+    return _state["dir"]
 
 
 PACKAGE = Path(__file__).resolve().parents[1]  # the whole package, not this subpackage
