@@ -10,13 +10,14 @@ STAMP := $(VENV)/.installed
 .PHONY: run test test-fast bench lint clean lab notebooks
 
 # uv installs what pip would (the same versions) in about 30 s instead of 80-105 s on a fresh
-# 2-core machine; pip is the fallback where uv cannot be installed. No --compile-bytecode: it
-# compiled every installed module up front (28 s against 6 s from uv's cache); Python compiles
-# only the modules it imports, once, on first import.
+# 2-core machine; pip is the fallback where uv cannot be installed. --compile-bytecode: where
+# PYTHONDONTWRITEBYTECODE is set (as on this project's CI machine) nothing compiled at import is
+# kept, and every process of the suite would compile jax, scipy, ... from source again (measured:
+# the suite 150 s slower without it).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet uv && \
-	  $(BIN)/uv pip install --quiet --python $(BIN)/python -e ".[test]" || \
+	  $(BIN)/uv pip install --quiet --compile-bytecode --python $(BIN)/python -e ".[test]" || \
 	  $(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
@@ -31,10 +32,14 @@ run: $(STAMP)
 
 # Every test, on every core (pytest-xdist); a module whose fixtures run whole experiments stays
 # on one worker (tests/conftest.py).
+# The project's own modules are byte-compiled first, for the same reason as --compile-bytecode:
+# the suite starts about a hundred Python processes (workers, runs, kernels), ~0.5 s each.
 test: $(STAMP)
+	$(BIN)/python -m compileall -q multires_q experiments tests > /dev/null
 	$(BIN)/python -m pytest -n auto --dist loadgroup $(ARGS)
 
 test-fast: $(STAMP)
+	$(BIN)/python -m compileall -q multires_q experiments tests > /dev/null
 	$(BIN)/python -m pytest -n auto --dist loadgroup -m "not slow" $(ARGS)
 
 bench: $(STAMP)
