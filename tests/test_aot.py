@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import the_one_warning
+from jax.experimental.compilation_cache import compilation_cache
 
 from multires_q.core import rng
 from multires_q.xla import aot
@@ -34,11 +35,20 @@ def _draws(keys, scale: Scale, x, n: int):
 
 @pytest.fixture
 def cache(tmp_path):
+    # These tests count what aot compiles and loads. A persistent compilation cache left on in
+    # this process (an in-process run of the command line's entry function turns it on, as
+    # `configure_process` does for a run) serves programs that aot must then compile again
+    # under their own name: the counts depend on which test ran before on this worker.
+    cache_dir = jax.config.jax_compilation_cache_dir
+    jax.config.update("jax_compilation_cache_dir", None)
+    compilation_cache.reset_cache()
     aot.enable(tmp_path / "executables")
     before = dict(aot.counts)
     yield tmp_path / "executables"
     aot.enable(None)
     aot.counts.update(before)
+    jax.config.update("jax_compilation_cache_dir", cache_dir)
+    compilation_cache.reset_cache()
 
 
 def _args(size=4, dtype=jnp.float32):
