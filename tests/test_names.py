@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # changelog is history: it names what things were called then.
 SOURCES = (["README.md"] + sorted(f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md"))
            + ["multires_q", "experiments", "tests", "configs", "notebooks"])
-NAME = re.compile(r"`([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+)(?:\(\))?`")
+NAME = re.compile(r"`([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)+)(?:\([^`]*\))?`")
 FILE_SUFFIXES = {"json", "md", "csv", "png", "npz", "py", "toml", "yaml", "yml", "log", "txt",
                  "ipynb", "jsonl", "typed", "cff", "cfg", "pdf", "svg", "html", "ckpt", "pkl",
                  "tsv", "lock"}
@@ -60,6 +60,8 @@ NOT_TREE_NAMES = {
     "carry.next_bits": "a variable's field", "job._interrupt": "a variable's method",
     "table.plant_points": "a variable's field", "env.reset": "a gymnax environment's method",
     "env.step": "a gymnax environment's method",
+    "actor.apply": "a flax network's method", "toy.box_level": "the toy fixture's builder",
+    "toy.chain_level": "the toy fixture's builder",
     "Environment.step": "gymnax.environments.environment.Environment's method",
     "Environment.reset": "gymnax.environments.environment.Environment's method",
 }

@@ -1,7 +1,7 @@
 """NACA 4-digit sections as NeuralFoil's Kulfan (CST) parameters, fitted for many shapes at once.
 
 The same numbers as aerosandbox 4.2's `get_NACA_coordinates` (cosine spacing, 200 points per
-side, the open 0.1015 trailing edge), `Airfoil.normalize(return_dict=True)` and
+side, the open 0.1015 trailing edge), `aerosandbox.Airfoil.normalize(return_dict=True)` and
 `to_kulfan_airfoil(n_weights_per_side=8, normalize_coordinates=False)` (a linear least-squares
 fit on the CST basis with Kulfan's leading-edge modification and a trailing-edge thickness), as
 `neuralfoil.get_aero_from_airfoil` chains them; here in NumPy over a batch of shapes instead of

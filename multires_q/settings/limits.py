@@ -10,7 +10,7 @@
      `limits.max_memory_gib`, by default `limits.memory_fraction` of the memory available when
      the run starts.
 At the start it knows level 1 exactly and level 2 as a bound over the domain; the hierarchy
-builder then calls the guard (`multires.build_hierarchy(check_size=...)`) with each level's
+builder then calls the guard (`hierarchy.build_hierarchy(check_size=...)`) with each level's
 exact count and the next level's bound before that level's c_l table is computed. A run over a
 limit stops with one ConfigError line: the level, its spacing, its state count, the estimated
 memory, the limit and the override that raises it. Nothing is degraded silently.
